@@ -1,0 +1,219 @@
+"""Surface scenes: the mesh to be mapped, which facets the map covers, and the flight box (paper §V).
+
+A :class:`Scene` is plain data (arrays plus a name); heavy derived geometry (the trimesh object with its
+ray engine) is built lazily. Built-in scenes are the paper's cylinder storage tank and a coarse
+Boeing-747-like airliner; :func:`from_file` brings a user's CAD export.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ipp.cache import content_hash
+
+MAX_FACETS = 20_000
+"""Largest mesh accepted: the map's covariance is a dense F×F float64 matrix (20k facets = 3.2 GB, and
+planning holds a few of them at once on a 24 GB machine)."""
+
+CAMERA_MAX_RANGE = 8.0  # m, paper §V: a file scene's flight box grows the mesh bounds by this much
+FLOOR_CLEARANCE = 2.0  # m above the lowest mesh point: the flight box floor of a file scene (tank: z >= 2)
+DEGENERATE_AREA = 1e-12  # m², faces below this area count as degenerate
+
+
+class SceneError(ValueError):
+    """A mesh that cannot be used as a scene; the message names the file and the problem."""
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A triangle surface to map.
+
+    Attributes:
+        name: scene name used in records.
+        vertices: (V, 3) float64, metres, z up, ground at the lowest point.
+        faces: (F, 3) int64 vertex indices, counter-clockwise seen from outside.
+        mapped: (F,) bool, facets the map covers (not those resting on the ground).
+        box: (2, 3) float64, flight box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``.
+        watertight: whether the mesh is closed; if not, ESDF sign and occlusion are approximate.
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    mapped: np.ndarray
+    box: np.ndarray
+    watertight: bool = True
+    info: dict = field(default_factory=dict)
+
+    @cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        """The trimesh object (ray casting with embreex where installed, proximity queries)."""
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    @cached_property
+    def centers(self) -> np.ndarray:
+        """(F, 3) facet centroids: the field value of a facet is that of its centre (paper §IV-B)."""
+        return self.vertices[self.faces].mean(axis=1)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(F, 3) outward unit normals."""
+        return self.mesh.face_normals
+
+    @cached_property
+    def areas(self) -> np.ndarray:
+        """(F,) facet areas in m²."""
+        return self.mesh.area_faces
+
+    @property
+    def n_facets(self) -> int:
+        return len(self.faces)
+
+    @cached_property
+    def key(self) -> str:
+        """Content hash of the geometry: the cache key of everything derived from this scene."""
+        return content_hash(self.vertices, self.faces, self.mapped)
+
+
+def _scene(name: str, mesh: trimesh.Trimesh, mapped: np.ndarray, box, **info) -> Scene:
+    return Scene(
+        name=name,
+        vertices=np.asarray(mesh.vertices, dtype=np.float64),
+        faces=np.asarray(mesh.faces, dtype=np.int64),
+        mapped=np.asarray(mapped, dtype=bool),
+        box=np.asarray(box, dtype=np.float64).reshape(2, 3),
+        watertight=bool(mesh.is_watertight),
+        info=info,
+    )
+
+
+# ----------------------------------------------------------------------------------------------------
+# Cylinder storage tank
+# ----------------------------------------------------------------------------------------------------
+
+def _ring(count: int, offset: float) -> np.ndarray:
+    """(count,) angles of ``count`` evenly spaced points, shifted by ``offset`` steps."""
+    return 2 * np.pi * (np.arange(count) + offset) / count
+
+
+def _stitch(inner: np.ndarray, outer: np.ndarray, inner_angles: np.ndarray, outer_angles: np.ndarray):
+    """Triangles joining two closed rings of vertex ids, walking both by angle (no long fans).
+
+    Returns (n_inner + n_outer, 3) faces, counter-clockwise seen from the side ``inner -> outer`` turns
+    left of (angle increasing), i.e. ``(inner_i, outer_j, outer_j+1)`` and ``(inner_i, outer_j+1, inner_i+1)``.
+    """
+    faces = []
+    i = j = 0
+    n_in, n_out = len(inner), len(outer)
+    two_pi = 2 * np.pi
+    # Unwrap so both rings start at the same angle and increase monotonically.
+    a_in = np.unwrap(inner_angles)
+    a_out = np.unwrap(outer_angles)
+    a_out = a_out - two_pi * np.round((a_out[0] - a_in[0]) / two_pi)
+    a_in = np.append(a_in, a_in[0] + two_pi)
+    a_out = np.append(a_out, a_out[0] + two_pi)
+    while i < n_in or j < n_out:
+        advance_outer = j < n_out and (i >= n_in or a_out[j + 1] - a_in[i] < a_in[i + 1] - a_out[j])
+        if advance_outer:
+            faces.append((inner[i % n_in], outer[j % n_out], outer[(j + 1) % n_out]))
+            j += 1
+        else:
+            faces.append((inner[i % n_in], outer[j % n_out], inner[(i + 1) % n_in]))
+            i += 1
+    return np.array(faces, dtype=np.int64)
+
+
+def _tank_mesh(radius: float, height: float, dome_height: float, edge: float) -> trimesh.Trimesh:
+    """Near-equilateral tank: staggered rows on the side, concentric rings on the bottom and dome."""
+    n_theta = max(6, round(2 * np.pi * radius / edge))
+    row_step = edge * np.sqrt(3) / 2
+    n_rows = max(1, round(height / row_step))
+    n_rings = max(1, round(radius / row_step))
+    vertices: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
+
+    def add(points: np.ndarray) -> np.ndarray:
+        start = sum(len(v) for v in vertices)
+        vertices.append(points)
+        return np.arange(start, start + len(points))
+
+    def cap(z_of_fraction, boundary_offset: float, upward: bool) -> None:
+        """Disk of rings from the centre (fraction 0) to the rim (fraction 1, shares the side's ring)."""
+        rings, angles = [], []
+        centre_r, centre_z = z_of_fraction(0.0)
+        rings.append(add(np.array([[0.0, 0.0, centre_z]])))
+        angles.append(np.array([0.0]))
+        for k in range(1, n_rings + 1):
+            count = max(6, round(n_theta * k / n_rings)) if k < n_rings else n_theta
+            offset = boundary_offset if k == n_rings else 0.5 * (k % 2)
+            theta = _ring(count, offset)
+            rho, z = z_of_fraction(k / n_rings)
+            rings.append(add(np.column_stack([rho * np.cos(theta), rho * np.sin(theta), np.full(count, z)])))
+            angles.append(theta)
+        for k in range(1, n_rings + 1):
+            if k == 1:
+                ring = rings[1]
+                fan = np.column_stack([np.full(len(ring), rings[0][0]), ring, np.roll(ring, -1)])
+            else:
+                fan = _stitch(rings[k - 1], rings[k], angles[k - 1], angles[k])
+            faces.append(fan if upward else fan[:, ::-1])
+
+    # Side: rows at z_i with alternating half-step offsets; ring i joined to ring i+1.
+    side_rings = []
+    for i in range(n_rows + 1):
+        theta = _ring(n_theta, 0.5 * (i % 2))
+        z = height * i / n_rows
+        side_rings.append((add(np.column_stack([radius * np.cos(theta), radius * np.sin(theta),
+                                                np.full(n_theta, z)])), theta))
+    for (lower, a_low), (upper, a_up) in zip(side_rings[:-1], side_rings[1:], strict=True):
+        # Outward on the side: lower -> upper is "up", angle increasing is "left" seen from outside,
+        # so (lower_i, lower_i+1, upper_j) is counter-clockwise from outside; _stitch gives the mirror.
+        faces.append(_stitch(lower, upper, a_low, a_up)[:, ::-1])
+
+    sphere_r = (radius**2 + dome_height**2) / (2 * dome_height)
+    max_polar = np.arcsin(radius / sphere_r)
+
+    def dome(fraction: float):
+        polar = max_polar * fraction
+        return sphere_r * np.sin(polar), height + sphere_r * np.cos(polar) - (sphere_r - dome_height)
+
+    cap(lambda fraction: (radius * fraction, 0.0), 0.0, upward=False)
+    cap(dome, 0.5 * (n_rows % 2), upward=True)
+
+    mesh = trimesh.Trimesh(np.vstack(vertices), np.vstack(faces), process=False)
+    mesh.merge_vertices(digits_vertex=9)  # the caps' rims coincide with the side's end rows
+    return mesh
+
+
+def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float = 1.2,
+                  facets: int = 2190) -> Scene:
+    """The paper's cylinder storage tank (§V): a closed cylinder standing on z = 0 with a spherical-cap
+    dome, meshed into about ``facets`` near-equilateral triangles. Its bottom is unmapped.
+
+    Flight box x, y ∈ [−14, 14], z ∈ [2, 30] for the default size (the paper's), else scaled with it.
+    """
+    for label, value in (("radius", radius), ("height", height), ("dome_height", dome_height)):
+        if not value > 0:
+            raise SceneError(f"cylinder_tank: {label}={value!r}, expected a positive length in metres")
+    if dome_height >= radius:
+        raise SceneError(f"cylinder_tank: dome_height={dome_height!r}, expected less than radius={radius!r}")
+    if not 100 <= facets <= MAX_FACETS:
+        raise SceneError(f"cylinder_tank: facets={facets!r}, expected 100..{MAX_FACETS}")
+    total_area = 2 * np.pi * radius * height + np.pi * radius**2 + np.pi * (radius**2 + dome_height**2)
+    ideal_edge = np.sqrt(4 * total_area / (np.sqrt(3) * facets))
+    # The count is a step function of the edge length: take the closest over a fine scan.
+    best = min((abs(len(_tank_mesh(radius, height, dome_height, e).faces) - facets), e)
+               for e in ideal_edge * np.linspace(0.9, 1.1, 41))
+    mesh = _tank_mesh(radius, height, dome_height, best[1])
+    mapped = ~((mesh.face_normals[:, 2] < -0.99) & (mesh.triangles_center[:, 2] < 1e-9))
+    # The paper's box for the default tank (x, y in [-14, 14], z in [2, 30]): 8 m (the camera's range)
+    # beyond the wall, 8.8 m above the dome, a 2 m floor; other sizes keep those margins.
+    half = radius + CAMERA_MAX_RANGE
+    box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + 8.8]]
+    return _scene("cylinder", mesh, mapped, box, radius=radius, height=height, dome_height=dome_height)
