@@ -217,3 +217,87 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
     half = radius + CAMERA_MAX_RANGE
     box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + 8.8]]
     return _scene("cylinder", mesh, mapped, box, radius=radius, height=height, dome_height=dome_height)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Airliner
+# ----------------------------------------------------------------------------------------------------
+
+def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, facets: int = 3616) -> Scene:
+    """A coarse Boeing-747-like airliner (paper §V-C, Fig. 7): fuselage with nose and tail cones, swept
+    wings, tailplane and fin, unioned into one watertight mesh; the underside facing the ground is unmapped.
+
+    Flight box: the bounds grown by the camera's range, floor 2 m above the lowest point.
+    """
+    from ipp._airliner import airliner_mesh  # the geometry recipe lives beside, this is the scene
+
+    mesh, mapped = airliner_mesh(length=length, span=span, height=height, facets=facets)
+    return _scene("airliner", mesh, mapped, _grown_box(mesh.bounds), length=length, span=span, height=height)
+
+
+# ----------------------------------------------------------------------------------------------------
+# User meshes
+# ----------------------------------------------------------------------------------------------------
+
+def _grown_box(bounds: np.ndarray) -> np.ndarray:
+    """Mesh bounds grown by the camera's maximal range; the floor 2 m above the lowest mesh point."""
+    low, high = np.asarray(bounds, dtype=np.float64)
+    return np.array([[*(low[:2] - CAMERA_MAX_RANGE), low[2] + FLOOR_CLEARANCE], high + CAMERA_MAX_RANGE])
+
+
+def _read_mesh(path: Path) -> trimesh.Trimesh:
+    if not path.is_file():
+        raise SceneError(f"mesh file {str(path)!r} does not exist")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as error:  # trimesh raises many types for unreadable input
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise SceneError(f"mesh file {str(path)!r} could not be read as STL/OBJ/PLY: {reason}") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(getattr(loaded, "faces", ())) == 0:
+        raise SceneError(f"mesh file {str(path)!r} has no faces, expected a triangle mesh")
+    return loaded
+
+
+def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None = None,
+              box=None, name: str | None = None) -> Scene:
+    """A scene from a user's STL / OBJ / PLY mesh.
+
+    Args:
+        path: mesh file; coordinates times ``scale`` must be metres with z up (ground below the mesh).
+        scale: factor to metres (e.g. 0.001 for a CAD export in millimetres).
+        unmapped_below: facets whose centre lies below this height (m, after scaling) are not mapped,
+            e.g. a base resting on the ground. ``None`` maps every facet.
+        box: flight box (2, 3); default the mesh bounds grown by the camera's 8 m range, floor 2 m above
+            the lowest point.
+        name: scene name in records; default the file's stem.
+
+    Duplicate vertices are merged, degenerate faces dropped and winding made consistent and outward. A
+    mesh that is not watertight is accepted with a warning: the ESDF's inside/outside sign and the
+    occlusion test then treat holes as see-through, so clearance inside a hole is not trustworthy.
+    """
+    path = Path(path)
+    if not (np.isfinite(scale) and scale > 0):
+        raise SceneError(f"from_file: scale={scale!r}, expected a positive factor to metres")
+    mesh = _read_mesh(path)
+    if not np.isfinite(mesh.vertices).all():
+        bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
+        raise SceneError(f"mesh file {str(path)!r} has {bad} vertices with NaN/inf coordinates")
+    mesh = trimesh.Trimesh(mesh.vertices * scale, mesh.faces, process=True)  # merges duplicate vertices
+    degenerate = mesh.area_faces <= DEGENERATE_AREA
+    if degenerate.mean() > 0.5:
+        raise SceneError(f"mesh file {str(path)!r}: {int(degenerate.sum())} of {len(degenerate)} faces are "
+                         f"degenerate (zero area), expected a majority of proper triangles")
+    mesh.update_faces(~degenerate)
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) > MAX_FACETS:
+        raise SceneError(f"mesh file {str(path)!r} has {len(mesh.faces)} facets, expected at most "
+                         f"{MAX_FACETS} (the map's covariance is dense F×F); decimate the mesh first")
+    trimesh.repair.fix_normals(mesh)  # consistent winding, outward where the volume is closed
+    if not mesh.is_watertight:
+        warnings.warn(f"mesh file {str(path)!r} is not watertight: ESDF sign and occlusion treat its holes "
+                      "as open space", stacklevel=2)
+    mapped = np.ones(len(mesh.faces), dtype=bool)
+    if unmapped_below is not None:
+        mapped = mesh.triangles_center[:, 2] >= unmapped_below
+    box = _grown_box(mesh.bounds) if box is None else box
+    return _scene(name or path.stem, mesh, mapped, box, path=str(path), scale=scale)

@@ -1,0 +1,171 @@
+"""Prior covariances of the surface map, each (F, F) over all facets of a scene (paper §IV-B, §V-B).
+
+- :func:`mgp`: geodesic Matérn 3/2 (paper Eq. 1). A kernel of geodesic distances is not positive definite
+  in general (Feragen et al., CVPR 2015), so the matrix is repaired to the nearest PSD matrix (Frobenius
+  norm: negative eigenvalues clipped to zero, Higham 1988) and the repair is reported.
+- :func:`identity` and :func:`spd`: the paper's uncorrelated and randomly correlated baselines, scaled to
+  exactly the trace of the scene's mGP prior.
+- :func:`lbmatern`: a Matérn GP on the manifold from Laplace–Beltrami eigenpairs (Borovitskiy et al.,
+  NeurIPS 2020), positive semi-definite by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import robust_laplacian
+import scipy.linalg as sla
+import scipy.sparse.linalg as spla
+
+from ipp.cache import cached, content_hash
+from ipp.geodesic import facet_distances
+from ipp.scenes import Scene
+
+VARIANCE = float(np.exp(0.3) ** 2)  # σ_f² ≈ 1.82, the authors' log-hyperparameter 0.3
+LENGTHSCALE = float(np.exp(1.3))  # l ≈ 3.67 m, the authors' log-hyperparameter 1.3
+MEAN = 0.5  # constant prior mean of a field normalised to [0, 1]
+
+
+@dataclass(frozen=True, eq=False)
+class Prior:
+    """A prior of the map: ``mean`` (F,), ``cov`` (F, F) PSD, and how far it was from PSD.
+
+    ``min_eigenvalue`` is the smallest eigenvalue before repair and ``correction`` the Frobenius norm of
+    the repair (0 when none was needed); both go into the run metadata.
+    """
+
+    name: str
+    mean: np.ndarray
+    cov: np.ndarray
+    min_eigenvalue: float
+    correction: float
+
+    @property
+    def trace(self) -> float:
+        return float(np.trace(self.cov))
+
+
+def matern32(distances: np.ndarray, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE):
+    """Paper Eq. 1: ``σ_f² (1 + √3 d / l) exp(−√3 d / l)`` for distances of any shape (inf gives 0)."""
+    scaled = np.sqrt(3.0) * np.asarray(distances, dtype=np.float64) / lengthscale
+    with np.errstate(invalid="ignore"):  # inf * exp(-inf) for disconnected parts: no correlation
+        kernel = variance * (1.0 + scaled) * np.exp(-scaled)
+    return np.where(np.isinf(scaled), 0.0, kernel)
+
+
+def nearest_psd(matrix: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Nearest symmetric PSD matrix in Frobenius norm (negative eigenvalues clipped to zero).
+
+    Returns ``(repaired (F, F), min eigenvalue before, Frobenius norm of the correction)``.
+    """
+    symmetric = 0.5 * (matrix + matrix.T)
+    eigenvalues, vectors = sla.eigh(symmetric, overwrite_a=True, check_finite=False)
+    negative = eigenvalues < 0
+    if not negative.any():
+        return 0.5 * (matrix + matrix.T), float(eigenvalues[0]), 0.0
+    repaired = (vectors * np.maximum(eigenvalues, 0.0)) @ vectors.T
+    repaired = 0.5 * (repaired + repaired.T)
+    return repaired, float(eigenvalues[0]), float(np.sqrt(np.sum(eigenvalues[negative] ** 2)))
+
+
+def _check_hyper(name: str, variance: float, lengthscale: float) -> None:
+    for label, value in (("variance", variance), ("lengthscale", lengthscale)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: {label}={value!r}, expected a positive number")
+
+
+def _constant_mean(scene: Scene, mean: float) -> np.ndarray:
+    return np.full(scene.n_facets, float(mean))
+
+
+def mgp(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN,
+        cache=None) -> Prior:
+    """Geodesic Matérn 3/2 prior (paper Eq. 1) on facet-centre geodesic distances, repaired to PSD.
+
+    The repaired matrix is cached on disk (its eigendecomposition is the costly part).
+    """
+    _check_hyper("mgp", variance, lengthscale)
+    distances = facet_distances(scene, cache=cache)
+
+    def compute():
+        repaired, min_eig, correction = nearest_psd(matern32(distances, variance, lengthscale))
+        return {"cov": repaired, "min_eigenvalue": min_eig, "correction": correction}
+
+    key = content_hash("mgp-v1", distances, variance, lengthscale)
+    entry = cached("prior", key, compute, directory=cache, keys=("cov", "min_eigenvalue", "correction"))
+    return Prior("mgp", _constant_mean(scene, mean), entry["cov"], float(entry["min_eigenvalue"]),
+                 float(entry["correction"]))
+
+
+def _target_trace(scene: Scene, trace: float | None, cache) -> float:
+    """The trace to match: given, or that of the scene's default mGP prior (§V-B)."""
+    if trace is None:
+        return mgp(scene, cache=cache).trace
+    if not (np.isfinite(trace) and trace > 0):
+        raise ValueError(f"trace={trace!r}, expected a positive number")
+    return float(trace)
+
+
+def identity(scene: Scene, trace: float | None = None, mean: float = MEAN, cache=None) -> Prior:
+    """Uncorrelated prior ``(Tr / F) I`` with the trace of the mGP prior (paper §V-B, "identity")."""
+    level = _target_trace(scene, trace, cache) / scene.n_facets
+    return Prior("identity", _constant_mean(scene, mean), np.eye(scene.n_facets) * level, level, 0.0)
+
+
+def spd(scene: Scene, rng: np.random.Generator, trace: float | None = None, dof: int | None = None,
+        mean: float = MEAN, cache=None) -> Prior:
+    """Random SPD prior with the trace of the mGP prior (paper §V-B, "random SPD").
+
+    A Wishart draw ``G Gᵀ`` with ``G`` (F, dof) standard normal from ``rng`` (default dof = F): random
+    correlations of typical size 1/√dof between all facet pairs, unrelated to the geometry.
+    """
+    target = _target_trace(scene, trace, cache)
+    dof = scene.n_facets if dof is None else int(dof)
+    if dof < 1:
+        raise ValueError(f"spd: dof={dof!r}, expected a positive integer")
+    factor = rng.standard_normal((scene.n_facets, dof))
+    cov = factor @ factor.T
+    cov = 0.5 * (cov + cov.T)
+    cov *= target / np.trace(cov)
+    min_eig = float(sla.eigh(cov, eigvals_only=True, subset_by_index=[0, 0], check_finite=False)[0])
+    return Prior("spd", _constant_mean(scene, mean), cov, min_eig, 0.0)
+
+
+def laplace_beltrami(scene: Scene, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count`` smallest Laplace–Beltrami eigenpairs, eigenfunctions evaluated at facet centres.
+
+    Solves ``L φ = λ M φ`` (cotangent stiffness and lumped mass of robust-laplacian on the vertices) by
+    shift-invert Lanczos; φ is M-orthonormal, and linear finite elements give a facet centre the mean of
+    its three vertices. Returns ``(eigenvalues (count,), eigenfunctions (F, count))``.
+    """
+    stiffness, mass = robust_laplacian.mesh_laplacian(scene.vertices, scene.faces)
+    count = min(count, len(scene.vertices) - 2)
+    # A small negative shift: L is singular (constants), so shift-invert at exactly 0 would fail.
+    eigenvalues, vectors = spla.eigsh(stiffness, k=count, M=mass, sigma=-1e-3, which="LM")
+    order = np.argsort(eigenvalues)
+    return np.maximum(eigenvalues[order], 0.0), vectors[:, order][scene.faces].mean(axis=1)
+
+
+def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, nu: float = 1.5,
+             eigenpairs: int = 500, mean: float = MEAN, cache=None) -> Prior:
+    """Intrinsic Matérn prior from Laplace–Beltrami eigenpairs (Borovitskiy et al. 2020, Eq. 6 with d = 2).
+
+    ``K = Φ diag(S) Φᵀ`` with spectral weights ``S(λ) = (2ν/l² + λ)^(−ν−1)``, scaled so the mean facet
+    variance is ``variance``. PSD by construction (a sum of outer products with positive weights), of rank
+    ``eigenpairs``; no repair is needed.
+    """
+    _check_hyper("lbmatern", variance, lengthscale)
+    if not nu > 0:
+        raise ValueError(f"lbmatern: nu={nu!r}, expected a positive smoothness")
+
+    def compute():
+        eigenvalues, functions = laplace_beltrami(scene, eigenpairs)
+        weighted = functions * np.sqrt((2 * nu / lengthscale**2 + eigenvalues) ** (-nu - 1.0))
+        cov = weighted @ weighted.T
+        cov *= variance * scene.n_facets / np.trace(cov)
+        return {"cov": 0.5 * (cov + cov.T)}
+
+    key = content_hash("lbmatern-v1", scene.key, variance, lengthscale, nu, eigenpairs)
+    entry = cached("prior", key, compute, directory=cache, keys=("cov",))
+    return Prior("lbmatern", _constant_mean(scene, mean), entry["cov"], 0.0, 0.0)

@@ -1,0 +1,128 @@
+"""GaussianMap fusion (paper Eq. 3–4) against independent batch references (Eq. 2, information form)."""
+
+import numpy as np
+import pytest
+
+from ipp.mapping import GaussianMap
+from ipp.priors import matern32, nearest_psd
+
+
+def random_prior(rng, n=40):
+    """A well-conditioned random SPD covariance (n, n) and mean (n,)."""
+    factor = rng.standard_normal((n, n))
+    return rng.uniform(0, 1, n), factor @ factor.T / n + 0.1 * np.eye(n)
+
+
+def random_measurements(rng, n, m=25):
+    """m measurements of random facets (with repeats), noise variances in [0.01, 0.05]."""
+    facets = rng.integers(0, n, m)
+    facets[-3:] = facets[:3]  # guarantee repeated facets
+    return facets, rng.normal(0.5, 0.3, m), rng.uniform(0.01, 0.05, m)
+
+
+def gp_regression(mean, cov, facets, values, noise_var):
+    """Paper Eq. 2 written out: test points = all facets, training points = the measured facets."""
+    k_star_x = cov[:, facets]
+    gram = cov[np.ix_(facets, facets)] + np.diag(noise_var)
+    post_mean = mean + k_star_x @ np.linalg.solve(gram, values - mean[facets])
+    post_cov = cov - k_star_x @ np.linalg.solve(gram, k_star_x.T)
+    return post_mean, post_cov
+
+
+def information_form(mean, cov, facets, values, noise_var):
+    """Independent oracle: P⁺ = (P⁻¹ + Hᵀ R⁻¹ H)⁻¹, μ⁺ = P⁺ (P⁻¹ μ + Hᵀ R⁻¹ y)."""
+    n = len(mean)
+    selection = np.zeros((len(facets), n))
+    selection[np.arange(len(facets)), facets] = 1.0
+    precision = np.linalg.inv(cov) + selection.T @ np.diag(1 / noise_var) @ selection
+    post_cov = np.linalg.inv(precision)
+    post_mean = post_cov @ (np.linalg.solve(cov, mean) + selection.T @ (values / noise_var))
+    return post_mean, post_cov
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("oracle", [gp_regression, information_form])
+def test_fusion_equals_batch_posterior(seed, oracle):
+    rng = np.random.default_rng(seed)
+    mean, cov = random_prior(rng)
+    facets, values, noise = random_measurements(rng, len(mean))
+    gmap = GaussianMap(mean, cov)
+    gmap.fuse(facets, values, noise)
+    want_mean, want_cov = oracle(mean, cov, facets, values, noise)
+    np.testing.assert_allclose(gmap.mean, want_mean, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(gmap.cov, want_cov, rtol=0, atol=1e-8)
+
+
+def test_two_fusions_equal_one_fusion_of_both():
+    rng = np.random.default_rng(7)
+    mean, cov = random_prior(rng)
+    first = random_measurements(rng, len(mean))
+    second = random_measurements(rng, len(mean))
+    sequential = GaussianMap(mean, cov)
+    sequential.fuse(*first)
+    sequential.fuse(*second)
+    joint = GaussianMap(mean, cov)
+    joint.fuse(*(np.concatenate(parts) for parts in zip(first, second, strict=True)))
+    np.testing.assert_allclose(sequential.mean, joint.mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(sequential.cov, joint.cov, rtol=0, atol=1e-10)
+
+
+def test_covariance_only_update_matches_full_fusion():
+    rng = np.random.default_rng(3)
+    mean, cov = random_prior(rng)
+    facets, values, noise = random_measurements(rng, len(mean))
+    full, covariance_only = GaussianMap(mean, cov), GaussianMap(mean, cov)
+    full.fuse(facets, values, noise)
+    covariance_only.fuse_covariance(facets, noise)
+    np.testing.assert_array_equal(full.cov, covariance_only.cov)
+    np.testing.assert_array_equal(covariance_only.mean, mean)
+
+
+def test_hundreds_of_fusions_keep_covariance_symmetric_psd_and_variances_non_increasing():
+    """300 fusions of 30-facet measurements into a geodesic-like Matérn prior of 300 facets."""
+    rng = np.random.default_rng(11)
+    points = rng.uniform(0, 20, (300, 2))
+    distances = np.linalg.norm(points[:, None] - points[None], axis=2)
+    cov, _, _ = nearest_psd(matern32(distances))
+    gmap = GaussianMap(np.full(300, 0.5), cov)
+    worst_increase = 0.0
+    for _ in range(300):
+        before = gmap.variance
+        facets = rng.choice(300, 30, replace=False)
+        gmap.fuse(facets, rng.uniform(0, 1, 30), rng.uniform(0.0165, 0.04, 30))
+        worst_increase = max(worst_increase, float((gmap.variance - before).max()))
+    assert worst_increase <= 1e-12, worst_increase
+    assert np.array_equal(gmap.cov, gmap.cov.T)
+    min_eig = np.linalg.eigvalsh(gmap.cov)[0]
+    assert min_eig >= -1e-9 * np.trace(gmap.cov), min_eig
+
+
+def test_metrics_count_only_mapped_facets():
+    mean = np.array([0.0, 1.0, 2.0, 3.0])
+    cov = np.diag([1.0, 2.0, 3.0, 4.0])
+    gmap = GaussianMap(mean, cov, mapped=np.array([True, True, False, True]))
+    truth = np.array([1.0, 1.0, 0.0, 5.0])
+    assert gmap.trace() == pytest.approx(7.0, abs=1e-15)
+    assert gmap.rmse(truth) == pytest.approx(np.sqrt((1 + 0 + 4) / 3), abs=1e-15)
+    variances = np.array([1.0, 2.0, 4.0])
+    errors = np.array([1.0, 0.0, 2.0])
+    want = np.mean(0.5 * np.log(2 * np.pi * variances) + 0.5 * errors**2 / variances)
+    assert gmap.nll(truth) == pytest.approx(want, abs=1e-14)
+
+
+def test_copy_is_independent():
+    gmap = GaussianMap(np.zeros(3), np.eye(3))
+    clone = gmap.copy()
+    clone.fuse([0], [1.0], [0.1])
+    assert gmap.cov[0, 0] == 1.0 and gmap.mean[0] == 0.0
+
+
+@pytest.mark.parametrize(("facets", "values", "noise", "message"), [
+    ([0, 5], [1.0, 2.0], 0.1, "facet index 5 out of range, expected 0..2"),
+    ([0, 1], [1.0], 0.1, "1 values for 2 facets"),
+    ([0], [1.0], 0.0, "noise variances must be positive"),
+    ([0], [np.nan], 0.1, "values must be finite"),
+])
+def test_bad_fusion_input(facets, values, noise, message):
+    with pytest.raises(ValueError, match=message):
+        GaussianMap(np.zeros(3), np.eye(3)).fuse(facets, values, noise)

@@ -1,0 +1,139 @@
+"""Priors: Matérn 3/2 (Eq. 1) closed form, PSD repair, trace matching (§V-B), the Laplace–Beltrami Matérn."""
+
+import numpy as np
+import pytest
+
+from ipp.geodesic import facet_distances
+from ipp.priors import LENGTHSCALE, VARIANCE, identity, lbmatern, matern32, mgp, nearest_psd, spd
+
+
+def test_default_hyperparameters_are_the_authors():
+    assert VARIANCE == pytest.approx(1.8221, abs=1e-4)
+    assert LENGTHSCALE == pytest.approx(3.6693, abs=1e-4)
+
+
+def test_matern32_closed_form_values():
+    d = np.array([0.0, 1.0, 3.67, 10.0, np.inf])
+    r = np.sqrt(3) * d[:-1] / 3.67
+    want = 1.82 * (1 + r) * np.exp(-r)
+    np.testing.assert_allclose(matern32(d, 1.82, 3.67)[:-1], want, rtol=1e-15)
+    assert matern32(d, 1.82, 3.67)[0] == 1.82 and matern32(d, 1.82, 3.67)[-1] == 0.0
+
+
+def test_nearest_psd_clips_negative_eigenvalues_and_reports_the_correction():
+    rng = np.random.default_rng(0)
+    basis, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+    eigenvalues = np.array([-0.3, -0.1, 0.2, 0.5, 1.0, 2.0])
+    matrix = (basis * eigenvalues) @ basis.T
+    repaired, min_eig, correction = nearest_psd(matrix)
+    np.testing.assert_allclose(repaired, (basis * np.maximum(eigenvalues, 0)) @ basis.T, atol=1e-13)
+    assert min_eig == pytest.approx(-0.3, abs=1e-13)
+    assert correction == pytest.approx(np.linalg.norm(repaired - matrix), rel=1e-12)
+    assert correction == pytest.approx(np.hypot(0.3, 0.1), rel=1e-12)
+    # Frobenius-nearest: no other PSD matrix tried is closer.
+    for _ in range(50):
+        other = rng.standard_normal((6, 3))
+        assert np.linalg.norm(other @ other.T + repaired - matrix) >= correction - 1e-12
+
+
+def test_nearest_psd_leaves_a_psd_matrix_unchanged():
+    rng = np.random.default_rng(1)
+    factor = rng.standard_normal((5, 5))
+    matrix = factor @ factor.T
+    repaired, min_eig, correction = nearest_psd(matrix)
+    np.testing.assert_allclose(repaired, matrix, atol=1e-13)
+    assert correction == 0.0 and min_eig > 0
+
+
+def test_mgp_is_matern_of_geodesics_repaired_to_psd(small_tank):
+    prior = mgp(small_tank)
+    kernel = matern32(facet_distances(small_tank), VARIANCE, LENGTHSCALE)
+    eigenvalues = np.linalg.eigvalsh(prior.cov)
+    print(f"mgp on {small_tank.n_facets} facets: min eigenvalue before repair {prior.min_eigenvalue:.3e}, "
+          f"correction {prior.correction:.3e} (Frobenius), kernel norm {np.linalg.norm(kernel):.1f}")
+    assert np.array_equal(prior.cov, prior.cov.T)
+    assert eigenvalues[0] >= -1e-12 * np.trace(prior.cov)
+    assert prior.min_eigenvalue == pytest.approx(np.linalg.eigvalsh(kernel)[0], abs=1e-9)
+    assert np.linalg.norm(prior.cov - kernel) == pytest.approx(prior.correction, rel=1e-6, abs=1e-12)
+    assert prior.correction <= 1e-2 * np.linalg.norm(kernel)  # a small repair, not a different prior
+    np.testing.assert_array_equal(prior.mean, 0.5)
+
+
+def test_mgp_comes_back_from_the_cache_identical(small_tank, tmp_path):
+    first = mgp(small_tank, cache=tmp_path)
+    assert list((tmp_path / "prior").glob("*.npz"))
+    second = mgp(small_tank, cache=tmp_path)
+    np.testing.assert_array_equal(first.cov, second.cov)
+    assert first.correction == second.correction
+
+
+def test_identity_and_spd_have_exactly_the_mgp_trace(small_tank):
+    reference = mgp(small_tank).trace
+    eye = identity(small_tank)
+    random = spd(small_tank, np.random.default_rng(0))
+    assert eye.trace == pytest.approx(reference, rel=1e-9)
+    assert random.trace == pytest.approx(reference, rel=1e-9)
+    np.testing.assert_allclose(eye.cov, np.eye(small_tank.n_facets) * reference / small_tank.n_facets,
+                               rtol=1e-15)
+
+
+def test_spd_is_symmetric_positive_definite_with_real_correlations(small_tank):
+    prior = spd(small_tank, np.random.default_rng(4), trace=100.0)
+    eigenvalues = np.linalg.eigvalsh(prior.cov)
+    assert np.array_equal(prior.cov, prior.cov.T)
+    assert eigenvalues[0] > 0 and prior.min_eigenvalue == pytest.approx(eigenvalues[0], rel=1e-6)
+    std = np.sqrt(np.diag(prior.cov))
+    correlation = prior.cov / np.outer(std, std)
+    off_diagonal = correlation[~np.eye(len(std), dtype=bool)]
+    assert np.abs(off_diagonal).max() > 0.1  # real off-diagonal structure, not a diagonal in disguise
+    assert abs(off_diagonal.mean()) < 0.01  # but no geometry: correlations average out
+
+
+def test_spd_draws_come_from_the_generator(small_tank):
+    a = spd(small_tank, np.random.default_rng(5), trace=1.0).cov
+    b = spd(small_tank, np.random.default_rng(5), trace=1.0).cov
+    c = spd(small_tank, np.random.default_rng(6), trace=1.0).cov
+    assert np.array_equal(a, b) and not np.allclose(a, c)
+
+
+def test_lbmatern_is_psd_with_the_requested_mean_variance_and_decaying_correlation(small_tank):
+    prior = lbmatern(small_tank, eigenpairs=150)
+    eigenvalues = np.linalg.eigvalsh(prior.cov)
+    assert eigenvalues[0] >= -1e-12 * np.trace(prior.cov)
+    assert np.trace(prior.cov) / small_tank.n_facets == pytest.approx(VARIANCE, rel=1e-12)
+    # Correlation falls with geodesic distance like a Matérn: near pairs strongly, far pairs weakly.
+    distances = facet_distances(small_tank)
+    std = np.sqrt(np.diag(prior.cov))
+    correlation = prior.cov / np.outer(std, std)
+    near = (distances > 0) & (distances < 1.5)
+    far = distances > 15
+    print(f"lbmatern: mean correlation {correlation[near].mean():.2f} under 1.5 m, {correlation[far].mean():.3f}"
+          " beyond 15 m")
+    assert correlation[near].mean() > 0.8
+    assert abs(correlation[far].mean()) < 0.1
+
+
+def test_laplace_beltrami_eigenvalues_of_a_sphere():
+    """Closed form: on the unit sphere λ = l(l + 1) with multiplicity 2l + 1."""
+    import trimesh
+
+    from ipp.priors import laplace_beltrami
+    from ipp.scenes import _scene
+
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    scene = _scene("sphere", sphere, np.ones(len(sphere.faces), bool), [[-2] * 3, [2] * 3])
+    eigenvalues, functions = laplace_beltrami(scene, 16)
+    want = np.repeat([0.0, 2.0, 6.0, 12.0], [1, 3, 5, 7])
+    np.testing.assert_allclose(eigenvalues, want, atol=0.02 * 12)
+    assert functions.shape == (scene.n_facets, 16)
+
+
+@pytest.mark.parametrize(("call", "message"), [
+    (lambda s: mgp(s, lengthscale=0.0), "lengthscale=0.0, expected a positive number"),
+    (lambda s: mgp(s, variance=-1.0), "variance=-1.0, expected a positive number"),
+    (lambda s: identity(s, trace=-2.0), "trace=-2.0, expected a positive number"),
+    (lambda s: spd(s, np.random.default_rng(0), trace=1.0, dof=0), "dof=0, expected a positive integer"),
+])
+def test_bad_prior_arguments(small_tank, call, message):
+    with pytest.raises(ValueError, match=message):
+        call(small_tank)

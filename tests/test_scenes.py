@@ -1,0 +1,141 @@
+"""Scenes: the tank's mesh quality and the user-mesh loader's checks."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from ipp.scenes import MAX_FACETS, SceneError, cylinder_tank, from_file
+
+
+def aspect_ratios(scene):
+    """Longest edge over the shortest altitude, divided by that of an equilateral triangle (=1 best)."""
+    tri = scene.vertices[scene.faces]
+    edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+    altitude = 2 * scene.areas / edges.max(axis=1)
+    return edges.max(axis=1) / altitude / (2 / np.sqrt(3))
+
+
+@pytest.mark.parametrize("target", [400, 1000, 2190, 4000])
+def test_tank_facet_count_within_ten_percent(target):
+    assert abs(cylinder_tank(facets=target).n_facets - target) <= 0.1 * target
+
+
+def test_tank_is_closed_outward_and_sits_on_the_ground(tank):
+    mesh = tank.mesh
+    assert mesh.is_watertight and mesh.is_winding_consistent and tank.watertight
+    dome_volume = np.pi * 1.2 / 6 * (3 * 36 + 1.2**2)
+    assert mesh.volume == pytest.approx(np.pi * 36 * 20 + dome_volume, rel=0.02)  # positive: outward
+    assert tank.vertices[:, 2].min() == 0.0
+    assert tank.vertices[:, 2].max() == pytest.approx(21.2, abs=1e-9)
+    # Every normal points away from the axis on the side, down on the bottom, up on the dome.
+    radial = np.einsum("ij,ij->i", tank.normals[:, :2], tank.centers[:, :2])
+    side = (tank.centers[:, 2] > 1e-6) & (tank.centers[:, 2] < 20 - 1e-6) & (np.abs(tank.normals[:, 2]) < 0.1)
+    assert (radial[side] > 0).all()
+    assert (tank.normals[tank.centers[:, 2] > 20, 2] > 0).all()
+    np.testing.assert_allclose(np.linalg.norm(tank.normals, axis=1), 1.0, atol=1e-12)
+
+
+def test_tank_triangles_are_near_equilateral(tank):
+    ratios = aspect_ratios(tank)
+    angles = np.degrees(trimesh.triangles.angles(tank.vertices[tank.faces]))
+    print(f"tank: {tank.n_facets} facets, worst aspect ratio {ratios.max():.3f}, "
+          f"angles {angles.min():.1f}..{angles.max():.1f} deg, area max/min {tank.areas.max() / tank.areas.min():.2f}")
+    assert ratios.max() < 2.0  # 1 is equilateral; a long cap fan would be > 5
+    assert angles.min() > 35
+
+
+def test_tank_bottom_is_unmapped_and_box_is_the_papers(tank):
+    bottom = tank.centers[:, 2] < 1e-9
+    assert bottom.any()
+    np.testing.assert_array_equal(tank.mapped, ~bottom)
+    np.testing.assert_allclose(tank.box, [[-14, -14, 2], [14, 14, 30]], atol=1e-12)
+    assert tank.areas.sum() == pytest.approx(2 * np.pi * 6 * 20 + np.pi * 36 + np.pi * (36 + 1.44), rel=0.01)
+
+
+def test_scene_key_is_content_hash():
+    assert cylinder_tank(facets=400).key == cylinder_tank(facets=400).key
+    assert cylinder_tank(facets=400).key != cylinder_tank(facets=500).key
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"radius": 0}, "radius=0, expected a positive length"),
+    ({"dome_height": 7}, "dome_height=7, expected less than radius"),
+    ({"facets": 50}, "facets=50, expected 100"),
+])
+def test_tank_bad_arguments(kwargs, message):
+    with pytest.raises(SceneError, match=message):
+        cylinder_tank(**kwargs)
+
+
+# -- from_file ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("suffix", ["stl", "obj", "ply"])
+def test_from_file_round_trip_merges_vertices_and_fixes_winding(tmp_path, suffix):
+    box = trimesh.creation.box((2.0, 3.0, 4.0))
+    box.invert()  # inward winding: the loader must turn it outward
+    soup = trimesh.Trimesh(box.vertices[box.faces].reshape(-1, 3), np.arange(36).reshape(12, 3), process=False)
+    path = tmp_path / f"part.{suffix}"
+    soup.export(path)
+    scene = from_file(path, scale=1000.0, unmapped_below=-1999.0)
+    assert scene.n_facets == 12 and len(scene.vertices) == 8  # duplicates merged
+    assert scene.watertight and scene.mesh.volume == pytest.approx(24e9, rel=1e-9)  # outward, scaled
+    assert scene.mapped.sum() == 10  # the two bottom triangles lie below z = -1999
+    np.testing.assert_allclose(scene.box, [[-1008, -1508, -1998], [1008, 1508, 2008]])
+    assert scene.name == "part"
+
+
+def test_from_file_open_mesh_warns(tmp_path):
+    box = trimesh.creation.box()
+    box.update_faces(np.arange(10))
+    box.export(tmp_path / "open.stl")
+    with pytest.warns(UserWarning, match="is not watertight"):
+        scene = from_file(tmp_path / "open.stl")
+    assert not scene.watertight
+
+
+def test_from_file_drops_a_minority_of_degenerate_faces(tmp_path):
+    box = trimesh.creation.box()
+    faces = np.vstack([box.faces, [[0, 0, 1]]])
+    (tmp_path / "d.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in box.vertices)
+                                    + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces))
+    assert from_file(tmp_path / "d.obj").n_facets == 12
+
+
+def write_bytes(path, data):
+    path.write_bytes(data)
+    return path
+
+
+def write_obj(path, vertices, faces):
+    path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in vertices)
+                    + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces))
+    return path
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda d: d / "missing.stl", "does not exist"),
+    (lambda d: write_bytes(d / "empty.stl", b""), "could not be read|has no faces"),
+    (lambda d: write_bytes(d / "junk.stl", bytes(range(256)) * 7), "could not be read|has no faces"),
+    (lambda d: write_bytes(d / "text.obj", b"hello world\n"), "has no faces"),
+    (lambda d: write_obj(d / "nan.obj", [[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]], [[0, 1, 2]]),
+     "1 vertices with NaN/inf"),
+    (lambda d: write_obj(d / "flat.obj", [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], [[0, 1, 2], [1, 2, 3]]),
+     "2 of 2 faces are degenerate"),
+])
+def test_from_file_bad_input(tmp_path, make, message):
+    with pytest.raises(SceneError, match=message):
+        from_file(make(tmp_path))
+
+
+def test_from_file_rejects_too_many_facets(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=6)  # 81920 faces
+    assert len(sphere.faces) > MAX_FACETS
+    sphere.export(tmp_path / "big.stl")
+    with pytest.raises(SceneError, match=f"81920 facets, expected at most {MAX_FACETS}"):
+        from_file(tmp_path / "big.stl")
+
+
+def test_from_file_rejects_bad_scale(tmp_path):
+    trimesh.creation.box().export(tmp_path / "b.stl")
+    with pytest.raises(SceneError, match="scale=-1.0, expected a positive factor"):
+        from_file(tmp_path / "b.stl", scale=-1.0)
