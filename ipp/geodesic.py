@@ -1,0 +1,153 @@
+"""Facet-to-facet surface (geodesic) distances d_g, the metric of the prior's Matérn kernel (paper Eq. 1).
+
+Method: exact polyhedral geodesics (Mitchell–Mount–Papadimitriou, Kirsanov's implementation wrapped by
+``pygeodesic``) from every facet centre to every facet centre. pygeodesic only takes mesh *vertices* as
+sources and targets, so the mesh is first refined 1-to-3 around each facet's centroid: the refined mesh is
+the same polyhedral surface (every new triangle lies in its parent's plane), so MMP on it is still exact for
+the original surface, and the centroids become vertices. The split makes skinny triangles (30-30-120 for an
+equilateral parent); that does not affect exactness, only speed.
+
+The polyhedral distance differs from the smooth surface's (e.g. the cylinder the mesh approximates) by the
+faceting, ~0.1 % on the default tank (tests/test_geodesic.py checks <= 0.5 %).
+
+Cost: one MMP propagation per facet, ~50 ms each for the default 2224-facet tank (~2 min cold, single
+core; it grows faster than F², so a 20k-facet mesh takes hours). Results are cached on disk under the
+scene's content hash, so this is paid once per mesh.
+
+Disconnected meshes: facets in different connected components (sharing no vertex path) are at infinite
+geodesic distance, stored as ``np.inf``; the Matérn kernel of ``inf`` is 0, i.e. uncorrelated, which is the
+intended prior for separate parts.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+
+import numpy as np
+import pygeodesic.geodesic as pygeodesic
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from ipp.cache import cached, content_hash
+from ipp.scenes import Scene
+
+log = logging.getLogger(__name__)
+
+ALGORITHM = "mmp-centroid-v1"
+"""Part of the cache key: change it whenever the method changes, so stale entries are not reused."""
+
+_UNREACHED = 1e99  # Kirsanov's GEODESIC_INF is 1e100; anything this large means "not reached"
+
+
+class GeodesicError(RuntimeError):
+    """The exact geodesic solver failed on this mesh (e.g. degenerate or non-manifold faces)."""
+
+
+def facet_distances(scene: Scene, cache: str | os.PathLike | None = None) -> np.ndarray:
+    """Geodesic distance d_g between facet centres (paper Eq. 1), computed once per mesh and cached.
+
+    Args:
+        scene: the surface; only ``vertices`` and ``faces`` matter (the cache key is ``scene.key``).
+        cache: cache folder (default ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``, see :func:`ipp.cache.cache_dir`).
+
+    Returns:
+        (F, F) float64, metres: symmetric, zero diagonal, non-negative; ``np.inf`` between facets in
+        different connected components.
+    """
+    key = content_hash(scene.key, ALGORITHM)
+    arrays = cached("geodesic", key, lambda: _compute(scene), directory=cache, keys=("distances",))
+    return arrays["distances"]
+
+
+def distances_from(scene: Scene, sources: np.ndarray) -> np.ndarray:
+    """Uncached d_g (Eq. 1) rows: from the centres of facets ``sources`` (S,) to all F facet centres.
+
+    Returns:
+        (S, F) float64, metres, not symmetrised (row i is one MMP propagation from ``sources[i]``);
+        ``np.inf`` for facets in another connected component.
+    """
+    sources = np.asarray(sources, dtype=np.int64).reshape(-1)
+    rows = np.full((len(sources), scene.n_facets), np.inf)
+    for facets in _components(scene.faces, len(scene.vertices)):
+        local = np.full(scene.n_facets, -1)
+        local[facets] = np.arange(len(facets))
+        wanted = np.flatnonzero(local[sources] >= 0)
+        if len(wanted) == 0:
+            continue
+        solver, centre_ids = _refined_solver(scene.vertices, scene.faces[facets])
+        rows[np.ix_(wanted, facets)] = _rows(solver, centre_ids, local[sources[wanted]])
+    return rows
+
+
+def _compute(scene: Scene) -> dict[str, np.ndarray]:
+    start = time.perf_counter()
+    distances = distances_from(scene, np.arange(scene.n_facets))
+    # MMP is exact, so D and Dᵀ agree to rounding; averaging removes that last asymmetry.
+    with np.errstate(invalid="ignore"):  # inf - inf between components; masked out below
+        gap = np.abs(distances - distances.T)
+    asymmetry = float(np.max(gap, where=np.isfinite(distances), initial=0.0))
+    distances = 0.5 * (distances + distances.T)
+    np.fill_diagonal(distances, 0.0)
+    log.info("geodesic distances for %d facets in %.1f s (max |D - D^T| = %.2e m)",
+             scene.n_facets, time.perf_counter() - start, asymmetry)
+    return {"distances": distances, "max_asymmetry": np.float64(asymmetry)}
+
+
+def _components(faces: np.ndarray, n_vertices: int) -> list[np.ndarray]:
+    """Facet index arrays, one per connected component (facets joined through shared vertices).
+
+    Run separately because pygeodesic cannot report unreached targets (its best-source index overflows).
+    """
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+    _, labels = connected_components(graph, directed=False)
+    face_labels = labels[faces[:, 0]]
+    order = np.argsort(face_labels, kind="stable")
+    splits = np.flatnonzero(np.diff(face_labels[order])) + 1
+    return np.split(order, splits)
+
+
+def refine_at_centroids(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split every face 1-to-3 around its centroid; the surface (hence its geodesics) is unchanged.
+
+    Args:
+        vertices: (V, 3) float64. faces: (F, 3) int vertex indices (unreferenced vertices are dropped).
+
+    Returns:
+        vertices (V' + F, 3), faces (3F, 3) int32 with the parent's orientation, and centre_ids (F,) int32:
+        the refined vertex index of face f's centroid (the same point as ``Scene.centers[f]``).
+    """
+    used, local = np.unique(faces, return_inverse=True)  # pygeodesic needs vertices numbered 0..n-1, all used
+    local = local.reshape(faces.shape)
+    centres = vertices[faces].mean(axis=1)
+    centre_ids = np.arange(len(used), len(used) + len(faces))
+    a, b, c = local.T
+    refined = np.concatenate([np.column_stack([a, b, centre_ids]),
+                              np.column_stack([b, c, centre_ids]),
+                              np.column_stack([c, a, centre_ids])])
+    return (np.vstack([vertices[used], centres]), refined.astype(np.int32), centre_ids.astype(np.int32))
+
+
+def _refined_solver(vertices: np.ndarray, faces: np.ndarray):
+    points, refined, centre_ids = refine_at_centroids(vertices, faces)
+    return pygeodesic.PyGeodesicAlgorithmExact(points, refined), centre_ids
+
+
+def _rows(solver, centre_ids: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """(len(sources), F) distances from the centres ``sources`` (local facet indices) to all centres."""
+    rows = np.empty((len(sources), len(centre_ids)))
+    for row, source in enumerate(sources):
+        try:
+            # pygeodesic prints and returns (None, None) on bad input instead of raising.
+            result, _ = solver.geodesicDistances(centre_ids[source:source + 1], centre_ids)
+        except OverflowError as error:  # a target the propagation never reached
+            raise GeodesicError(f"exact geodesics did not reach every facet from facet {source}") from error
+        if result is None:
+            raise GeodesicError("pygeodesic rejected the mesh (see its message above)")
+        rows[row] = result
+    rows[rows >= _UNREACHED] = np.inf
+    if not np.all(np.isfinite(rows)):  # within one component everything must be reachable
+        raise GeodesicError("exact geodesics left facets of a connected mesh unreached")
+    return rows
