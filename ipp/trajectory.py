@@ -1,0 +1,617 @@
+"""Polynomial UAV trajectories through control waypoints, time allocation and yaw (§IV-D.1).
+
+The paper (Zhu et al., ICRA 2021, §IV-D.1) connects the N control waypoints ``c_i = (p_i, ψ_i)`` with
+N − 1 polynomial segments of k coefficients (k = 12) "for minimum-snap dynamics given a reference speed
+and acceleration as shown in Richter et al." This module implements that construction:
+
+* **Richter, Bry & Roy (2016), unconstrained QP.** Each segment is described by its end derivatives
+  ``d = [p⁽⁰…m−1⁾(0), p⁽⁰…m−1⁾(T)]`` with m = k/2; the coefficients follow by ``c = A⁻¹ d`` and the
+  segment cost ``∫₀ᵀ ‖p⁽ʳ⁾‖² dt = dᵀ A⁻ᵀ Q A⁻¹ d``. Sharing the knot derivatives between neighbouring
+  segments makes derivatives 0…m−1 continuous; the fixed ones ``d_F`` (waypoint positions, and zero
+  derivatives 1…m−1 at both ends: start and end at rest) and the free ones ``d_P`` (derivatives 1…m−1
+  at interior waypoints) give the closed form ``d_P* = −R_PP⁻¹ R_PF d_F`` with ``R = Σ_s (A⁻ᵀ Q A⁻¹)_s``
+  assembled over segments. x, y, z and the unwrapped yaw share R and are solved in one call.
+* **Normalised time.** Every segment is written on τ = t / T ∈ [0, 1]. Then A⁻ᵀ Q A⁻¹ is one constant
+  matrix ``H`` per (k, r) — computed once in exact rational arithmetic — and a segment of duration T
+  contributes ``T^(1−2r+i+j) H_ij`` (i, j the derivative orders of the two entries). The free-variable
+  system is solved after symmetric diagonal (Jacobi) scaling, which removes the T^(±…) spread.
+* **Time allocation** (:func:`segment_times`): the authors' rule from mav_trajectory_generation
+  (``estimateSegmentTimesNfabian``) or the velocity-ramp rule, each from v_max and a_max, floored by
+  |Δψ| / yaw_rate_max and a minimum segment time.
+* **Yaw** follows the waypoints' yaws the short way round (differences wrapped into (−π, π]) and is the
+  fourth dimension of the same minimum-derivative problem. Its peak rate is computed per segment (grid
+  plus Newton refinement of the extrema of dψ/dt); segments that exceed yaw_rate_max are stretched by the
+  excess ratio and the problem re-solved once, and any remaining excess is removed by stretching all
+  segment times by the same factor, which scales every rate by exactly 1/c (the solution for times c·T is
+  ``p(t / c)``), so the limit holds by construction.
+
+The paper states minimum snap (``derivative=4``, the default); the authors' code minimises acceleration
+(``derivative=2``).
+
+Shapes: S segments, N = S + 1 waypoints, k coefficients per segment, m = k / 2 continuous derivatives,
+D = 4 dimensions (x, y, z, yaw).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from functools import cache, lru_cache
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "RULES",
+    "Limits",
+    "Trajectory",
+    "TrajectorySample",
+    "segment_times",
+    "wrap_angle",
+]
+
+RULES = ("authors", "ramp")
+"""Time-allocation rules accepted by :func:`segment_times`."""
+
+MAGIC_FABIAN_CONSTANT = 6.5
+"""mav_trajectory_generation's ``estimateSegmentTimesNfabian`` constant."""
+
+MIN_SEGMENT_TIME = 0.1
+"""Default floor (s) on a segment's duration, for zero-length segments without yaw change."""
+
+_MAX_COEFFICIENTS = 20  # beyond this the solve loses more than ~1e-8 (relative) in knot continuity
+
+
+def _positive(name: str, value: object) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}") from None
+    if not (math.isfinite(number) and number > 0.0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class Limits:
+    """UAV dynamic limits used for time allocation (paper §V: 4 m/s, 3 m/s², 90°/s).
+
+    ``v_max`` in m/s, ``a_max`` in m/s², ``yaw_rate_max`` in rad/s.
+    """
+
+    v_max: float = 4.0
+    a_max: float = 3.0
+    yaw_rate_max: float = np.pi / 2
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "a_max", "yaw_rate_max"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Angles wrapped into (−π, π] (so a difference of exactly ±π turns by +π)."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+
+
+def _check_rule(rule: str) -> None:
+    if rule not in RULES:
+        raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
+
+
+def segment_times(
+    distances: np.ndarray,
+    limits: Limits | None = None,
+    rule: str = "authors",
+    *,
+    yaw_changes: np.ndarray | None = None,
+    min_time: float = 0.0,
+) -> np.ndarray:
+    """Segment durations (S,) in s from segment lengths ``distances`` (S,) in m.
+
+    ``rule="authors"`` — mav_trajectory_generation's ``estimateSegmentTimesNfabian``, used by the authors:
+    ``t = 2d/v · (1 + 6.5 · (v/a) · exp(−2d/v))``.
+    ``rule="ramp"`` — a rest-to-rest velocity ramp (mav_trajectory_generation's
+    ``computeTimeVelocityRamp``): ``t = 2√(d/a)`` if ``d < v²/a`` else ``2v/a + (d − v²/a)/v``.
+
+    With ``yaw_changes`` (S,) in rad the time is at least ``|Δψ| / yaw_rate_max``; every time is at least
+    ``min_time``. These are the times :meth:`Trajectory.through` starts from; it may stretch segments
+    further so that the sampled yaw rate honours the limit.
+    """
+    limits = Limits() if limits is None else limits
+    _check_rule(rule)
+    d = np.asarray(distances, dtype=float)
+    if d.ndim != 1:
+        raise ValueError(f"distances must have shape (S,), got shape {d.shape}")
+    if not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise ValueError(f"distances must be finite and >= 0, got {d}")
+    v, a = limits.v_max, limits.a_max
+    if rule == "authors":
+        t = 2.0 * d / v * (1.0 + MAGIC_FABIAN_CONSTANT * (v / a) * np.exp(-2.0 * d / v))
+    else:
+        ramp = v * v / a  # distance needed to reach v_max and brake again
+        t = np.where(d < ramp, 2.0 * np.sqrt(d / a), 2.0 * v / a + (d - ramp) / v)
+    if yaw_changes is not None:
+        dpsi = np.asarray(yaw_changes, dtype=float)
+        if dpsi.shape != d.shape or not np.all(np.isfinite(dpsi)):
+            raise ValueError(f"yaw_changes must be finite with the shape of distances {d.shape}, got {dpsi.shape}")
+        t = np.maximum(t, np.abs(dpsi) / limits.yaw_rate_max)
+    if not (math.isfinite(min_time) and min_time >= 0):
+        raise ValueError(f"min_time must be a finite number >= 0, got {min_time!r}")
+    return np.maximum(t, min_time)
+
+
+# --------------------------------------------------------------------------------------------------
+# Constant matrices (normalised time), exact rational arithmetic, cached.
+
+
+def _falling(i: int, j: int) -> int:
+    """i! / (i − j)!, the factor of the j-th derivative of τ^i (0 when j > i)."""
+    return math.perm(i, j) if j <= i else 0
+
+
+def _exact_inverse(matrix: list[list[Fraction]]) -> list[list[Fraction]]:
+    n = len(matrix)
+    aug = [row[:] + [Fraction(int(i == j)) for j in range(n)] for i, row in enumerate(matrix)]
+    for col in range(n):
+        pivot = next(r for r in range(col, n) if aug[r][col] != 0)
+        aug[col], aug[pivot] = aug[pivot], aug[col]
+        p = aug[col][col]
+        aug[col] = [x / p for x in aug[col]]
+        for r in range(n):
+            if r != col and aug[r][col] != 0:
+                f = aug[r][col]
+                aug[r] = [x - f * y for x, y in zip(aug[r], aug[col], strict=True)]
+    return [row[n:] for row in aug]
+
+
+@cache
+def _exact_a_inverse(coefficients: int) -> tuple[tuple[Fraction, ...], ...]:
+    k, m = coefficients, coefficients // 2
+    a = [[Fraction(_falling(i, j) if i == j else 0) for i in range(k)] for j in range(m)]
+    a += [[Fraction(_falling(i, j)) for i in range(k)] for j in range(m)]
+    return tuple(tuple(row) for row in _exact_inverse(a))
+
+
+def _frozen(rows: object) -> np.ndarray:
+    out = np.array([[float(x) for x in row] for row in rows])  # type: ignore[union-attr]
+    out.setflags(write=False)
+    return out
+
+
+@cache
+def _a_inverse_centred(coefficients: int) -> np.ndarray:
+    """``A_u⁻¹`` (k, k) on u = 2τ − 1 ∈ [−1, 1]: end derivatives [q⁽⁰…m−1⁾(−1), q⁽⁰…m−1⁾(1)] → monomial
+    coefficients in u. Used for evaluation only: its entries are O(1–10) where the τ-basis inverse reaches
+    ~3e3 (k = 12) to ~1e7 (k = 20), so positions and knot derivatives come back to ~1e-12."""
+    k, m = coefficients, coefficients // 2
+    a = [[Fraction(_falling(i, j) * (-1) ** (i - j)) if i >= j else Fraction(0) for i in range(k)] for j in range(m)]
+    a += [[Fraction(_falling(i, j)) for i in range(k)] for j in range(m)]
+    return _frozen(_exact_inverse(a))
+
+
+@cache
+def _cost_matrix(coefficients: int, derivative: int) -> np.ndarray:
+    """``H = A⁻ᵀ Q A⁻¹`` (k, k) on τ ∈ [0, 1]: ∫₀¹ (q⁽ʳ⁾)² dτ = dᵀ H d in end-derivative coordinates
+    (Richter et al. 2016, Eq. 5–7), computed exactly in rationals and rounded once."""
+    k, r = coefficients, derivative
+    a_inv = _exact_a_inverse(k)
+    q = [
+        [
+            Fraction(_falling(i, r) * _falling(j, r), i + j - 2 * r + 1) if i >= r and j >= r else Fraction(0)
+            for j in range(k)
+        ]
+        for i in range(k)
+    ]
+    qa = [[sum(q[p][s] * a_inv[s][j] for s in range(r, k)) for j in range(k)] for p in range(k)]
+    h = [[sum(a_inv[p][i] * qa[p][j] for p in range(r, k)) for j in range(k)] for i in range(k)]
+    return _frozen(h)
+
+
+class _Layout(NamedTuple):
+    """Index bookkeeping for the assembled problem; variables are ordered free first, then fixed."""
+
+    n_free: int
+    flat: np.ndarray  # (S·2m·2m,) flat index into the (Nm, Nm) reordered R of each segment entry
+    exponent: np.ndarray  # (2m, 2m) T-exponent 1 − 2r + i + j of each segment entry
+    knot_slot: np.ndarray  # (N, m) reordered variable index of knot n, derivative j
+    position_slot: np.ndarray  # (N,) index into the fixed block of each knot's position
+    orders: np.ndarray  # (2m,) derivative order of each segment end entry
+
+
+@lru_cache(maxsize=64)
+def _layout(coefficients: int, derivative: int, n_segments: int) -> _Layout:
+    m, n = coefficients // 2, n_segments + 1
+    is_free = np.zeros((n, m), dtype=bool)
+    is_free[1:-1, 1:] = True
+    order = np.concatenate([np.flatnonzero(is_free.ravel()), np.flatnonzero(~is_free.ravel())])
+    knot_slot = np.empty(n * m, dtype=np.intp)
+    knot_slot[order] = np.arange(n * m)
+    knot_slot = knot_slot.reshape(n, m)
+    n_free = int(is_free.sum())
+    orders = np.concatenate([np.arange(m), np.arange(m)])
+    exponent = 1 - 2 * derivative + orders[:, None] + orders[None, :]
+    seg_vars = np.concatenate([knot_slot[:-1], knot_slot[1:]], axis=1)  # (S, 2m)
+    flat = (seg_vars[:, :, None] * (n * m) + seg_vars[:, None, :]).ravel()
+    position_slot = knot_slot[:, 0] - n_free
+    for arr in (flat, exponent, knot_slot, position_slot, orders):
+        arr.setflags(write=False)
+    return _Layout(n_free, flat, exponent, knot_slot, position_slot, orders)
+
+
+def _solve_knot_derivatives(values: np.ndarray, times: np.ndarray, coefficients: int, derivative: int) -> np.ndarray:
+    """Knot derivatives (N, m, D) minimising Σ_s ∫ ‖p⁽ʳ⁾‖² through ``values`` (N, D), at rest at both
+    ends, for segment durations ``times`` (S,) — the unconstrained QP of Richter et al.
+    (2016): ``d_P* = −R_PP⁻¹ R_PF d_F``."""
+    m = coefficients // 2
+    n_knots, dims = values.shape
+    lay = _layout(coefficients, derivative, len(times))
+    h = _cost_matrix(coefficients, derivative)
+    blocks = h * times[:, None, None] ** lay.exponent  # (S, 2m, 2m)
+    nm = n_knots * m
+    r = np.bincount(lay.flat, weights=blocks.ravel(), minlength=nm * nm).reshape(nm, nm)
+    fixed = np.zeros((nm - lay.n_free, dims))
+    fixed[lay.position_slot] = values
+    nf = lay.n_free
+    if nf:
+        r_pp = r[:nf, :nf]
+        scale = 1.0 / np.sqrt(np.diag(r_pp))
+        rhs = -(r[:nf, nf:] @ fixed) * scale[:, None]
+        free = np.linalg.solve(r_pp * scale[:, None] * scale[None, :], rhs) * scale[:, None]
+        stacked = np.concatenate([free, fixed])
+    else:
+        stacked = fixed
+    return stacked[lay.knot_slot]
+
+
+def _segment_coefficients(knot_derivatives: np.ndarray, times: np.ndarray, coefficients: int) -> np.ndarray:
+    """Monomial coefficients (S, k, D) on u = 2(t − tₛ)/Tₛ − 1 ∈ [−1, 1] from knot derivatives (N, m, D)
+    in t-units."""
+    m = coefficients // 2
+    a_inv = _a_inverse_centred(coefficients)
+    u_scale = (0.5 * times[:, None]) ** np.arange(m)  # d^j/du^j = (T/2)^j d^j/dt^j
+    ends = np.concatenate(
+        [knot_derivatives[:-1] * u_scale[:, :, None], knot_derivatives[1:] * u_scale[:, :, None]], axis=1
+    )
+    return np.einsum("ij,sjd->sid", a_inv, ends)
+
+
+@lru_cache(maxsize=64)
+def _derivative_factors(coefficients: int, order: int) -> np.ndarray:
+    """(k,) factors i!/(i−order)! for evaluating the order-th derivative of a monomial series."""
+    out = np.array([_falling(i, order) for i in range(coefficients)], dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+def _derivative_basis(u: np.ndarray, coefficients: int, order: int, powers: np.ndarray | None = None) -> np.ndarray:
+    """(T, k) row i = d^order/du^order of u^i at ``u`` (T,); ``powers`` = vander(u, k, increasing) if at hand.
+
+    Built from products (``np.vander``), not ``u ** i``, which is ~10× slower on arrays."""
+    powers = np.vander(u, coefficients, increasing=True) if powers is None else powers
+    if order == 0:
+        return powers
+    out = np.zeros_like(powers)
+    out[:, order:] = powers[:, : coefficients - order] * _derivative_factors(coefficients, order)[order:]
+    return out
+
+
+@lru_cache(maxsize=16)
+def _rate_grid(coefficients: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Grid u (G,) on [−1, 1], the matrices (G, k) mapping coefficients to dq/du and d²q/du², and h²/8."""
+    u = np.linspace(-1.0, 1.0, 8 * coefficients)
+    v1 = _derivative_basis(u, coefficients, 1)
+    v2 = _derivative_basis(u, coefficients, 2)
+    for arr in (u, v1, v2):
+        arr.setflags(write=False)
+    return u, v1, v2, float((u[1] - u[0]) ** 2 / 8.0)
+
+
+def _peak_rates(coef: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """Peak of |dq/du| over u ∈ [−1, 1] for each row of monomial coefficients ``coef`` (S, k).
+
+    On a grid of 8k points the true peak exceeds the grid maximum by at most (h²/8)·max|q‴| ≤
+    (h²/8)·Σ|c‴ᵢ| (|u| ≤ 1; an interior peak has q″ = 0, endpoint peaks are grid points). Where that
+    bound is ≤ ``threshold`` (S,) it is returned as is; elsewhere the peak is refined by Newton on q″ = 0
+    from every grid local maximum of |q′|, endpoints included (kept inside its neighbouring cells), and the
+    largest evaluated |q′| is returned, so a value > ``threshold`` is always an attained rate.
+    """
+    k = coef.shape[1]
+    u, v1, _, h2_8 = _rate_grid(k)
+    rate = np.abs(v1 @ coef.T)  # (G, S)
+    peak = rate.max(axis=0)
+    bound = peak + h2_8 * np.abs(coef[:, 3:] * _derivative_factors(k, 3)[3:]).sum(axis=1)
+    safe = bound <= threshold
+    if np.all(safe):
+        return bound
+    padded = np.pad(rate, ((1, 1), (0, 0)), constant_values=-1.0)  # endpoints too: a peak may sit next to one
+    local = (padded[1:-1] >= padded[:-2]) & (padded[1:-1] >= padded[2:])
+    local[:, safe] = False
+    g, s = np.nonzero(local)
+    if g.size:
+        last = len(u) - 1
+        lo, hi, x = u[np.maximum(g - 1, 0)], u[np.minimum(g + 1, last)], u[g].copy()
+        c = coef[s]
+        c1 = c[:, 1:] * _derivative_factors(k, 1)[1:]
+        c2 = c[:, 2:] * _derivative_factors(k, 2)[2:]
+        c3 = c[:, 3:] * _derivative_factors(k, 3)[3:]
+        for _ in range(5):
+            powers = np.vander(x, k - 2, increasing=True)
+            d2 = (c2 * powers).sum(axis=1)
+            d3 = (c3 * powers[:, : k - 3]).sum(axis=1)
+            step = np.divide(d2, d3, out=np.zeros_like(d2), where=d3 != 0)
+            x = np.clip(x - step, lo, hi)
+        refined = np.abs((c1 * np.vander(x, k - 1, increasing=True)).sum(axis=1))
+        np.maximum.at(peak, s, refined)
+    return np.where(safe, bound, peak)
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+class TrajectorySample(NamedTuple):
+    """States sampled at ``time``: (T,) times give (T, 3) / (T,) arrays, a scalar time gives (3,) / ()."""
+
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    yaw: np.ndarray  # wrapped into (−π, π]
+    yaw_rate: np.ndarray
+
+
+def _check_int(name: str, value: object, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_settings(coefficients: object, derivative: object) -> tuple[int, int]:
+    r = _check_int("derivative", derivative, 1)
+    k = _check_int("coefficients", coefficients, 2)
+    if k % 2 or k < 2 * r or k > _MAX_COEFFICIENTS:
+        raise ValueError(f"coefficients must be even, >= 2*derivative = {2 * r} and <= {_MAX_COEFFICIENTS}, got {k}")
+    return k, r
+
+
+def _check_waypoints(waypoints: object) -> np.ndarray:
+    try:
+        w = np.array(waypoints, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"waypoints must be a numeric (N, 4) array [x, y, z, yaw], got {waypoints!r}") from None
+    if w.ndim != 2 or w.shape[1] != 4 or w.shape[0] < 2:
+        raise ValueError(f"waypoints must have shape (N, 4) [x, y, z, yaw] with N >= 2, got shape {w.shape}")
+    bad = ~np.isfinite(w).all(axis=1)
+    if bad.any():
+        raise ValueError(f"waypoints must be finite, got NaN/inf in row(s) {np.flatnonzero(bad).tolist()}")
+    return w
+
+
+class Trajectory:
+    """Piecewise-polynomial trajectory of x, y, z and yaw (paper §IV-D.1; Richter et al. 2016).
+
+    Build with :meth:`through`. The constructor takes a solved (or any) set of knot derivatives:
+    ``Trajectory(segment_times (S,), knot_derivatives (S+1, m, 4), derivative)`` — used to stretch time and
+    by the tests to perturb the free derivatives.
+
+    Attributes: ``waypoints`` (N, 4) as given; ``segment_times`` (S,);
+    ``times`` (N,) knot times starting at 0; ``duration``; ``knot_derivatives`` (N, m, 4) — derivatives
+    0…m−1 of (x, y, z, unwrapped yaw) at the knots, in SI units; ``coefficients`` (S, k, 4) monomial
+    coefficients on the centred segment time u = 2(t − tₛ)/Tₛ − 1 ∈ [−1, 1]; ``derivative`` r, the minimised
+    order.
+    """
+
+    def __init__(
+        self,
+        segment_times: np.ndarray,
+        knot_derivatives: np.ndarray,
+        derivative: int = 4,
+        waypoints: np.ndarray | None = None,
+    ) -> None:
+        seg = np.asarray(segment_times, dtype=float)
+        kd = np.asarray(knot_derivatives, dtype=float)
+        if seg.ndim != 1 or kd.ndim != 3 or kd.shape[0] != seg.size + 1 or kd.shape[2] != 4:
+            raise ValueError(
+                f"need segment_times (S,) and knot_derivatives (S+1, m, 4), got {seg.shape} and {kd.shape}"
+            )
+        if not (np.all(np.isfinite(seg)) and np.all(seg > 0)):
+            raise ValueError(f"segment_times must be finite and > 0, got {seg}")
+        if not np.all(np.isfinite(kd)):
+            raise ValueError("knot_derivatives must be finite")
+        k, derivative = _check_settings(2 * kd.shape[1], derivative)
+        self.derivative = derivative
+        self.segment_times = seg
+        self.times = np.concatenate([[0.0], np.cumsum(seg)])
+        self.duration = float(self.times[-1])
+        self.knot_derivatives = kd
+        self.coefficients = _segment_coefficients(kd, seg, k)
+        if waypoints is None:
+            waypoints = kd[:, 0].copy()
+            waypoints[:, 3] = wrap_angle(waypoints[:, 3])
+        self.waypoints = waypoints
+        for arr in (self.segment_times, self.times, self.knot_derivatives, self.coefficients, self.waypoints):
+            arr.setflags(write=False)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def through(
+        cls,
+        waypoints: np.ndarray,
+        limits: Limits | None = None,
+        coefficients: int = 12,
+        derivative: int = 4,
+        rule: str = "authors",
+        *,
+        min_segment_time: float = MIN_SEGMENT_TIME,
+        enforce_limits: bool = False,
+    ) -> Trajectory:
+        """The minimum-``derivative`` trajectory through ``waypoints`` (N, 4) [x, y, z, yaw], at rest at
+        both ends, with segment times from ``rule`` (see :func:`segment_times`) and the yaw-rate limit
+        honoured. ``coefficients`` per segment (k = 12 in the paper); ``derivative`` = 4 (snap, the paper)
+        or 2 (acceleration, the authors' code).
+
+        Neither time rule guarantees ‖v‖ ≤ v_max or ‖a‖ ≤ a_max for the polynomial (min-snap profiles peak
+        well above the mean speed, and the authors' rule is linear in d for short hops, so accelerations
+        grow as 1/d). ``enforce_limits=True`` (not in the paper or the authors' code) stretches all times
+        by the smallest common factor that brings the peaks, found on a grid of 8k points per segment, to
+        the limits to within ~0.2 % (like mav_trajectory_generation's ``scaleSegmentTimesToMeetConstraints``).
+        """
+        limits = Limits() if limits is None else limits
+        if not isinstance(limits, Limits):
+            raise ValueError(f"limits must be a Limits instance, got {limits!r}")
+        k, r = _check_settings(coefficients, derivative)
+        _check_rule(rule)
+        w = _check_waypoints(waypoints)
+        values = w.copy()
+        dpsi = wrap_angle(np.diff(w[:, 3]))  # shortest angular direction
+        values[1:, 3] = w[0, 3] + np.cumsum(dpsi)
+        dist = np.sqrt((np.diff(w[:, :3], axis=0) ** 2).sum(axis=1))
+        times = segment_times(dist, limits, rule, yaw_changes=dpsi, min_time=min_segment_time)
+        kd = _solve_knot_derivatives(values, times, k, r)
+        if np.any(dpsi != 0):
+            # Yaw-rate limit: stretch offending segments once and re-solve, then remove any residual
+            # excess with a uniform stretch (exact: the solution for times c·T is p(t/c)).
+            ratio = cls._yaw_rate_ratio(kd, times, k, limits)
+            if np.any(ratio > 1.0):
+                times = times * np.maximum(ratio, 1.0)
+                kd = _solve_knot_derivatives(values, times, k, r)
+                ratio = cls._yaw_rate_ratio(kd, times, k, limits)
+                c = float(ratio.max())
+                if c > 1.0:
+                    times = times * c
+                    kd = kd / c ** np.arange(k // 2)[None, :, None]
+        if enforce_limits:
+            c = cls._dynamics_ratio(kd, times, k, limits)
+            if c > 1.0:
+                times = times * c
+                kd = kd / c ** np.arange(k // 2)[None, :, None]
+        return cls(times, kd, r, waypoints=w)
+
+    @staticmethod
+    def _dynamics_ratio(kd: np.ndarray, times: np.ndarray, k: int, limits: Limits) -> float:
+        """max(peak ‖v‖ / v_max, √(peak ‖a‖ / a_max)) on the grid: the uniform stretch that meets both."""
+        coef = _segment_coefficients(kd[:, :, :3], times, k)  # (S, k, 3)
+        _, v1, v2, _ = _rate_grid(k)
+        scale = 2.0 / times[:, None]
+        speed = np.linalg.norm(np.einsum("gk,skd->sgd", v1, coef), axis=2) * scale
+        accel = np.linalg.norm(np.einsum("gk,skd->sgd", v2, coef), axis=2) * scale**2
+        return float(max(speed.max() / limits.v_max, np.sqrt(accel.max() / limits.a_max)))
+
+    @staticmethod
+    def _yaw_rate_ratio(kd: np.ndarray, times: np.ndarray, k: int, limits: Limits) -> np.ndarray:
+        coef = _segment_coefficients(kd[:, :, 3:], times, k)[:, :, 0]
+        # dψ/dt = (2/T)·dq/du, so the limit on |dq/du| in segment s is yaw_rate_max·Tₛ/2.
+        threshold = 0.5 * times * limits.yaw_rate_max
+        return _peak_rates(coef, threshold) / threshold
+
+    # ------------------------------------------------------------------ evaluation
+    def _locate(self, t: np.ndarray, segment: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        if segment is None:
+            t = np.clip(t, 0.0, self.duration)
+            segment = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.segment_times) - 1)
+        else:
+            segment = np.broadcast_to(np.asarray(segment, dtype=np.intp), t.shape)
+            if np.any(segment < 0) or np.any(segment >= len(self.segment_times)):
+                raise ValueError(f"segment must lie in [0, {len(self.segment_times) - 1}], got {segment}")
+        u = 2.0 * (t - self.times[segment]) / self.segment_times[segment] - 1.0
+        return segment, u
+
+    def _evaluate(self, segment: np.ndarray, u: np.ndarray, order: int, powers: np.ndarray | None = None) -> np.ndarray:
+        basis = _derivative_basis(u, self.coefficients.shape[1], order, powers)  # (T, k)
+        values = np.matmul(basis[:, None, :], self.coefficients[segment])[:, 0]
+        return values * (2.0 / self.segment_times[segment][:, None]) ** order
+
+    def evaluate(self, t: np.ndarray | float, order: int = 0, segment: np.ndarray | int | None = None) -> np.ndarray:
+        """The ``order``-th time derivative of (x, y, z, unwrapped yaw) at times ``t`` (T,) → (T, 4).
+
+        ``t`` is clipped to [0, duration] unless ``segment`` (int or (T,)) is given, which evaluates that
+        segment's polynomial as is (for left/right limits at a knot).
+        """
+        order = _check_int("order", order, 0)
+        t_arr = np.asarray(t, dtype=float)
+        flat = np.atleast_1d(t_arr).ravel()
+        if not np.all(np.isfinite(flat)):
+            raise ValueError("t must be finite")
+        seg, u = self._locate(flat, None if segment is None else np.atleast_1d(segment).ravel())
+        out = self._evaluate(seg, u, order)
+        return out[0] if t_arr.ndim == 0 else out
+
+    def sample(self, t: np.ndarray | float) -> TrajectorySample:
+        """Position, velocity, acceleration (…, 3), yaw in (−π, π] and yaw rate (…) at ``t`` (float or
+        (T,)), vectorised; ``t`` clipped to [0, duration]."""
+        t_arr = np.asarray(t, dtype=float)
+        flat = np.atleast_1d(t_arr).ravel()
+        if not np.all(np.isfinite(flat)):
+            raise ValueError("t must be finite")
+        seg, u = self._locate(flat, None)
+        powers = np.vander(u, self.coefficients.shape[1], increasing=True)
+        p, v, a = (self._evaluate(seg, u, o, powers) for o in (0, 1, 2))
+        out = TrajectorySample(
+            np.clip(flat, 0.0, self.duration), p[:, :3], v[:, :3], a[:, :3], wrap_angle(p[:, 3]), v[:, 3]
+        )
+        if t_arr.ndim == 0:
+            return TrajectorySample(*(x[0] for x in out))
+        return out
+
+    def measurement_poses(self, frequency: float, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Measurement times (M,) and poses (M, 4) [x, y, z, yaw] every 1/``frequency`` s from ``t0``
+        up to and including ``duration`` (paper §IV-D.1: measurements at a constant frequency).
+
+        A mission continues the measurement clock on the next trajectory with
+        ``t0 = times[-1] + 1/frequency − duration`` (or ``t0 − duration`` if no pose fell in this one).
+        """
+        f = _positive("frequency", frequency)
+        t0 = float(t0)
+        if not (math.isfinite(t0) and t0 >= 0):
+            raise ValueError(f"t0 must be a finite number >= 0, got {t0!r}")
+        period = 1.0 / f
+        count = int(math.floor((self.duration - t0) / period + 1e-9)) + 1 if t0 <= self.duration + 1e-12 else 0
+        times = t0 + period * np.arange(max(count, 0))
+        times = np.minimum(times, self.duration)
+        if times.size == 0:
+            return times, np.empty((0, 4))
+        s = self.sample(times)
+        return times, np.column_stack([s.position, s.yaw])
+
+    def dense_positions(self, spacing: float | None = None, n: int | None = None) -> np.ndarray:
+        """Positions (K, 3) for collision checks: ``n`` samples uniform in time, or (with ``spacing`` in m)
+        samples about ``spacing`` apart along the path (arc-length resampling of a 64-per-segment polyline;
+        gaps within ~2 % of ``spacing``), both ends included."""
+        if (spacing is None) == (n is None):
+            raise ValueError("give exactly one of spacing or n")
+        if n is not None:
+            n = _check_int("n", n, 2)
+            return self.sample(np.linspace(0.0, self.duration, n)).position
+        spacing = _positive("spacing", spacing)
+        k = self.coefficients.shape[1]
+        u = np.linspace(-1.0, 1.0, 65)
+        grid = np.einsum("gk,skd->sgd", np.vander(u, k, increasing=True), self.coefficients[:, :, :3])  # (S, 65, 3)
+        pos = np.concatenate([grid[:, :-1].reshape(-1, 3), grid[-1:, -1]])
+        base = (self.times[:-1, None] + self.segment_times[:, None] * (u[:-1] + 1.0) / 2.0).ravel()
+        base = np.append(base, self.duration)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+        count = max(2, int(math.ceil(arc[-1] / spacing - 1e-9)) + 1)
+        times = np.interp(np.linspace(0.0, arc[-1], count), arc, base) if arc[-1] > 0 else base[[0, -1]]
+        seg, uu = self._locate(times, None)
+        return self._evaluate(seg, uu, 0)[:, :3]
+
+    def path_length(self, samples: int = 1024) -> float:
+        """Arc length in m of the position path, as a polyline through ``samples`` time-uniform samples."""
+        samples = _check_int("samples", samples, 2)
+        pos = self.sample(np.linspace(0.0, self.duration, samples)).position
+        return float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
+
+    def cost(self) -> np.ndarray:
+        """The QP objective Σ_s ∫ (d^r q/dt^r)² dt per dimension (4,) [x, y, z, yaw], from H."""
+        k = self.coefficients.shape[1]
+        h = _cost_matrix(k, self.derivative)
+        lay = _layout(k, self.derivative, len(self.segment_times))
+        blocks = h * self.segment_times[:, None, None] ** lay.exponent
+        ends = np.concatenate([self.knot_derivatives[:-1], self.knot_derivatives[1:]], axis=1)  # (S, 2m, 4)
+        return np.einsum("sid,sij,sjd->d", ends, blocks, ends)
+
+    def __repr__(self) -> str:
+        return (
+            f"Trajectory(waypoints={len(self.times)}, duration={self.duration:.3f} s, "
+            f"coefficients={self.coefficients.shape[1]}, derivative={self.derivative})"
+        )
