@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 
 def median_time(function, repeats: int) -> float:
@@ -81,11 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--facets", type=int, default=2190, help="tank facet count")
     parser.add_argument("--repeats", type=int, default=5, help="repeats per timed step (median)")
     args = parser.parse_args(argv)
-    results = {
-        "machine": {"python": platform.python_version(), "processor": platform.machine(),
-                    "numpy": np.__version__},
-        "foundation": foundation(args.facets, args.repeats),
-    }
+    with threadpool_limits(limits=1):  # as in the sweep's workers; oversubscribed BLAS threads spin
+        results = _run(args)
     report(results)
     args.out.mkdir(parents=True, exist_ok=True)
     temporary = args.out / "bench.json.tmp"
@@ -93,6 +91,14 @@ def main(argv: list[str] | None = None) -> int:
     temporary.replace(args.out / "bench.json")
     print(f"wrote {args.out / 'bench.json'}")
     return 0
+
+
+def _run(args) -> dict:
+    return {
+        "machine": {"python": platform.python_version(), "processor": platform.machine(),
+                    "numpy": np.__version__},
+        "foundation": foundation(args.facets, args.repeats),
+    }
 
 
 if __name__ == "__main__":
