@@ -227,12 +227,15 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
     """A coarse Boeing-747-like airliner (paper §V-C, Fig. 7): fuselage with nose and tail cones, swept
     wings, tailplane and fin, unioned into one watertight mesh; the underside facing the ground is unmapped.
 
-    Flight box: the bounds grown by the camera's range, floor 2 m above the lowest point.
+    The belly is 1.5 m above the ground (z = 0). Flight box: the bounds grown by the camera's 8 m range,
+    floor 2 m above the ground.
     """
     from ipp._airliner import airliner_mesh  # the geometry recipe lives beside, this is the scene
 
     mesh, mapped = airliner_mesh(length=length, span=span, height=height, facets=facets)
-    return _scene("airliner", mesh, mapped, _grown_box(mesh.bounds), length=length, span=span, height=height)
+    box = _grown_box(mesh.bounds)
+    box[0, 2] = FLOOR_CLEARANCE  # the aircraft stands on its gear: the ground is z = 0, not its belly
+    return _scene("airliner", mesh, mapped, box, length=length, span=span, height=height)
 
 
 # ----------------------------------------------------------------------------------------------------

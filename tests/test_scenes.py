@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from ipp.scenes import MAX_FACETS, SceneError, cylinder_tank, from_file
+from ipp.scenes import MAX_FACETS, SceneError, airliner, cylinder_tank, from_file
 
 
 def aspect_ratios(scene):
@@ -65,6 +65,18 @@ def test_scene_key_is_content_hash():
 def test_tank_bad_arguments(kwargs, message):
     with pytest.raises(SceneError, match=message):
         cylinder_tank(**kwargs)
+
+
+def test_airliner_scene_is_closed_with_its_underside_unmapped():
+    scene = airliner()
+    assert abs(scene.n_facets - 3616) <= 0.1 * 3616 and scene.watertight
+    extent = np.ptp(scene.vertices, axis=0)
+    np.testing.assert_allclose(extent, [70.7, 64.0, 16.0], rtol=0.05)
+    assert (scene.normals[~scene.mapped, 2] < -0.5).all() and (scene.normals[scene.mapped, 2] > -0.9).all()
+    assert 0.5 < scene.mapped.mean() < 0.9
+    np.testing.assert_allclose(scene.box[0, 2], 2.0)
+    assert (scene.box[0] < scene.vertices.min(axis=0) - [7.9, 7.9, -1]).all()
+    assert (scene.box[1] > scene.vertices.max(axis=0) + 7.9).all()
 
 
 # -- from_file ---------------------------------------------------------------------------------------
