@@ -112,3 +112,38 @@ class GaussianMap:
         variance = np.maximum(np.diagonal(self.cov)[self.mapped], np.finfo(float).tiny)
         error = (self.mean - truth)[self.mapped]
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
+
+
+def merge_repeats(facets, noise_var) -> tuple[np.ndarray, np.ndarray]:
+    """Merge repeated facets of a batch of measurements: precisions add.
+
+    Exact for the covariance update (Eq. 4): k readings of one facet with variances r_i inform it like one
+    reading of variance 1 / Σ 1/r_i. Returns ``(unique facets (u,), merged variances (u,))``.
+    """
+    unique, inverse = np.unique(np.asarray(facets, dtype=np.int64), return_inverse=True)
+    precision = np.bincount(inverse, weights=1.0 / np.asarray(noise_var, dtype=np.float64), minlength=len(unique))
+    return unique, 1.0 / precision
+
+
+class InformationGain:
+    """Fast information gain ``I = Tr(P⁻) − Tr(P⁺)`` over mapped facets (paper Eq. 5) on a fixed map.
+
+    For a batch of readings of facets V (repeats merged) with noise R = diag(r_V), the covariance update is
+    order-free, and ``Tr_m(P⁻) − Tr_m(P⁺) = Tr(S⁻¹ (P W P)_VV)`` with ``S = P_VV + R`` and ``W`` the
+    diagonal mask of mapped facets. ``P W P`` (F, F) is formed once per replan; each candidate then costs
+    one |V|×|V| Cholesky instead of a full O(F²·|V|) update per reading.
+    """
+
+    def __init__(self, gmap: GaussianMap):
+        self.cov = gmap.cov  # read only
+        mapped = gmap.mapped
+        self.cov_squared = gmap.cov[:, mapped] @ gmap.cov[mapped, :]
+
+    def __call__(self, facets, noise_var) -> float:
+        """Gain of fusing readings of ``facets`` (m,) with variances ``noise_var`` (m,); 0 for none."""
+        facets, noise_var = merge_repeats(facets, noise_var)
+        if len(facets) == 0:
+            return 0.0
+        block = np.ix_(facets, facets)
+        factor = sla.cho_factor(self.cov[block] + np.diag(noise_var), lower=True, check_finite=False)
+        return float(np.trace(sla.cho_solve(factor, self.cov_squared[block], check_finite=False)))

@@ -126,3 +126,42 @@ def test_copy_is_independent():
 def test_bad_fusion_input(facets, values, noise, message):
     with pytest.raises(ValueError, match=message):
         GaussianMap(np.zeros(3), np.eye(3)).fuse(facets, values, noise)
+
+
+def sequential_kalman_gain(cov, mapped, facets, noise_var):
+    """The authors' method, naively: one full Eq. 4 update per reading, the trace drop over mapped facets."""
+    posterior = cov.copy()
+    for facet, noise in zip(facets, noise_var, strict=True):
+        column = posterior[:, facet].copy()
+        posterior -= np.outer(column, column) / (column[facet] + noise)
+    return np.trace(cov[np.ix_(mapped, mapped)]) - np.trace(posterior[np.ix_(mapped, mapped)])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fast_information_gain_equals_sequential_kalman(seed):
+    from ipp.mapping import InformationGain
+
+    rng = np.random.default_rng(seed)
+    mean, cov = random_prior(rng, n=60)
+    mapped = rng.uniform(size=60) < 0.8
+    facets, _, noise = random_measurements(rng, 60, m=40)  # with repeated facets
+    gain = InformationGain(GaussianMap(mean, cov, mapped))(facets, noise)
+    want = sequential_kalman_gain(cov, mapped, facets, noise)
+    assert gain == pytest.approx(want, rel=1e-9)
+    after = GaussianMap(mean, cov, mapped)
+    after.fuse_covariance(facets, noise)
+    assert gain == pytest.approx(GaussianMap(mean, cov, mapped).trace() - after.trace(), rel=1e-9)
+
+
+def test_merge_repeats_adds_precisions():
+    from ipp.mapping import merge_repeats
+
+    facets, variances = merge_repeats([3, 1, 3, 3], [0.1, 0.2, 0.2, 0.4])
+    np.testing.assert_array_equal(facets, [1, 3])
+    np.testing.assert_allclose(variances, [0.2, 1 / (10 + 5 + 2.5)], rtol=1e-15)
+
+
+def test_information_gain_of_nothing_is_zero():
+    from ipp.mapping import InformationGain
+
+    assert InformationGain(GaussianMap(np.zeros(3), np.eye(3)))([], []) == 0.0
