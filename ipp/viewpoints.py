@@ -1,0 +1,253 @@
+"""Viewpoint library and best yaw (paper §IV-D.2, §IV-E.1).
+
+The greedy search (Alg. 1) picks viewpoints from a predefined library; the authors' library for the tank
+is a ring lattice: 8 azimuths at radius 10 m (4 m from the 6 m wall) × heights 4…24 m step 4, 48 poses
+(:func:`tank_lattice`). A ring is tank-specific, so the default library here is built from any scene's
+geometry (:func:`shell_positions`):
+
+1. candidates are the ESDF grid nodes (0.5 m apart) whose distance to the MESH lies in a band (default
+   [3, 5] m, inside the camera's [2, 8] m range; the authors' 4 m is the middle) and whose clearance to
+   every obstacle (mesh, ground, flight-box faces) is at least the UAV radius plus a margin;
+2. they are thinned to a Poisson-disk set ``spacing`` apart (default 4 m), taking the candidates nearest
+   to the band's middle first, so the library is a shell of viewpoints about ``spacing`` apart lying on the
+   offset surface at 4 m where that surface is free, and elsewhere in the band.
+
+A cubic lattice filtered by the band was rejected: on the tank a 4 m lattice happens to have no node at
+all between 3 and 5 m from the wall (its nodes sit at horizontal radii 8.9 and 11.3 m), so the result
+depends on the lattice's alignment. For the tank the shell gives 76 poses at radii ≈ 10 m all around
+the wall, heights 3…25 m, plus a few above the dome (the authors: 48 on the ring); for the airliner (3616
+facets) about 240 candidates of which about 190 see a mapped facet.
+
+Each position gets the best yaw (§IV-E.1): among ``n_yaws`` yaws (default 36, 10° apart) the one whose
+pose sees the most MAPPED facets, evaluated for all (position × yaw) poses in one batched
+:meth:`Camera.views` call; ties go to the first yaw of the grid. Positions that see no mapped facet are
+dropped. The library keeps each pose's visibility (a :class:`~ipp.sensors.Views`), and is cached on disk
+with the scene.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import astuple, dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ipp.cache import cached, content_hash
+from ipp.geometry import ESDF, UAV_RADIUS, _as_points, _non_negative, _positive
+from ipp.scenes import Scene
+from ipp.sensors import Camera, Views
+
+SPACING = 4.0  # m between library viewpoints (the authors' lattice: 4 m in height, 7.9 m around)
+BAND = (3.0, 5.0)  # m from the mesh: around the authors' 4 m from the wall, inside the camera's [2, 8] m
+N_YAWS = 36  # yaw candidates, 10° apart
+MARGIN = 0.4  # m of clearance beyond the UAV radius: library poses are safely free, not just touching
+LIBRARY_VERSION = 1  # bump when the recipe changes: it is part of the cache key
+
+
+def yaw_grid(n_yaws: int = N_YAWS) -> np.ndarray:
+    """(n_yaws,) candidate yaws in radians, ``-π + 2π k / n_yaws``: evenly spaced over [-π, π)."""
+    n_yaws = _count("n_yaws", n_yaws)
+    return -math.pi + 2 * math.pi * np.arange(n_yaws) / n_yaws
+
+
+def _count(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}={value!r}, expected a positive integer")
+    return int(value)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Best yaw (§IV-E.1)
+# ----------------------------------------------------------------------------------------------------
+
+def _mapped_counts(scene: Scene, views: Views) -> np.ndarray:
+    """(P,) number of mapped facets each pose of ``views`` sees."""
+    pose_of_entry = np.repeat(np.arange(len(views)), views.counts)
+    return np.bincount(pose_of_entry, weights=scene.mapped[views.facets], minlength=len(views)).astype(np.int64)
+
+
+def _yaw_views(scene: Scene, camera: Camera, positions: np.ndarray, n_yaws: int) -> tuple[Views, np.ndarray]:
+    """Visibility of all K × n_yaws poses (position-major) in one batch, and the (K, n_yaws) mapped counts."""
+    yaws = yaw_grid(n_yaws)
+    poses = np.column_stack([np.repeat(positions, n_yaws, axis=0), np.tile(yaws, len(positions))])
+    views = camera.views(scene, poses)
+    return views, _mapped_counts(scene, views).reshape(len(positions), n_yaws)
+
+
+def best_yaw(scene: Scene, camera: Camera, positions, n_yaws: int = N_YAWS) -> np.ndarray:
+    """(K,) best yaws (radians, from :func:`yaw_grid`) for positions (K, 3) or (3,) (§IV-E.1).
+
+    The yaw whose pose sees the most mapped facets; the first of the grid (-π) if none sees any. One
+    batched visibility call for all K × n_yaws poses: about 30 ms for K = 10 on the tank.
+    """
+    positions = _as_points(positions, "positions")
+    n_yaws = _count("n_yaws", n_yaws)
+    _, counts = _yaw_views(scene, camera, positions, n_yaws)
+    return yaw_grid(n_yaws)[counts.argmax(axis=1)] if len(positions) else np.zeros(0)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Candidate positions
+# ----------------------------------------------------------------------------------------------------
+
+def tank_lattice(radius: float = 10.0, n_azimuths: int = 8, heights=(4.0, 8.0, 12.0, 16.0, 20.0, 24.0),
+                 center=(0.0, 0.0)) -> np.ndarray:
+    """(n_azimuths · len(heights), 3) the authors' tank library positions: a ring of ``n_azimuths`` at
+    horizontal ``radius`` about ``center`` (azimuths 2π k / n, so 225° holds the paper's start
+    (−7.07, −7.07, 4)) at each height; height-major order."""
+    radius = _positive("tank_lattice: radius", radius)
+    n_azimuths = _count("tank_lattice: n_azimuths", n_azimuths)
+    heights = np.asarray(heights, dtype=np.float64).ravel()
+    if len(heights) == 0 or not np.isfinite(heights).all():
+        raise ValueError(f"tank_lattice: heights={heights.tolist()!r}, expected finite heights in m")
+    azimuth = 2 * math.pi * np.arange(n_azimuths) / n_azimuths
+    ring = np.column_stack([center[0] + radius * np.cos(azimuth), center[1] + radius * np.sin(azimuth)])
+    return np.column_stack([np.tile(ring, (len(heights), 1)), np.repeat(heights, n_azimuths)])
+
+
+def _band(band) -> tuple[float, float]:
+    try:
+        low, high = (float(b) for b in band)
+    except (TypeError, ValueError):
+        raise ValueError(f"band={band!r}, expected (d_min, d_max) distances in m") from None
+    if not (math.isfinite(low) and math.isfinite(high) and 0 <= low < high):
+        raise ValueError(f"band={band!r}, expected finite distances 0 <= d_min < d_max in m")
+    return low, high
+
+
+def shell_positions(esdf: ESDF, spacing: float = SPACING, band=BAND, radius: float = UAV_RADIUS,
+                    margin: float = MARGIN) -> np.ndarray:
+    """(M, 3) scene-generic viewpoint positions: ESDF nodes in the distance band, free by radius + margin,
+    thinned to a Poisson-disk set ``spacing`` apart, nearest to the band's middle first (module docstring).
+
+    Deterministic: ties in distance are taken in node order.
+    """
+    spacing = _positive("spacing", spacing)
+    low, high = _band(band)
+    nodes = esdf.nodes()
+    distance = esdf.values.ravel().astype(np.float64)
+    free = np.minimum(distance, esdf.obstacle_distance(nodes)) >= _clearance_needed(radius, margin)
+    keep = (distance >= low) & (distance <= high) & free
+    pool, distance = nodes[keep], distance[keep]
+    order = np.argsort(np.abs(distance - (low + high) / 2), kind="stable")
+    return pool[_poisson_disk(pool, order, spacing)]
+
+
+def _poisson_disk(points: np.ndarray, order: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices of points (N, 3) taken greedily in ``order``, skipping any closer than ``spacing`` to one
+    already taken (points exactly ``spacing`` apart may both be taken)."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    tree = cKDTree(points)
+    blocked = np.zeros(len(points), dtype=bool)
+    taken = []
+    for index in order:
+        if not blocked[index]:
+            taken.append(index)
+            blocked[tree.query_ball_point(points[index], spacing * (1 - 1e-9))] = True
+    return np.array(taken, dtype=np.int64)
+
+
+def _clearance_needed(radius, margin) -> float:
+    return _non_negative("radius", radius) + _non_negative("margin", margin)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Library
+# ----------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Library:
+    """Viewpoint library with best yaws and precomputed visibility (paper §IV-D.2, §IV-E.1).
+
+    Attributes:
+        poses: (L, 4) ``[x, y, z, yaw]``, collision-free (clearance >= radius + margin), each seeing at
+            least one mapped facet.
+        views: visibility of the L poses (:class:`~ipp.sensors.Views`: every facet seen, mapped or not,
+            with distances), exactly as ``camera.views(scene, poses)``.
+        seen: (L,) number of mapped facets each pose sees.
+        source: (L,) index of each pose's position among the candidate positions it was built from.
+    """
+
+    poses: np.ndarray
+    views: Views
+    seen: np.ndarray
+    source: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(L, 3)."""
+        return self.poses[:, :3]
+
+    @property
+    def yaws(self) -> np.ndarray:
+        """(L,) radians."""
+        return self.poses[:, 3]
+
+
+def build_library(scene: Scene, camera: Camera | None = None, esdf: ESDF | None = None, *, positions=None,
+                  spacing: float = SPACING, band=BAND, n_yaws: int = N_YAWS, radius: float = UAV_RADIUS,
+                  margin: float = MARGIN, directory=None) -> Library:
+    """The viewpoint library of ``scene`` (paper §IV-D.2, §IV-E.1), cached on disk with the scene.
+
+    Args:
+        scene: the surface; camera: default :class:`Camera()`; esdf: default ``ESDF.build(scene)``.
+        positions: candidate positions (K, 3), e.g. :func:`tank_lattice`; default :func:`shell_positions`
+            with ``spacing`` (m) and ``band`` (d_min, d_max) in m from the mesh.
+        n_yaws: yaw candidates per position (:func:`yaw_grid`).
+        radius, margin: candidates with clearance below ``radius + margin`` (m) are dropped.
+        directory: cache folder (default ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``).
+    """
+    camera = Camera() if camera is None else camera
+    esdf = ESDF.build(scene, directory=directory) if esdf is None else esdf
+    n_yaws = _count("n_yaws", n_yaws)
+    needed = _clearance_needed(radius, margin)
+    if positions is None:
+        spacing, band = _positive("spacing", spacing), _band(band)
+    else:  # the shell's settings do not apply: keep them out of the cache key
+        positions = _as_points(positions, "positions") if np.size(positions) else np.empty((0, 3))
+        spacing = band = None
+    key = content_hash("library", scene.key, scene.box, esdf.key, astuple(camera), positions, spacing,
+                       band, n_yaws, needed, LIBRARY_VERSION)
+
+    def compute() -> dict[str, np.ndarray]:
+        candidates = shell_positions(esdf, spacing, band, radius, margin) if positions is None else positions
+        return _library_arrays(scene, camera, esdf, candidates, n_yaws, needed)
+
+    arrays = cached("library", key, compute, directory=directory, keys=_LIBRARY_KEYS)
+    views = Views(indptr=arrays["indptr"], facets=arrays["facets"], distances=arrays["distances"],
+                  n_facets=scene.n_facets)
+    return Library(poses=arrays["poses"], views=views, seen=arrays["seen"], source=arrays["source"])
+
+
+_LIBRARY_KEYS = ("poses", "indptr", "facets", "distances", "seen", "source")
+
+
+def _library_arrays(scene: Scene, camera: Camera, esdf: ESDF, candidates: np.ndarray, n_yaws: int,
+                    needed: float) -> dict[str, np.ndarray]:
+    """Best-yaw poses of the free candidates (K, 3) that see a mapped facet, with their visibility rows."""
+    source = np.flatnonzero(esdf(candidates) >= needed) if len(candidates) else np.zeros(0, np.int64)
+    views, counts = _yaw_views(scene, camera, candidates[source], n_yaws)
+    best = counts.argmax(axis=1) if len(source) else np.zeros(0, np.int64)
+    seen = counts[np.arange(len(source)), best]
+    keep = seen > 0
+    source, best, seen = source[keep], best[keep], seen[keep]
+    rows = np.flatnonzero(keep) * n_yaws + best
+    chosen = _take(views, rows)
+    poses = np.column_stack([candidates[source], yaw_grid(n_yaws)[best]])
+    return {"poses": poses, "indptr": chosen.indptr, "facets": chosen.facets, "distances": chosen.distances,
+            "seen": seen, "source": source.astype(np.int64)}
+
+
+def _take(views: Views, rows: np.ndarray) -> Views:
+    """The CSR rows ``rows`` (R,) of ``views`` as a new :class:`Views`."""
+    counts = views.counts[rows]
+    indptr = np.zeros(len(rows) + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    entries = np.repeat(views.indptr[rows] - indptr[:-1], counts) + np.arange(indptr[-1])
+    return Views(indptr=indptr, facets=views.facets[entries], distances=views.distances[entries],
+                 n_facets=views.n_facets)

@@ -1,0 +1,165 @@
+"""Tests of the viewpoint library and best yaw (paper §IV-D.2, §IV-E.1): collision-free poses that see mapped
+facets, yaws equal to a naive per-yaw argmax, the tank library against the authors' lattice, caching and
+bad input."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from ipp.geometry import ESDF, UAV_RADIUS
+from ipp.sensors import Camera
+from ipp.viewpoints import (
+    BAND,
+    MARGIN,
+    SPACING,
+    Library,
+    best_yaw,
+    build_library,
+    shell_positions,
+    tank_lattice,
+    yaw_grid,
+)
+
+
+@pytest.fixture(scope="module")
+def esdf(tank):
+    return ESDF.build(tank)
+
+
+@pytest.fixture(scope="module")
+def library(tank, esdf) -> Library:
+    return build_library(tank, esdf=esdf)
+
+
+def naive_best(camera, scene, position, n_yaws):
+    """(best yaw, its mapped count, all counts): one Camera.visible call per yaw of the grid."""
+    counts = [int(scene.mapped[camera.visible(scene, [*position, yaw])].sum()) for yaw in yaw_grid(n_yaws)]
+    return yaw_grid(n_yaws)[int(np.argmax(counts))], max(counts), counts
+
+
+def test_poses_are_collision_free_and_see_mapped_facets(tank, esdf, library):
+    assert library.poses.shape == (len(library), 4)
+    assert (esdf(library.positions) >= UAV_RADIUS + MARGIN - 1e-9).all()
+    assert (library.seen >= 1).all()
+    recount = [int(tank.mapped[facets].sum()) for facets in library.views.split()]
+    np.testing.assert_array_equal(library.seen, recount)
+    # The stored visibility is exactly the camera's for those poses.
+    direct = Camera().views(tank, library.poses)
+    np.testing.assert_array_equal(library.views.indptr, direct.indptr)
+    np.testing.assert_array_equal(library.views.facets, direct.facets)
+    np.testing.assert_array_equal(library.views.distances, direct.distances)
+
+
+def test_yaw_is_the_argmax_over_the_grid(tank, library):
+    camera = Camera()
+    for index in np.random.default_rng(0).choice(len(library), size=4, replace=False):
+        yaw, seen, counts = naive_best(camera, tank, library.positions[index], 36)
+        assert library.yaws[index] == pytest.approx(yaw)
+        assert library.seen[index] == seen
+    # A coarser grid through best_yaw directly, from a position off the library.
+    position = np.array([-9.0, 3.0, 15.0])
+    yaw, _, _ = naive_best(camera, tank, position, 12)
+    assert best_yaw(tank, camera, position, n_yaws=12)[0] == pytest.approx(yaw)
+
+
+def test_best_yaw_matches_library_and_is_fast(tank, library):
+    camera = Camera()
+    np.testing.assert_allclose(best_yaw(tank, camera, library.positions), library.yaws)
+    positions = library.positions[:10]
+    best_yaw(tank, camera, positions)  # warm the facet-centre KD-tree
+    t0 = time.perf_counter()
+    yaws = best_yaw(tank, camera, positions)
+    elapsed = time.perf_counter() - t0
+    print(f"best_yaw, 10 positions × 36 yaws: {1e3 * elapsed:.1f} ms")
+    assert yaws.shape == (10,)
+    assert elapsed < 1.0
+    assert best_yaw(tank, camera, np.empty((0, 3))).shape == (0,)
+    # Inside the tank nothing is seen: the first yaw of the grid.
+    assert best_yaw(tank, camera, [0.0, 0.0, 10.0])[0] == -math.pi
+
+
+def test_tank_library_resembles_the_authors(tank, esdf, library):
+    positions = library.positions
+    print(f"tank library: {len(library)} poses, heights {positions[:, 2].min():.1f}..{positions[:, 2].max():.1f} m, "
+          f"mapped facets seen per pose {library.seen.min()}..{library.seen.max()}")
+    assert 30 <= len(library) <= 100
+    to_mesh = esdf.mesh_distance(positions)
+    assert ((to_mesh >= 2.0) & (to_mesh <= 8.0)).all()  # the camera's range
+    assert ((to_mesh >= BAND[0] - 0.05) & (to_mesh <= BAND[1] + 0.05)).all()
+    assert positions[:, 2].min() <= 4.0 and positions[:, 2].max() >= 24.0
+    # All around the tank: every 45° sector holds poses on the side (below the dome).
+    side = positions[positions[:, 2] < 20.0]
+    sectors = np.floor(np.arctan2(side[:, 1], side[:, 0]) / (np.pi / 4)).astype(int) % 8
+    assert set(sectors) == set(range(8))
+    # Poisson-disk spacing.
+    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=2) + np.eye(len(positions)) * 1e9
+    assert gaps.min() >= SPACING * (1 - 1e-6)
+
+
+def test_tank_lattice_is_the_authors(tank, esdf):
+    lattice = tank_lattice()
+    assert lattice.shape == (48, 3)
+    np.testing.assert_allclose(np.hypot(lattice[:, 0], lattice[:, 1]), 10.0)
+    np.testing.assert_allclose(np.unique(lattice[:, 2]), [4, 8, 12, 16, 20, 24])
+    assert np.isclose(lattice, [-7.0710678, -7.0710678, 4.0]).all(axis=1).any()  # the paper's start
+    library = build_library(tank, esdf=esdf, positions=lattice)
+    assert len(library) == 48  # all free and seeing the wall
+    np.testing.assert_array_equal(library.source, np.arange(48))
+
+
+def test_shell_is_deterministic_and_drops_blocked_candidates(tank, esdf):
+    np.testing.assert_array_equal(shell_positions(esdf), shell_positions(esdf))
+    # Candidates inside the tank, outside the box and too close to the wall are dropped, the rest kept.
+    candidates = np.array([[0, 0, 10], [-10, 0, 10], [0, 0, 40], [6.3, 0, 10], [0, -10, 18]])
+    library = build_library(tank, esdf=esdf, positions=candidates)
+    np.testing.assert_array_equal(library.source, [1, 4])
+
+
+def test_cached_build_equals_first_and_is_fast(small_tank, tmp_path):
+    t0 = time.perf_counter()
+    first = build_library(small_tank, directory=tmp_path)  # also builds the ESDF
+    cold = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    second = build_library(small_tank, directory=tmp_path)
+    warm = time.perf_counter() - t0
+    print(f"library small tank: cold {cold:.2f} s (with ESDF), from cache {1e3 * warm:.1f} ms")
+    assert warm < 0.5
+    for name in ("poses", "seen", "source"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(second, name))
+    for name in ("indptr", "facets", "distances"):
+        np.testing.assert_array_equal(getattr(first.views, name), getattr(second.views, name))
+    # Another camera is another entry, not a stale hit.
+    narrow = build_library(small_tank, camera=Camera(max_range=6.0), directory=tmp_path)
+    assert narrow.views.distances.max() <= 6.0 < first.views.distances.max()
+
+
+@pytest.mark.parametrize(("settings", "message"), [
+    ({"spacing": 0}, "spacing=0, expected a positive"),
+    ({"spacing": float("nan")}, "spacing=nan"),
+    ({"band": (5.0, 3.0)}, r"band=\(5.0, 3.0\), expected"),
+    ({"band": (-1.0, 3.0)}, "band="),
+    ({"band": 4.0}, "band=4.0"),
+    ({"n_yaws": 0}, "n_yaws=0, expected a positive integer"),
+    ({"n_yaws": 2.5}, "n_yaws=2.5"),
+    ({"radius": -0.6}, "radius=-0.6, expected a non-negative"),
+    ({"margin": "a lot"}, "margin='a lot'"),
+    ({"positions": np.zeros((3, 2))}, r"positions have shape \(3, 2\)"),
+])
+def test_bad_settings(tank, esdf, settings, message):
+    with pytest.raises(ValueError, match=message):
+        build_library(tank, esdf=esdf, **settings)
+
+
+def test_bad_inputs_elsewhere(tank):
+    with pytest.raises(ValueError, match="positions contain NaN"):
+        best_yaw(tank, Camera(), [[0.0, np.nan, 3.0]])
+    with pytest.raises(ValueError, match="n_yaws=-3"):
+        yaw_grid(-3)
+    with pytest.raises(ValueError, match="radius=0"):
+        tank_lattice(radius=0)
+    with pytest.raises(ValueError, match="heights="):
+        tank_lattice(heights=[])
