@@ -12,6 +12,7 @@ import platform
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +66,46 @@ def foundation(facets: int, repeats: int) -> dict:
     }
 
 
+def _random_poses(scene, rng, count: int) -> np.ndarray:
+    """(count, 4) poses 3–7 m off the surface, looking roughly at it (as planning evaluates)."""
+    from ipp.viewpoints import build_library
+
+    library = build_library(scene)
+    base = library.poses[rng.integers(0, len(library), count)]
+    jitter = np.column_stack([rng.normal(0, 1.0, (count, 3)), rng.normal(0, 0.3, count)])
+    return base + jitter
+
+
+def sensing(repeats: int) -> dict:
+    """Visibility of 1 and 1000 poses (occlusion on / off), ESDF build and library build, cold and cached."""
+    from ipp.geometry import ESDF
+    from ipp.scenes import airliner, cylinder_tank
+    from ipp.sensors import Camera
+    from ipp.viewpoints import build_library
+
+    rows = {}
+    for make in (cylinder_tank, airliner):
+        scene = make()
+        row = {"facets": scene.n_facets}
+        with tempfile.TemporaryDirectory() as cache:
+            build_esdf = partial(ESDF.build, scene, directory=cache)
+            row["esdf_cold_s"], esdf = once(build_esdf)
+            row["esdf_cached_s"] = median_time(build_esdf, repeats)
+            build = partial(build_library, scene, esdf=esdf, directory=cache)
+            row["library_cold_s"], library = once(build)
+            row["library_cached_s"] = median_time(build, repeats)
+            row["library_poses"] = len(library)
+        poses = _random_poses(scene, np.random.default_rng(0), 1000)
+        scene.mesh.ray.intersects_any(np.zeros((1, 3)), np.ones((1, 3)))  # build the ray engine once
+        for occlusion in (True, False):
+            camera = Camera(occlusion=occlusion)
+            tag = "occluded" if occlusion else "unoccluded"
+            row[f"visible_1_{tag}_s"] = median_time(partial(camera.visible, scene, poses[0]), 20 * repeats)
+            row[f"visible_1000_{tag}_s"] = median_time(partial(camera.views, scene, poses), repeats)
+        rows[scene.name] = row
+    return rows
+
+
 def report(results: dict) -> None:
     f = results["foundation"]
     print(f"tank, {f['facets']} facets")
@@ -74,6 +115,17 @@ def report(results: dict) -> None:
           f"ratio {f['mgp_cold_s'] / f['mgp_cached_s']:8.0f}x   (after the geodesics)")
     print(f"  fuse 300 facets into the map: {f['fuse_300_s'] * 1e3:.1f} ms (median)")
     print(f"  mGP min eigenvalue before repair {f['mgp_min_eigenvalue']:.3e}, correction {f['mgp_correction']:.3e}")
+    print(f"{'scene':<10}{'ESDF cold':>11}{'cached':>9}{'library cold':>14}{'cached':>9}{'poses':>7}"
+          f"{'1 pose occl':>13}{'no occl':>9}{'1000 occl':>11}{'no occl':>9}")
+    for name, r in results["sensing"].items():
+        print(f"{name:<10}{r['esdf_cold_s']:>10.2f}s{r['esdf_cached_s'] * 1e3:>7.1f}ms"
+              f"{r['library_cold_s']:>13.2f}s{r['library_cached_s'] * 1e3:>7.1f}ms{r['library_poses']:>7d}"
+              f"{r['visible_1_occluded_s'] * 1e3:>11.2f}ms{r['visible_1_unoccluded_s'] * 1e3:>7.2f}ms"
+              f"{r['visible_1000_occluded_s'] * 1e3:>9.1f}ms{r['visible_1000_unoccluded_s'] * 1e3:>7.1f}ms")
+    for name, r in results["sensing"].items():
+        occlusion = r["visible_1000_occluded_s"] / r["visible_1000_unoccluded_s"]
+        batch = r["visible_1000_occluded_s"] / r["visible_1_occluded_s"]
+        print(f"  {name}: occlusion costs {occlusion:.2f}x for 1000 poses; 1000 poses batched cost {batch:.0f}x one")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,6 +150,7 @@ def _run(args) -> dict:
         "machine": {"python": platform.python_version(), "processor": platform.machine(),
                     "numpy": np.__version__},
         "foundation": foundation(args.facets, args.repeats),
+        "sensing": sensing(args.repeats),
     }
 
 

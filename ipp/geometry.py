@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from ipp import checks
 from ipp.cache import cached, content_hash
 from ipp.scenes import Scene
 
@@ -59,45 +60,6 @@ the box floor, the airliner's belly), so that distances to those parts are as ex
 farther out is ignored, which only affects clearances beyond this reach."""
 _JUMPS = (4, 2, 1)  # node offsets of the closest-point exchange passes (jump flooding)
 _SAMPLES_PER_VOXEL = 2  # surface samples per voxel edge when marking the voxels the surface crosses
-
-
-def _real(name: str, value, expected: str) -> float:
-    """``value`` as a finite float, or a one-line ValueError naming it and ``expected``."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not math.isfinite(number):
-        raise ValueError(f"{name}={value!r}, expected {expected}")
-    return number
-
-
-def _positive(name: str, value) -> float:
-    """``value`` as a positive finite float, or a one-line ValueError naming it."""
-    number = _real(name, value, "a positive finite number")
-    if not number > 0:
-        raise ValueError(f"{name}={value!r}, expected a positive finite number")
-    return number
-
-
-def _non_negative(name: str, value) -> float:
-    """``value`` as a finite float >= 0 (a distance in m), or a one-line ValueError naming it."""
-    number = _real(name, value, "a non-negative distance in m")
-    if number < 0:
-        raise ValueError(f"{name}={value!r}, expected a non-negative distance in m")
-    return number
-
-
-def _as_points(points, name: str = "points") -> np.ndarray:
-    """(K, 3) float64 from a (3,) or (K, 3) array-like; rejects other shapes and NaN/inf."""
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim == 1:
-        points = points[None]
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name} have shape {points.shape}, expected (K, 3) or (3,) positions in m")
-    if not np.isfinite(points).all():
-        raise ValueError(f"{name} contain NaN or infinity, expected finite positions in m")
-    return points
 
 
 def ground_height(scene: Scene) -> float:
@@ -136,9 +98,9 @@ class ESDF:
         ``ground`` overrides the ground height (default :func:`ground_height`); ``directory`` is the cache
         folder (default ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``).
         """
-        resolution = _positive("ESDF.build: resolution", resolution)
-        ground = ground_height(scene) if ground is None else _real("ESDF.build: ground", ground,
-                                                                   "a finite height in m")
+        resolution = checks.positive("ESDF.build: resolution", resolution, "m")
+        ground = ground_height(scene) if ground is None else checks.real("ESDF.build: ground", ground,
+                                                                         "a finite height in m")
         box = np.asarray(scene.box, dtype=np.float64)
         origin, shape = _grid(box, np.asarray(scene.mesh.bounds), resolution)
         key = content_hash("esdf", scene.key, box, resolution, ground, ESDF_VERSION)
@@ -163,19 +125,19 @@ class ESDF:
 
         Outside the grid the nearest boundary value is used; :meth:`__call__` is negative there anyway.
         """
-        return _trilinear(self.values, self.origin, self.resolution, _as_points(points))
+        return _trilinear(self.values, self.origin, self.resolution, checks.points("points", points))
 
     def __call__(self, points) -> np.ndarray:
         """(K,) clearance at points (K, 3) or (3,): min(mesh distance, height above ground, box distance).
 
         Negative means in collision: inside the mesh, below the ground or outside the flight box.
         """
-        points = _as_points(points)
+        points = checks.points("points", points)
         return np.minimum(self.mesh_distance(points), self.obstacle_distance(points))
 
     def obstacle_distance(self, points) -> np.ndarray:
         """(K,) exact distance to the ground plane and the flight-box faces (negative outside the box)."""
-        points = _as_points(points)
+        points = checks.points("points", points)
         to_box = np.minimum(points - self.box[0], self.box[1] - points).min(axis=1)
         return np.minimum(to_box, points[:, 2] - self.ground)
 
@@ -188,6 +150,34 @@ class ESDF:
 def clearance(esdf: ESDF, points) -> float:
     """Clearance of a trajectory sampled densely at points (K, 3): ``min ESDF(points)`` (§IV-D.4)."""
     return esdf.clearance(points)
+
+
+def check_waypoints(esdf: ESDF, waypoints, radius: float = UAV_RADIUS) -> None:
+    """Reject waypoints (N, 3) ``[x, y, z]`` or (N, 4) ``[x, y, z, yaw]`` that cannot be flown to.
+
+    Raises a one-line ValueError for the first waypoint (in order) that lies outside the flight box
+    ``esdf.box`` (faces included in the box), or whose distance to the MESH (:meth:`ESDF.mesh_distance`)
+    is below ``radius`` (m): inside the structure or too close to it. The message names the waypoint's
+    index, its position to 0.01 m, and the box or the clearance found and the radius required. The ground
+    and the box faces are not held to ``radius``: only the structure is. On an unsigned field (mesh not
+    watertight) a waypoint deep inside a hollow is not detected (see the module docstring).
+    """
+    w = checks.rows("waypoints", waypoints, (3, 4), "waypoints [x, y, z] or [x, y, z, yaw]")
+    radius = checks.non_negative("check_waypoints: radius", radius, "m")
+    positions = w[:, :3]
+    outside = ~((positions >= esdf.box[0]) & (positions <= esdf.box[1])).all(axis=1)
+    distance = esdf.mesh_distance(positions) if len(positions) else np.zeros(0)
+    bad = np.flatnonzero(outside | (distance < radius))
+    if len(bad) == 0:
+        return
+    i = int(bad[0])
+    where = f"waypoints[{i}]=({', '.join(f'{c:.2f}' for c in positions[i])})"
+    if outside[i]:
+        box = ", ".join("[" + ", ".join(f"{c:.2f}" for c in corner) + "]" for corner in esdf.box)
+        raise ValueError(f"{where} is outside the flight box, expected a position within [{box}]")
+    state = "inside the structure" if distance[i] < 0 else "too close to the structure"
+    raise ValueError(f"{where} is {state} (clearance {distance[i]:.2f} m), "
+                     f"expected a clearance >= {radius:.2f} m")
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -314,7 +304,7 @@ def _trilinear(values: np.ndarray, origin: np.ndarray, resolution: float, points
 
 def _step(esdf: ESDF, step) -> float:
     """Sampling step along a segment: at most half a voxel by default (§IV-D.4)."""
-    return esdf.resolution / 2 if step is None else _positive("line_of_sight: step", step)
+    return esdf.resolution / 2 if step is None else checks.positive("line_of_sight: step", step, "m")
 
 
 def _sample_counts(lengths: np.ndarray, step: float) -> np.ndarray:
@@ -328,9 +318,9 @@ def line_of_sight(esdf: ESDF, a, b, radius: float = UAV_RADIUS, step: float | No
     The segment is sampled every ``step`` (default half a voxel) including both ends; a sample whose
     clearance (mesh, ground and box) is below ``radius`` blocks the line of sight.
     """
-    a = _as_points(a, "a")[0]
-    b = _as_points(b, "b")[0]
-    radius, step = _non_negative("line_of_sight: radius", radius), _step(esdf, step)
+    a = checks.points("a", a)[0]
+    b = checks.points("b", b)[0]
+    radius, step = checks.non_negative("line_of_sight: radius", radius, "m"), _step(esdf, step)
     n = _sample_counts(np.array([np.linalg.norm(b - a)]), step)[0]
     t = np.arange(n) / (n - 1)
     return bool(esdf(a + t[:, None] * (b - a)).min() >= radius)
@@ -341,9 +331,9 @@ def line_of_sight_many(esdf: ESDF, a, ends, radius: float = UAV_RADIUS, step: fl
 
     The greedy search (§IV-D.2) checks the current viewpoint against the whole library at once.
     """
-    a = _as_points(a, "a")[0]
-    ends = _as_points(ends, "ends") if np.size(ends) else np.empty((0, 3))
-    radius, step = _non_negative("line_of_sight: radius", radius), _step(esdf, step)
+    a = checks.points("a", a)[0]
+    ends = checks.points("ends", ends) if np.size(ends) else np.empty((0, 3))
+    radius, step = checks.non_negative("line_of_sight: radius", radius, "m"), _step(esdf, step)
     if len(ends) == 0:
         return np.zeros(0, dtype=bool)
     counts = _sample_counts(np.linalg.norm(ends - a, axis=1), step)

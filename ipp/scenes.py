@@ -41,6 +41,7 @@ class Scene:
         mapped: (F,) bool, facets the map covers (not those resting on the ground).
         box: (2, 3) float64, flight box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``.
         watertight: whether the mesh is closed; if not, ESDF sign and occlusion are approximate.
+        start: (4,) default start pose ``[x, y, z, yaw]`` of a mission, or None to derive one.
     """
 
     name: str
@@ -49,6 +50,7 @@ class Scene:
     mapped: np.ndarray
     box: np.ndarray
     watertight: bool = True
+    start: np.ndarray | None = None
     info: dict = field(default_factory=dict)
 
     @cached_property
@@ -81,7 +83,7 @@ class Scene:
         return content_hash(self.vertices, self.faces, self.mapped)
 
 
-def _scene(name: str, mesh: trimesh.Trimesh, mapped: np.ndarray, box, **info) -> Scene:
+def _scene(name: str, mesh: trimesh.Trimesh, mapped: np.ndarray, box, start=None, **info) -> Scene:
     return Scene(
         name=name,
         vertices=np.asarray(mesh.vertices, dtype=np.float64),
@@ -89,6 +91,7 @@ def _scene(name: str, mesh: trimesh.Trimesh, mapped: np.ndarray, box, **info) ->
         mapped=np.asarray(mapped, dtype=bool),
         box=np.asarray(box, dtype=np.float64).reshape(2, 3),
         watertight=bool(mesh.is_watertight),
+        start=None if start is None else np.asarray(start, dtype=np.float64),
         info=info,
     )
 
@@ -216,7 +219,10 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
     # beyond the wall, 8.8 m above the dome, a 2 m floor; other sizes keep those margins.
     half = radius + CAMERA_MAX_RANGE
     box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + 8.8]]
-    return _scene("cylinder", mesh, mapped, box, radius=radius, height=height, dome_height=dome_height)
+    # The authors' start: 4 m off the wall at azimuth 225°, 4 m up, facing the axis (45°).
+    start = [-(radius + 4) * np.sqrt(0.5), -(radius + 4) * np.sqrt(0.5), 4.0, np.pi / 4]
+    return _scene("cylinder", mesh, mapped, box, start=start, radius=radius, height=height,
+                  dome_height=dome_height)
 
 
 # ----------------------------------------------------------------------------------------------------

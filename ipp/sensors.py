@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse
 from scipy.spatial import cKDTree
 
+from ipp import checks
 from ipp.scenes import Scene
 
 CHUNK_PAIRS = 1 << 20
@@ -106,15 +107,6 @@ class Views:
                                       shape=(len(self), self.n_facets))
 
 
-def _real(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"Camera: {name}={value!r}, expected a real number")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"Camera: {name}={value!r}, expected a finite number")
-    return value
-
-
 @dataclass(frozen=True)
 class Camera:
     """The UAV's body-fixed camera (paper §IV-C; values of §V).
@@ -144,7 +136,7 @@ class Camera:
         for f in fields(self):
             if f.name != "occlusion":
                 # Coerce ints (and numpy scalars) to float so equal settings compare and hash equal.
-                object.__setattr__(self, f.name, _real(f.name, getattr(self, f.name)))
+                object.__setattr__(self, f.name, checks.real(f"Camera: {f.name}", getattr(self, f.name)))
         if not isinstance(self.occlusion, (bool, np.bool_)):
             raise ValueError(f"Camera: occlusion={self.occlusion!r}, expected True or False")
         object.__setattr__(self, "occlusion", bool(self.occlusion))
@@ -153,19 +145,16 @@ class Camera:
         for name in ("fov_h_deg", "fov_v_deg"):
             if not 0.0 < getattr(self, name) < 180.0:
                 raise ValueError(f"Camera: {name}={getattr(self, name)!r}, expected degrees in (0, 180)")
-        if self.min_range < 0.0:
-            raise ValueError(f"Camera: min_range={self.min_range!r}, expected a non-negative distance in m")
+        checks.non_negative("Camera: min_range", self.min_range, "m")
         if not self.min_range < self.max_range:
             raise ValueError(f"Camera: min_range={self.min_range!r} >= max_range={self.max_range!r}, "
                              "expected min_range < max_range")
         if not 0.0 < self.max_incidence_deg <= 90.0:
             raise ValueError(f"Camera: max_incidence_deg={self.max_incidence_deg!r}, "
                              "expected degrees in (0, 90]")
-        if not self.frequency > 0.0:
-            raise ValueError(f"Camera: frequency={self.frequency!r}, expected a positive rate in Hz")
-        for name in ("noise_a", "noise_b"):
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"Camera: {name}={getattr(self, name)!r}, expected a non-negative number")
+        checks.positive("Camera: frequency", self.frequency, "Hz")
+        checks.non_negative("Camera: noise_a", self.noise_a)
+        checks.non_negative("Camera: noise_b", self.noise_b, "1/m")
 
     # ------------------------------------------------------------------------------------------------
     # Geometry
@@ -205,7 +194,7 @@ class Camera:
             pairs at once with numpy, in blocks of ``CHUNK_PAIRS // F`` poses; condition iv casts the
             surviving candidates of all poses in one batched ray query.
         """
-        poses = _as_poses(poses)
+        poses = checks.poses("poses", poses)
         centers = np.ascontiguousarray(scene.centers, dtype=np.float64)
         normals = np.ascontiguousarray(scene.normals, dtype=np.float64)
         n_facets = len(centers)
@@ -274,7 +263,7 @@ class Camera:
         """(m,) int64 sorted indices of the facets visible from one pose (4,) ``[x, y, z, yaw]`` (§IV-C)."""
         pose = np.asarray(pose, dtype=np.float64)
         if pose.shape != (4,):
-            raise ValueError(f"pose has shape {pose.shape}, expected (4,) [x, y, z, yaw]")
+            raise ValueError(f"pose.shape={pose.shape}, expected (4,) [x, y, z, yaw]")
         return self.views(scene, pose[None]).facets
 
     def visible_many(self, scene: Scene, poses) -> list[np.ndarray]:
@@ -285,7 +274,7 @@ class Camera:
         """
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 4:
-            raise ValueError(f"poses have shape {poses.shape}, expected (P, 4) rows [x, y, z, yaw]")
+            raise ValueError(f"poses.shape={poses.shape}, expected (P, 4) rows [x, y, z, yaw]")
         return self.views(scene, poses).split()
 
     # ------------------------------------------------------------------------------------------------
@@ -316,23 +305,11 @@ class Camera:
             raise ValueError(f"measure: truth has shape {truth.shape}, expected ({scene.n_facets},)")
         pose = np.asarray(pose, dtype=np.float64)
         if pose.shape != (4,):
-            raise ValueError(f"pose has shape {pose.shape}, expected (4,) [x, y, z, yaw]")
+            raise ValueError(f"pose.shape={pose.shape}, expected (4,) [x, y, z, yaw]")
         facets, distances = self.views(scene, pose[None])[0]
         variances = self.noise_var(distances)
         values = truth[facets] + rng.normal(0.0, np.sqrt(variances))
         return Measurement(facets=facets, values=values, variances=variances)
-
-
-def _as_poses(poses) -> np.ndarray:
-    """(P, 4) float64 from a (4,) or (P, 4) array-like; rejects other shapes and non-finite values."""
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim == 1:
-        poses = poses[None]
-    if poses.ndim != 2 or poses.shape[1] != 4:
-        raise ValueError(f"poses have shape {poses.shape}, expected (4,) or (P, 4) rows [x, y, z, yaw]")
-    if not np.isfinite(poses).all():
-        raise ValueError("poses contain NaN or infinity, expected finite [x, y, z, yaw]")
-    return poses
 
 
 _TREES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()

@@ -42,6 +42,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ipp import checks
+
 __all__ = [
     "RULES",
     "Limits",
@@ -63,16 +65,6 @@ MIN_SEGMENT_TIME = 0.1
 _MAX_COEFFICIENTS = 20  # beyond this the solve loses more than ~1e-8 (relative) in knot continuity
 
 
-def _positive(name: str, value: object) -> float:
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}") from None
-    if not (math.isfinite(number) and number > 0.0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return number
-
-
 @dataclass(frozen=True)
 class Limits:
     """UAV dynamic limits used for time allocation (paper §V: 4 m/s, 3 m/s², 90°/s).
@@ -85,8 +77,8 @@ class Limits:
     yaw_rate_max: float = np.pi / 2
 
     def __post_init__(self) -> None:
-        for name in ("v_max", "a_max", "yaw_rate_max"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        for name, unit in (("v_max", "m/s"), ("a_max", "m/s²"), ("yaw_rate_max", "rad/s")):
+            object.__setattr__(self, name, checks.positive(f"Limits.{name}", getattr(self, name), unit))
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
@@ -136,9 +128,7 @@ def segment_times(
         if dpsi.shape != d.shape or not np.all(np.isfinite(dpsi)):
             raise ValueError(f"yaw_changes must be finite with the shape of distances {d.shape}, got {dpsi.shape}")
         t = np.maximum(t, np.abs(dpsi) / limits.yaw_rate_max)
-    if not (math.isfinite(min_time) and min_time >= 0):
-        raise ValueError(f"min_time must be a finite number >= 0, got {min_time!r}")
-    return np.maximum(t, min_time)
+    return np.maximum(t, checks.non_negative("min_time", min_time, "s"))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -360,15 +350,9 @@ class TrajectorySample(NamedTuple):
     yaw_rate: np.ndarray
 
 
-def _check_int(name: str, value: object, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _check_settings(coefficients: object, derivative: object) -> tuple[int, int]:
-    r = _check_int("derivative", derivative, 1)
-    k = _check_int("coefficients", coefficients, 2)
+    r = checks.count("derivative", derivative, 1)
+    k = checks.count("coefficients", coefficients, 2)
     if k % 2 or k < 2 * r or k > _MAX_COEFFICIENTS:
         raise ValueError(f"coefficients must be even, >= 2*derivative = {2 * r} and <= {_MAX_COEFFICIENTS}, got {k}")
     return k, r
@@ -527,7 +511,7 @@ class Trajectory:
         ``t`` is clipped to [0, duration] unless ``segment`` (int or (T,)) is given, which evaluates that
         segment's polynomial as is (for left/right limits at a knot).
         """
-        order = _check_int("order", order, 0)
+        order = checks.count("order", order, 0)
         t_arr = np.asarray(t, dtype=float)
         flat = np.atleast_1d(t_arr).ravel()
         if not np.all(np.isfinite(flat)):
@@ -560,10 +544,8 @@ class Trajectory:
         A mission continues the measurement clock on the next trajectory with
         ``t0 = times[-1] + 1/frequency − duration`` (or ``t0 − duration`` if no pose fell in this one).
         """
-        f = _positive("frequency", frequency)
-        t0 = float(t0)
-        if not (math.isfinite(t0) and t0 >= 0):
-            raise ValueError(f"t0 must be a finite number >= 0, got {t0!r}")
+        f = checks.positive("frequency", frequency, "Hz")
+        t0 = checks.non_negative("t0", t0, "s")
         period = 1.0 / f
         count = int(math.floor((self.duration - t0) / period + 1e-9)) + 1 if t0 <= self.duration + 1e-12 else 0
         times = t0 + period * np.arange(max(count, 0))
@@ -580,9 +562,9 @@ class Trajectory:
         if (spacing is None) == (n is None):
             raise ValueError("give exactly one of spacing or n")
         if n is not None:
-            n = _check_int("n", n, 2)
+            n = checks.count("n", n, 2)
             return self.sample(np.linspace(0.0, self.duration, n)).position
-        spacing = _positive("spacing", spacing)
+        spacing = checks.positive("spacing", spacing, "m")
         k = self.coefficients.shape[1]
         u = np.linspace(-1.0, 1.0, 65)
         grid = np.einsum("gk,skd->sgd", np.vander(u, k, increasing=True), self.coefficients[:, :, :3])  # (S, 65, 3)
@@ -597,7 +579,7 @@ class Trajectory:
 
     def path_length(self, samples: int = 1024) -> float:
         """Arc length in m of the position path, as a polyline through ``samples`` time-uniform samples."""
-        samples = _check_int("samples", samples, 2)
+        samples = checks.count("samples", samples, 2)
         pos = self.sample(np.linspace(0.0, self.duration, samples)).position
         return float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
 

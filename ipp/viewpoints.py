@@ -33,8 +33,9 @@ from dataclasses import astuple, dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ipp import checks
 from ipp.cache import cached, content_hash
-from ipp.geometry import ESDF, UAV_RADIUS, _as_points, _non_negative, _positive
+from ipp.geometry import ESDF, UAV_RADIUS
 from ipp.scenes import Scene
 from ipp.sensors import Camera, Views
 
@@ -47,14 +48,8 @@ LIBRARY_VERSION = 1  # bump when the recipe changes: it is part of the cache key
 
 def yaw_grid(n_yaws: int = N_YAWS) -> np.ndarray:
     """(n_yaws,) candidate yaws in radians, ``-π + 2π k / n_yaws``: evenly spaced over [-π, π)."""
-    n_yaws = _count("n_yaws", n_yaws)
+    n_yaws = checks.count("n_yaws", n_yaws)
     return -math.pi + 2 * math.pi * np.arange(n_yaws) / n_yaws
-
-
-def _count(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name}={value!r}, expected a positive integer")
-    return int(value)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -81,8 +76,8 @@ def best_yaw(scene: Scene, camera: Camera, positions, n_yaws: int = N_YAWS) -> n
     The yaw whose pose sees the most mapped facets; the first of the grid (-π) if none sees any. One
     batched visibility call for all K × n_yaws poses: about 30 ms for K = 10 on the tank.
     """
-    positions = _as_points(positions, "positions")
-    n_yaws = _count("n_yaws", n_yaws)
+    positions = checks.points("positions", positions)
+    n_yaws = checks.count("n_yaws", n_yaws)
     _, counts = _yaw_views(scene, camera, positions, n_yaws)
     return yaw_grid(n_yaws)[counts.argmax(axis=1)] if len(positions) else np.zeros(0)
 
@@ -96,8 +91,8 @@ def tank_lattice(radius: float = 10.0, n_azimuths: int = 8, heights=(4.0, 8.0, 1
     """(n_azimuths · len(heights), 3) the authors' tank library positions: a ring of ``n_azimuths`` at
     horizontal ``radius`` about ``center`` (azimuths 2π k / n, so 225° holds the paper's start
     (−7.07, −7.07, 4)) at each height; height-major order."""
-    radius = _positive("tank_lattice: radius", radius)
-    n_azimuths = _count("tank_lattice: n_azimuths", n_azimuths)
+    radius = checks.positive("tank_lattice: radius", radius, "m")
+    n_azimuths = checks.count("tank_lattice: n_azimuths", n_azimuths)
     heights = np.asarray(heights, dtype=np.float64).ravel()
     if len(heights) == 0 or not np.isfinite(heights).all():
         raise ValueError(f"tank_lattice: heights={heights.tolist()!r}, expected finite heights in m")
@@ -123,7 +118,7 @@ def shell_positions(esdf: ESDF, spacing: float = SPACING, band=BAND, radius: flo
 
     Deterministic: ties in distance are taken in node order.
     """
-    spacing = _positive("spacing", spacing)
+    spacing = checks.positive("spacing", spacing, "m")
     low, high = _band(band)
     nodes = esdf.nodes()
     distance = esdf.values.ravel().astype(np.float64)
@@ -150,7 +145,7 @@ def _poisson_disk(points: np.ndarray, order: np.ndarray, spacing: float) -> np.n
 
 
 def _clearance_needed(radius, margin) -> float:
-    return _non_negative("radius", radius) + _non_negative("margin", margin)
+    return checks.non_negative("radius", radius, "m") + checks.non_negative("margin", margin, "m")
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -204,12 +199,12 @@ def build_library(scene: Scene, camera: Camera | None = None, esdf: ESDF | None 
     """
     camera = Camera() if camera is None else camera
     esdf = ESDF.build(scene, directory=directory) if esdf is None else esdf
-    n_yaws = _count("n_yaws", n_yaws)
+    n_yaws = checks.count("n_yaws", n_yaws)
     needed = _clearance_needed(radius, margin)
     if positions is None:
-        spacing, band = _positive("spacing", spacing), _band(band)
+        spacing, band = checks.positive("spacing", spacing, "m"), _band(band)
     else:  # the shell's settings do not apply: keep them out of the cache key
-        positions = _as_points(positions, "positions") if np.size(positions) else np.empty((0, 3))
+        positions = checks.points("positions", positions) if np.size(positions) else np.empty((0, 3))
         spacing = band = None
     key = content_hash("library", scene.key, scene.box, esdf.key, astuple(camera), positions, spacing,
                        band, n_yaws, needed, LIBRARY_VERSION)

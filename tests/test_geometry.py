@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 import trimesh
 
-from ipp.geometry import ESDF, UAV_RADIUS, clearance, ground_height, line_of_sight, line_of_sight_many
+from ipp.geometry import (
+    ESDF,
+    UAV_RADIUS,
+    check_waypoints,
+    clearance,
+    ground_height,
+    line_of_sight,
+    line_of_sight_many,
+)
 from ipp.scenes import _scene
 
 VOXEL_DIAGONAL = 0.5 * math.sqrt(3)
@@ -157,15 +165,53 @@ def test_bad_inputs(small_tank, esdf):
     inverted = _scene("inverted", small_tank.mesh, small_tank.mapped, [[14, -14, 2], [-14, 14, 30]])
     with pytest.raises(ValueError, match="box=.*min < max"):
         ESDF.build(inverted)
-    with pytest.raises(ValueError, match="ground="):
+    with pytest.raises(ValueError, match="ground=nan, expected a finite height in m"):
         ESDF.build(small_tank, ground=float("nan"))
-    with pytest.raises(ValueError, match=r"shape \(4, 2\)"):
+    with pytest.raises(ValueError, match=r"points\.shape=\(4, 2\), expected \(K, 3\) or \(3,\) positions"):
         esdf(np.zeros((4, 2)))
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match=r"points=\[0\.0, nan, 3\.0\], expected finite positions"):
         esdf([0.0, np.nan, 3.0])
-    with pytest.raises(ValueError, match="step="):
+    with pytest.raises(ValueError, match="line_of_sight: step=0, expected a positive finite number in m"):
         line_of_sight(esdf, [0, -10, 10], [0, 10, 10], step=0)
-    with pytest.raises(ValueError, match="radius="):
+    with pytest.raises(ValueError, match="line_of_sight: radius=-1, expected a non-negative finite number in m"):
         line_of_sight_many(esdf, [0, -10, 10], [[0, 10, 10]], radius=-1)
-    with pytest.raises(ValueError, match="ends have shape"):
+    with pytest.raises(ValueError, match=r"ends\.shape=\(3, 4\), expected \(K, 3\)"):
         line_of_sight_many(esdf, [0, -10, 10], np.zeros((3, 4)))
+
+
+def test_check_waypoints_accepts_free_waypoints(tank, esdf):
+    check_waypoints(esdf, [[-10.0, 0.0, 10.0]])
+    check_waypoints(esdf, [[-10.0, 0.0, 10.0, 0.5], [10.0, 0.0, 20.0, -1.0]])  # (N, 4) with yaw
+    check_waypoints(esdf, np.zeros((0, 3)))
+    check_waypoints(esdf, tank.box)  # the box's corners are inside it
+
+
+def test_check_waypoints_inside_the_structure(tank, esdf):
+    with pytest.raises(ValueError, match=r"^waypoints\[1\]=\(0\.00, 0\.00, 10\.00\) is inside the structure "
+                                         r"\(clearance -\d\.\d\d m\), expected a clearance >= 0\.60 m$") as error:
+        check_waypoints(esdf, [[-10.0, 0.0, 10.0], [0.0, 0.0, 10.0]])
+    clearance_found = float(str(error.value).split("clearance ")[1].split(" m")[0])
+    assert clearance_found == pytest.approx(-6.0, abs=0.1)  # 6 m inside the 6 m-radius wall
+    with pytest.raises(ValueError, match=r"^waypoints\[0\]=\(-6\.30, 0\.00, 10\.00\) is too close to the "
+                                         r"structure \(clearance 0\.3\d m\), expected a clearance >= 0\.60 m$"):
+        check_waypoints(esdf, [[-6.3, 0.0, 10.0, 0.0]], radius=UAV_RADIUS)
+    check_waypoints(esdf, [[-6.3, 0.0, 10.0]], radius=0.2)
+
+
+def test_check_waypoints_outside_the_box(esdf):
+    with pytest.raises(ValueError, match=r"^waypoints\[1\]=\(30\.00, 0\.00, 10\.00\) is outside the flight box, "
+                                         r"expected a position within \[\[-14\.00, -14\.00, 2\.00\], "
+                                         r"\[14\.00, 14\.00, 30\.00\]\]$"):
+        check_waypoints(esdf, [[-10.0, 0.0, 10.0], [30.0, 0.0, 10.0], [0.0, 0.0, 10.0]])
+    with pytest.raises(ValueError, match=r"^waypoints\[0\]=\(-10\.00, 0\.00, 1\.99\) is outside"):
+        check_waypoints(esdf, [[-10.0, 0.0, 1.994]])  # just below the floor, rounded to 0.01 m
+
+
+def test_check_waypoints_bad_input(esdf):
+    with pytest.raises(ValueError, match=r"^waypoints\.shape=\(2, 2\), expected \(K, 3\), \(K, 4\), \(3,\) or \(4,\)"):
+        check_waypoints(esdf, np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"^waypoints\[0\]=\[-10\.0, nan, 10\.0\], expected finite waypoints"):
+        check_waypoints(esdf, [[-10.0, np.nan, 10.0]])
+    with pytest.raises(ValueError, match=r"^check_waypoints: radius=-1\.0, "
+                                         r"expected a non-negative finite number in m$"):
+        check_waypoints(esdf, [[-10.0, 0.0, 10.0]], radius=-1.0)

@@ -225,7 +225,7 @@ def test_bad_poses(tank):
         camera.visible(tank, [0.0, 0.0, 5.0])
     with pytest.raises(ValueError, match=r"expected \(P, 4\)"):
         camera.visible_many(tank, [0.0, 0.0, 5.0, 0.0])
-    with pytest.raises(ValueError, match="NaN or infinity"):
+    with pytest.raises(ValueError, match=r"poses\[0\]=\[0\.0, nan, 5\.0, 0\.0\], expected finite poses"):
         camera.visible(tank, [0.0, np.nan, 5.0, 0.0])
 
 
@@ -373,13 +373,13 @@ def test_defaults():
     ({"min_range": -1.0}, r"min_range=-1\.0, expected a non-negative"),
     ({"max_incidence_deg": 0}, r"max_incidence_deg=0\.0, expected degrees in \(0, 90\]"),
     ({"max_incidence_deg": 95}, r"max_incidence_deg=95\.0"),
-    ({"frequency": 0}, r"frequency=0\.0, expected a positive rate"),
+    ({"frequency": 0}, r"frequency=0\.0, expected a positive finite number in Hz"),
     ({"frequency": -0.2}, r"frequency=-0\.2"),
     ({"noise_a": -0.05}, r"noise_a=-0\.05, expected a non-negative"),
     ({"noise_b": -1}, r"noise_b=-1\.0, expected a non-negative"),
     ({"pitch_deg": 120}, r"pitch_deg=120\.0, expected degrees in \[-90, 90\]"),
     ({"max_range": float("nan")}, r"max_range=nan, expected a finite"),
-    ({"fov_h_deg": "60"}, r"fov_h_deg='60', expected a real number"),
+    ({"fov_h_deg": "60"}, r"fov_h_deg='60', expected a finite real number"),
     ({"occlusion": "yes"}, r"occlusion='yes', expected True or False"),
 ])
 def test_bad_settings(kwargs, message):

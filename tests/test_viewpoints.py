@@ -144,10 +144,10 @@ def test_cached_build_equals_first_and_is_fast(small_tank, tmp_path):
     ({"band": (-1.0, 3.0)}, "band="),
     ({"band": 4.0}, "band=4.0"),
     ({"n_yaws": 0}, "n_yaws=0, expected a positive integer"),
-    ({"n_yaws": 2.5}, "n_yaws=2.5"),
+    ({"n_yaws": 2.5}, "n_yaws=2.5, expected a positive integer"),
     ({"radius": -0.6}, "radius=-0.6, expected a non-negative"),
-    ({"margin": "a lot"}, "margin='a lot'"),
-    ({"positions": np.zeros((3, 2))}, r"positions have shape \(3, 2\)"),
+    ({"margin": "a lot"}, "margin='a lot', expected a non-negative finite number in m"),
+    ({"positions": np.zeros((3, 2))}, r"positions\.shape=\(3, 2\), expected \(K, 3\) or \(3,\) positions"),
 ])
 def test_bad_settings(tank, esdf, settings, message):
     with pytest.raises(ValueError, match=message):
@@ -155,11 +155,11 @@ def test_bad_settings(tank, esdf, settings, message):
 
 
 def test_bad_inputs_elsewhere(tank):
-    with pytest.raises(ValueError, match="positions contain NaN"):
+    with pytest.raises(ValueError, match=r"positions\[0\]=\[0\.0, nan, 3\.0\], expected finite positions"):
         best_yaw(tank, Camera(), [[0.0, np.nan, 3.0]])
-    with pytest.raises(ValueError, match="n_yaws=-3"):
+    with pytest.raises(ValueError, match="n_yaws=-3, expected a positive integer"):
         yaw_grid(-3)
-    with pytest.raises(ValueError, match="radius=0"):
+    with pytest.raises(ValueError, match="tank_lattice: radius=0, expected a positive finite number in m"):
         tank_lattice(radius=0)
     with pytest.raises(ValueError, match="heights="):
         tank_lattice(heights=[])
