@@ -1,0 +1,85 @@
+"""The receding-horizon mission (paper §IV-A): plan → fly the whole trajectory, imaging every 1/f s →
+fuse each noisy image → replan from where it ended, until the flight-time budget is spent."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ipp.mapping import GaussianMap
+from ipp.planners.base import COLLISION_SPACING, Planner, World, next_measurement_offset
+from ipp.priors import Prior
+from ipp.trajectory import Trajectory
+
+MIN_PROGRESS = 1e-6  # s: a plan shorter than this ends the mission (nothing left to fly)
+
+
+def default_start(world: World) -> np.ndarray:
+    """(4,) the scene's own start pose if it has one (the tank: the authors'), else the library pose
+    nearest the flight box's low corner — a take-off at the edge of the site."""
+    if world.scene.start is not None:
+        return np.asarray(world.scene.start, dtype=float)
+    corner = world.esdf.box[0]
+    return world.library.poses[int(np.argmin(np.linalg.norm(world.library.positions - corner, axis=1)))].copy()
+
+
+def _arc_lengths(trajectory: Trajectory, times: np.ndarray, until: float) -> np.ndarray:
+    """Path length (m) flown from the trajectory's start to each of ``times`` (≤ ``until``)."""
+    grid = np.linspace(0.0, until, max(2, int(np.ceil(until / 0.05)) + 1))
+    steps = np.linalg.norm(np.diff(trajectory.sample(grid).position, axis=0), axis=1)
+    return np.interp(times, grid, np.concatenate([[0.0], np.cumsum(steps)]))
+
+
+def _clearance(world: World, trajectory: Trajectory, until: float) -> float:
+    """Smallest ESDF value along the part of ``trajectory`` flown, i.e. up to ``until`` s."""
+    count = max(2, int(np.ceil(trajectory.path_length() / COLLISION_SPACING)) + 1)
+    return float(world.esdf(trajectory.sample(np.linspace(0.0, until, count)).position).min())
+
+
+def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray, budget: float,
+                noise_rng: np.random.Generator, planner_rng: np.random.Generator,
+                start: np.ndarray | None = None) -> list[dict]:
+    """Fly one mission; one record per image (the first at the start pose, t = 0).
+
+    Each record: ``t`` (s), pose ``x, y, z, yaw``, ``n_seen`` facets imaged, the map's ``trace``, ``rmse``
+    and ``nll`` after fusing it, cumulative ``path_length`` (m), ``clearance`` (m, of the trajectory being
+    flown), ``plan_s`` (wall time of the replan that produced that trajectory; 0 at the start) and
+    ``replan`` (its index). The last trajectory is cut at the budget.
+    """
+    if not budget > 0:
+        raise ValueError(f"budget={budget!r}, expected a positive flight time in s")
+    camera, scene = world.camera, world.scene
+    gmap = GaussianMap.from_prior(prior, scene.mapped)
+    pose = default_start(world) if start is None else np.asarray(start, dtype=float)
+    records: list[dict] = []
+
+    def image(t: float, at: np.ndarray, path: float, clearance: float, plan_s: float, replan: int) -> None:
+        reading = camera.measure(scene, truth, at, noise_rng)
+        gmap.fuse(reading.facets, reading.values, reading.variances)
+        records.append({"t": t, "x": at[0], "y": at[1], "z": at[2], "yaw": at[3], "n_seen": len(reading),
+                        "trace": gmap.trace(), "rmse": gmap.rmse(truth), "nll": gmap.nll(truth),
+                        "path_length": path, "clearance": clearance, "plan_s": plan_s, "replan": replan})
+
+    image(0.0, pose, 0.0, float(world.esdf(pose[:3])[0]), 0.0, 0)
+    elapsed, flown, replan = 0.0, 0.0, 0
+    while budget - elapsed > MIN_PROGRESS:
+        replan += 1
+        started = time.perf_counter()
+        trajectory = planner.plan(world, gmap, pose, elapsed, budget - elapsed, planner_rng)
+        plan_s = time.perf_counter() - started
+        until = min(trajectory.duration, budget - elapsed)  # the last trajectory is cut at B
+        if until <= MIN_PROGRESS:
+            break
+        times, poses = trajectory.measurement_poses(camera.frequency, next_measurement_offset(elapsed, camera.period))
+        keep = times <= until + 1e-9
+        times, poses = times[keep], poses[keep]
+        lengths = _arc_lengths(trajectory, times, until)
+        clearance = _clearance(world, trajectory, until)
+        for t, at, length in zip(times, poses, lengths, strict=True):
+            image(elapsed + t, at, flown + length, clearance, plan_s, replan)
+        end = trajectory.sample(until)
+        pose = np.append(end.position, end.yaw)
+        flown += _arc_lengths(trajectory, np.array([until]), until)[0]
+        elapsed += until
+    return records

@@ -1,0 +1,163 @@
+"""The paper's planner (§IV-D): sequential greedy viewpoint search (Alg. 1), then CMA-ES over the
+free waypoints' positions, flying whichever of the two scores higher."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cma
+import numpy as np
+
+from ipp.mapping import GaussianMap
+from ipp.planners.base import Evaluation, Objective, World
+from ipp.trajectory import Trajectory
+
+
+@dataclass
+class PlanReport:
+    """What the last replan did, for the records: objective of each stage and wall times (s)."""
+
+    greedy: Evaluation | None = None
+    optimized: Evaluation | None = None
+    chosen: str = ""
+    evaluations: int = 0
+    greedy_s: float = 0.0
+    cmaes_s: float = 0.0
+    fallback: str = ""
+
+
+@dataclass
+class InformativePlanner:
+    """Informative path planning (paper §IV-D, Alg. 1 + continuous optimisation).
+
+    Settings: ``waypoints`` N control waypoints including the start (paper: 4); ``max_range`` of the
+    greedy's candidates (authors: 16 m); CMA-ES ``iterations`` (45), ``sigma`` (5 m per axis),
+    ``population`` (None: pycma's default, 10 for 9-D); ``optimize_yaw`` adds the waypoints' yaws to the
+    search (else they come from the best-yaw library); ``collision_weight`` w_coll per colliding sample;
+    ``optimize=False`` flies the greedy plan (ablation).
+    """
+
+    waypoints: int = 4
+    max_range: float = 16.0
+    iterations: int = 45
+    sigma: float = 5.0
+    population: int | None = None
+    optimize_yaw: bool = False
+    collision_weight: float = 100.0
+    optimize: bool = True
+    name: str = "ipp"
+    report: PlanReport = field(default_factory=PlanReport, repr=False)
+
+    def __post_init__(self):
+        if self.waypoints < 2:
+            raise ValueError(f"ipp planner: waypoints={self.waypoints!r}, expected at least 2 (start + 1)")
+        for label in ("max_range", "sigma"):
+            if not getattr(self, label) > 0:
+                raise ValueError(f"ipp planner: {label}={getattr(self, label)!r}, expected a positive number")
+        if self.iterations < 0:
+            raise ValueError(f"ipp planner: iterations={self.iterations!r}, expected >= 0")
+
+    # -- Alg. 1 ---------------------------------------------------------------------------------------
+
+    def greedy(self, world: World, objective: Objective, start: np.ndarray) -> np.ndarray:
+        """Alg. 1: waypoints (n, 4), the start first, each next one the library pose of highest
+        ``I(c) / TIME(c_prev, c)`` in line of sight of the previous one and within ``max_range``.
+
+        ``I(c)`` is the gain of all images chosen so far plus c's, minus that of those chosen so far, on
+        the map at planning time: the batch update is order-free, so this equals the paper's gain on a
+        map copy updated after each choice, without copying the F×F covariance.
+        """
+        library, views = world.library, world.library.views
+        noise = world.camera.noise_var(views.distances)
+        period = world.camera.period
+        chosen_facets, chosen_noise = np.empty(0, np.int64), np.empty(0)
+        base_gain, route = 0.0, [np.asarray(start, dtype=float)]
+        for _ in range(self.waypoints - 1):
+            candidates = np.flatnonzero(world.reachable(route[-1], self.max_range))
+            if len(candidates) == 0:
+                break
+            scores = np.empty(len(candidates))
+            times = np.maximum(world.travel_time(route[-1], library.poses[candidates]), period)
+            for k, c in enumerate(candidates):
+                span = slice(views.indptr[c], views.indptr[c + 1])
+                gain = objective.gain(np.concatenate([chosen_facets, views.facets[span]]),
+                                      np.concatenate([chosen_noise, noise[span]]))
+                scores[k] = (gain - base_gain) / times[k]
+            best = candidates[int(np.argmax(scores))]
+            span = slice(views.indptr[best], views.indptr[best + 1])
+            chosen_facets = np.concatenate([chosen_facets, views.facets[span]])
+            chosen_noise = np.concatenate([chosen_noise, noise[span]])
+            base_gain = objective.gain(chosen_facets, chosen_noise)
+            route.append(library.poses[best])
+        return np.array(route)
+
+    # -- continuous optimisation ----------------------------------------------------------------------
+
+    def _decode(self, world: World, start: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Waypoints (N, 4) from the search vector: free positions (and yaws if optimised)."""
+        width = 4 if self.optimize_yaw else 3
+        free = np.asarray(x, dtype=float).reshape(-1, width)
+        poses = free if self.optimize_yaw else world.with_best_yaw(free)
+        return np.vstack([start, poses])
+
+    def optimize_waypoints(self, world: World, objective: Objective, start: np.ndarray, initial: np.ndarray,
+                           rng: np.random.Generator) -> tuple[np.ndarray, Evaluation, int]:
+        """CMA-ES (pycma ask/tell) maximising U over the free waypoints, started at ``initial`` (n, 4).
+
+        Randomness comes only from ``rng`` (pycma's ``randn`` option; with it pycma never touches
+        ``np.random``'s global state); ``verbose=-9`` and ``verb_log=0`` keep it silent and off disk.
+        """
+        width = 4 if self.optimize_yaw else 3
+        lower, upper = world.esdf.box
+        if self.optimize_yaw:
+            lower, upper = np.append(lower, -np.pi), np.append(upper, np.pi)
+        x0 = np.clip(initial[1:, :width], lower, upper).ravel()
+        options = {
+            "bounds": [np.tile(lower, len(initial) - 1).tolist(), np.tile(upper, len(initial) - 1).tolist()],
+            "maxiter": self.iterations, "seed": np.nan, "randn": lambda *shape: rng.standard_normal(shape),
+            "verbose": -9, "verb_log": 0, "verb_disp": 0, "tolfun": 0, "tolx": 0,
+        }
+        if self.population:
+            options["popsize"] = self.population
+        strategy = cma.CMAEvolutionStrategy(x0, self.sigma, options)
+        best_x, best_eval, evaluations = None, None, 0
+        while not strategy.stop():
+            candidates = strategy.ask()
+            scores = []
+            for x in candidates:
+                evaluation = objective(world.trajectory(self._decode(world, start, x)))
+                evaluations += 1
+                utility = evaluation.utility if np.isfinite(evaluation.utility) else -np.inf
+                scores.append(-utility if np.isfinite(utility) else 1e300)
+                if best_eval is None or utility > best_eval.utility:
+                    best_x, best_eval = np.array(x), evaluation
+            strategy.tell(candidates, scores)
+        return self._decode(world, start, best_x), best_eval, evaluations
+
+    def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
+             rng: np.random.Generator) -> Trajectory:
+        started = time.perf_counter()
+        start = np.asarray(start, dtype=float)
+        objective = Objective(world, gmap, elapsed, remaining, self.collision_weight)
+        self.report = PlanReport()
+        route = self.greedy(world, objective, start)
+        if len(route) < 2:
+            raise RuntimeError(f"ipp planner: no library viewpoint in line of sight of {np.round(start, 2)}")
+        greedy_trajectory = world.trajectory(route)
+        self.report.greedy = objective(greedy_trajectory)
+        self.report.greedy_s = time.perf_counter() - started
+        self.report.chosen = "greedy"
+        if not self.optimize or self.iterations == 0:
+            return greedy_trajectory
+        try:
+            waypoints, evaluation, count = self.optimize_waypoints(world, objective, start, route, rng)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as error:
+            self.report.fallback = f"{type(error).__name__}: {error}"
+            return greedy_trajectory
+        self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
+        self.report.optimized, self.report.evaluations = evaluation, count
+        if evaluation is not None and evaluation.utility > self.report.greedy.utility:
+            self.report.chosen = "cmaes"
+            return world.trajectory(waypoints)
+        return greedy_trajectory

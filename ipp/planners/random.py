@@ -1,0 +1,40 @@
+"""Random baseline (paper §V-A): each replan flies through N − 1 library viewpoints drawn at random,
+each in line of sight of the previous one."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ipp.mapping import GaussianMap
+from ipp.planners.base import World
+from ipp.trajectory import Trajectory
+
+
+@dataclass
+class RandomPlanner:
+    """Random planner: ``waypoints`` N including the start; candidates within ``max_range`` m and in line
+    of sight of the previous waypoint, as for the ipp planner's greedy search."""
+
+    waypoints: int = 4
+    max_range: float = 16.0
+    name: str = "random"
+
+    def __post_init__(self):
+        if self.waypoints < 2:
+            raise ValueError(f"random planner: waypoints={self.waypoints!r}, expected at least 2 (start + 1)")
+        if not self.max_range > 0:
+            raise ValueError(f"random planner: max_range={self.max_range!r}, expected a positive number")
+
+    def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
+             rng: np.random.Generator) -> Trajectory:
+        route = [np.asarray(start, dtype=float)]
+        for _ in range(self.waypoints - 1):
+            candidates = np.flatnonzero(world.reachable(route[-1], self.max_range))
+            if len(candidates) == 0:
+                break
+            route.append(world.library.poses[rng.choice(candidates)])
+        if len(route) < 2:
+            raise RuntimeError(f"random planner: no library viewpoint in line of sight of {np.round(start, 2)}")
+        return world.safe_trajectory(np.array(route))

@@ -1,0 +1,214 @@
+"""Planners (paper §IV-D, §V-A) and the receding-horizon mission (§IV-A)."""
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from ipp.fields import heat
+from ipp.mapping import GaussianMap
+from ipp.mission import run_mission
+from ipp.planners import PLANNERS, CoveragePlanner, InformativePlanner, Objective, RandomPlanner, World
+from ipp.planners.coverage import set_cover, spiral_order, tour_order
+from ipp.priors import Prior, identity, mgp
+from ipp.scenes import _grown_box, _scene
+
+FAST_IPP = {"iterations": 4}  # CMA-ES is the slow part; its full 45 iterations run in the claim sweep
+
+
+@pytest.fixture(scope="module")
+def tank_world(small_tank):
+    return World.build(small_tank)
+
+
+@pytest.fixture(scope="module")
+def l_block():
+    """A small non-convex scene: an L-shaped block standing on the ground, ~1.5 m facets."""
+    arm = trimesh.creation.box((12.0, 4.0, 6.0))
+    arm.apply_translation([0.0, -4.0, 3.0])
+    leg = trimesh.creation.box((4.0, 12.0, 6.0))
+    leg.apply_translation([-4.0, 0.0, 3.0])
+    mesh = trimesh.boolean.union([arm, leg], engine="manifold")
+    vertices, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=2.4)
+    mesh = trimesh.Trimesh(vertices, faces)
+    mapped = mesh.triangles_center[:, 2] > 1e-6
+    return _scene("l-block", mesh, mapped, _grown_box(mesh.bounds))
+
+
+@pytest.fixture(scope="module")
+def l_world(l_block):
+    return World.build(l_block)
+
+
+def streams(trial=0):
+    field, noise, planner = (np.random.default_rng(s) for s in np.random.SeedSequence([1, trial]).spawn(3))
+    return field, noise, planner
+
+
+def make_planner(name):
+    return PLANNERS[name](**(FAST_IPP if name == "ipp" else {}))
+
+
+@pytest.mark.parametrize("name", ["ipp", "coverage", "random"])
+@pytest.mark.parametrize("world_name", ["tank_world", "l_world"])
+def test_every_planner_flies_a_short_mission_within_budget_and_clear_of_obstacles(name, world_name, request):
+    world = request.getfixturevalue(world_name)
+    field, noise, planner_rng = streams()
+    truth = heat(world.scene, field)
+    prior = mgp(world.scene)
+    records = run_mission(world, make_planner(name), prior, truth, 30.0, noise, planner_rng)
+    times = np.array([r["t"] for r in records])
+    assert times[0] == 0.0 and np.all(np.diff(times) > 0)
+    assert times[-1] <= 30.0 + 1e-9
+    np.testing.assert_allclose(np.diff(times), world.camera.period, atol=1e-6)  # a 0.2 Hz clock, never reset
+    assert min(r["clearance"] for r in records) >= world.radius
+    traces = np.array([r["trace"] for r in records])
+    assert np.all(np.diff(traces) <= 1e-9) and traces[-1] < traces[0]
+    lengths = np.array([r["path_length"] for r in records])
+    assert np.all(np.diff(lengths) >= -1e-9) and lengths[-1] > 0
+    assert np.mean([r["n_seen"] > 0 for r in records]) > 0.5  # images between waypoints may see nothing
+
+
+@pytest.mark.parametrize("name", ["ipp", "random"])
+def test_same_seed_gives_identical_records(tank_world, name):
+    prior = mgp(tank_world.scene)
+    runs = []
+    for _ in range(2):
+        field, noise, planner_rng = streams(3)
+        truth = heat(tank_world.scene, field)
+        runs.append(run_mission(tank_world, make_planner(name), prior, truth, 25.0, noise, planner_rng))
+    strip = [[{k: v for k, v in r.items() if k != "plan_s"} for r in run] for run in runs]
+    assert strip[0] == strip[1]
+
+
+def test_cmaes_never_returns_worse_than_its_greedy_start(tank_world):
+    prior = mgp(tank_world.scene)
+    gmap = GaussianMap.from_prior(prior, tank_world.scene.mapped)
+    planner = InformativePlanner(iterations=6)
+    for trial in range(3):
+        rng = np.random.default_rng(trial)
+        start = tank_world.library.poses[trial * 7 % len(tank_world.library)]
+        trajectory = planner.plan(tank_world, gmap, start, 0.0, 120.0, rng)
+        flown = Objective(tank_world, gmap, 0.0, 120.0, planner.collision_weight)(trajectory)
+        assert planner.report.optimized.utility >= planner.report.greedy.utility - 1e-12 or \
+            planner.report.chosen == "greedy"
+        assert flown.utility >= planner.report.greedy.utility - 1e-12
+        assert planner.report.evaluations >= 6 * 10  # pycma's default population for 9-D is 10
+
+
+def test_cmaes_leaves_global_numpy_state_alone_and_writes_nothing(tank_world, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
+    np.random.seed(1234)
+    before = np.random.get_state()[1].copy()
+    InformativePlanner(iterations=3).plan(tank_world, gmap, tank_world.scene.start, 0.0, 60.0,
+                                          np.random.default_rng(0))
+    np.testing.assert_array_equal(np.random.get_state()[1], before)
+    assert os.listdir(tmp_path) == []  # no outcmaes/ or any other file
+
+
+def test_planners_never_mutate_the_map(tank_world):
+    gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
+    mean, cov = gmap.mean.copy(), gmap.cov.copy()
+    for name in PLANNERS:
+        make_planner(name).plan(tank_world, gmap, tank_world.scene.start, 0.0, 60.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(gmap.mean, mean)
+    np.testing.assert_array_equal(gmap.cov, cov)
+
+
+def test_greedy_picks_the_analytically_best_first_viewpoint(tank_world):
+    """A diagonal prior with one facet far more uncertain than the rest: on a diagonal map the gain of a
+    view is Σ v²/(v + r) over its facets, so the best first pick is known in closed form."""
+    scene, library = tank_world.scene, tank_world.library
+    start = scene.start
+    reachable = np.flatnonzero(tank_world.reachable(start, 16.0))
+    target = library.views[reachable[len(reachable) // 2]][0][0]  # a facet some reachable view sees
+    variances = np.full(scene.n_facets, 0.01)
+    variances[target] = 50.0
+    prior = Prior("toy", np.full(scene.n_facets, 0.5), np.diag(variances), 0.01, 0.0)
+    gmap = GaussianMap.from_prior(prior, scene.mapped)
+    objective = Objective(tank_world, gmap, 0.0, 120.0, 100.0)
+    route = InformativePlanner(waypoints=2).greedy(tank_world, objective, start)
+
+    def closed_form(c):
+        facets, distances = library.views[c]
+        noise = tank_world.camera.noise_var(distances)
+        keep = scene.mapped[facets]
+        return np.sum(variances[facets][keep] ** 2 / (variances[facets][keep] + noise[keep]))
+
+    times = np.maximum(tank_world.travel_time(start, library.poses[reachable]), tank_world.camera.period)
+    best = reachable[np.argmax([closed_form(c) / t for c, t in zip(reachable, times, strict=True)])]
+    assert target in library.views[best][0]
+    np.testing.assert_array_equal(route[1], library.poses[best])
+
+
+def test_objective_gain_equals_fusing_each_image_in_turn(tank_world):
+    """The fast trajectory gain against the sequential reference: fuse each image's covariance update."""
+    gmap = GaussianMap.from_prior(identity(tank_world.scene, trace=900.0), tank_world.scene.mapped)
+    objective = Objective(tank_world, gmap, 2.0, 120.0, 100.0)
+    trajectory = tank_world.trajectory(tank_world.library.poses[[0, 5, 9, 14]])
+    poses = objective.images(trajectory)
+    assert len(poses) >= 3
+    reference = gmap.copy()
+    for pose in poses:
+        facets, distances = tank_world.camera.views(tank_world.scene, pose[None])[0]
+        reference.fuse_covariance(facets, tank_world.camera.noise_var(distances))
+    assert objective.information(poses) == pytest.approx(gmap.trace() - reference.trace(), rel=1e-9)
+
+
+def test_set_cover_sees_every_observable_facet(tank_world):
+    chosen, unobservable = set_cover(tank_world)
+    seen = np.zeros(tank_world.scene.n_facets, bool)
+    for pose in chosen:
+        seen[tank_world.library.views[pose][0]] = True
+    observable = np.zeros_like(seen)
+    observable[tank_world.library.views.facets] = True
+    mapped = tank_world.scene.mapped
+    np.testing.assert_array_equal(seen & mapped, observable & mapped)
+    assert unobservable == np.count_nonzero(mapped & ~observable)
+    assert len(chosen) < len(tank_world.library)
+
+
+def test_spiral_order_sweeps_bands_then_azimuths():
+    angles = np.deg2rad([0, 90, 180, 270])
+    ring = np.column_stack([10 * np.cos(angles), 10 * np.sin(angles)])
+    positions = np.vstack([np.column_stack([ring, np.full(4, z)]) for z in (12.0, 6.0)])
+    order = spiral_order(positions, np.zeros(2), np.array([10.0, -0.1, 6.0, 0.0]), band=6.0)
+    np.testing.assert_array_equal(order, [4, 5, 6, 7, 3, 0, 1, 2])  # low band first, then continue round
+
+
+def test_two_opt_tour_is_a_permutation_no_longer_than_nearest_neighbour():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0, 30, (25, 2))
+    distances = np.linalg.norm(points[:, None] - points[None], axis=2)
+    order = tour_order(distances)
+    assert sorted(order) == list(range(1, 25))
+
+    def length(tour):
+        path = [0, *tour]
+        return sum(distances[a, b] for a, b in zip(path[:-1], path[1:], strict=True))
+
+    nearest, left = [0], set(range(1, 25))
+    while left:
+        nearest.append(min(left, key=lambda j: distances[nearest[-1], j]))
+        left.remove(nearest[-1])
+    assert length(order) <= length(nearest[1:]) + 1e-9
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: InformativePlanner(waypoints=1), "waypoints=1, expected at least 2"),
+    (lambda: InformativePlanner(sigma=0.0), "sigma=0.0, expected a positive number"),
+    (lambda: CoveragePlanner(order="zigzag"), "order='zigzag', expected one of spiral, tour"),
+    (lambda: RandomPlanner(max_range=-1.0), "max_range=-1.0, expected a positive number"),
+])
+def test_bad_planner_settings(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+def test_bad_budget(tank_world):
+    field, noise, planner_rng = streams()
+    with pytest.raises(ValueError, match="budget=0.0, expected a positive flight time"):
+        run_mission(tank_world, RandomPlanner(), mgp(tank_world.scene), heat(tank_world.scene, field), 0.0,
+                    noise, planner_rng)
