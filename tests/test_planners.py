@@ -100,11 +100,10 @@ def test_cmaes_never_returns_worse_than_its_greedy_start(tank_world):
 def test_cmaes_leaves_global_numpy_state_alone_and_writes_nothing(tank_world, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
-    np.random.seed(1234)
-    before = np.random.get_state()[1].copy()
+    before = np.random.get_state()[1].copy()  # noqa: NPY002 -- the legacy global state is what we guard
     InformativePlanner(iterations=3).plan(tank_world, gmap, tank_world.scene.start, 0.0, 60.0,
                                           np.random.default_rng(0))
-    np.testing.assert_array_equal(np.random.get_state()[1], before)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
     assert os.listdir(tmp_path) == []  # no outcmaes/ or any other file
 
 
