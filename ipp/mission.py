@@ -4,6 +4,7 @@ fuse each noisy image → replan from where it ended, until the flight-time budg
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -13,6 +14,20 @@ from ipp.priors import Prior
 from ipp.trajectory import Trajectory
 
 MIN_PROGRESS = 1e-6  # s: a plan shorter than this ends the mission (nothing left to fly)
+PATH_STEP = 0.5  # s between samples of the flown path kept for the figures
+
+
+@dataclass
+class MissionResult:
+    """One mission: ``records`` (one dict per image, see :func:`run_mission`), map ``snapshots`` after the
+    first image, the image nearest mid-budget and the last (label → (t, mean (F,), variance (F,))), the
+    flown ``path`` (K, 5) ``[t, x, y, z, yaw]`` every 0.5 s, and the final map."""
+
+    records: list[dict]
+    snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]]
+    path: np.ndarray
+    final_map: GaussianMap
+    planner_notes: list[str] = field(default_factory=list)
 
 
 def default_start(world: World) -> np.ndarray:
@@ -39,7 +54,7 @@ def _clearance(world: World, trajectory: Trajectory, until: float) -> float:
 
 def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray, budget: float,
                 noise_rng: np.random.Generator, planner_rng: np.random.Generator,
-                start: np.ndarray | None = None) -> list[dict]:
+                start: np.ndarray | None = None) -> MissionResult:
     """Fly one mission; one record per image (the first at the start pose, t = 0).
 
     Each record: ``t`` (s), pose ``x, y, z, yaw``, ``n_seen`` facets imaged, the map's ``trace``, ``rmse``
@@ -53,6 +68,9 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
     gmap = GaussianMap.from_prior(prior, scene.mapped)
     pose = default_start(world) if start is None else np.asarray(start, dtype=float)
     records: list[dict] = []
+    snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
+    path: list[np.ndarray] = []
+    notes: list[str] = []
 
     def image(t: float, at: np.ndarray, path: float, clearance: float, plan_s: float, replan: int) -> None:
         reading = camera.measure(scene, truth, at, noise_rng)
@@ -60,6 +78,8 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         records.append({"t": t, "x": at[0], "y": at[1], "z": at[2], "yaw": at[3], "n_seen": len(reading),
                         "trace": gmap.trace(), "rmse": gmap.rmse(truth), "nll": gmap.nll(truth),
                         "path_length": path, "clearance": clearance, "plan_s": plan_s, "replan": replan})
+        if not snapshots or t <= budget / 2 + 1e-9:
+            snapshots["middle" if snapshots else "start"] = (t, gmap.mean.copy(), gmap.variance)
 
     image(0.0, pose, 0.0, float(world.esdf(pose[:3])[0]), 0.0, 0)
     elapsed, flown, replan = 0.0, 0.0, 0
@@ -68,6 +88,9 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         started = time.perf_counter()
         trajectory = planner.plan(world, gmap, pose, elapsed, budget - elapsed, planner_rng)
         plan_s = time.perf_counter() - started
+        fallback = getattr(getattr(planner, "report", None), "fallback", "")
+        if fallback:
+            notes.append(f"replan {replan}: {fallback}")
         until = min(trajectory.duration, budget - elapsed)  # the last trajectory is cut at B
         if until <= MIN_PROGRESS:
             break
@@ -78,8 +101,13 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         clearance = _clearance(world, trajectory, until)
         for t, at, length in zip(times, poses, lengths, strict=True):
             image(elapsed + t, at, flown + length, clearance, plan_s, replan)
+        sampled = trajectory.sample(np.arange(0.0, until, PATH_STEP))
+        path.append(np.column_stack([elapsed + sampled.time, sampled.position, sampled.yaw]))
         end = trajectory.sample(until)
         pose = np.append(end.position, end.yaw)
         flown += _arc_lengths(trajectory, np.array([until]), until)[0]
         elapsed += until
-    return records
+    path.append(np.array([[elapsed, *pose]]))
+    snapshots.setdefault("middle", snapshots["start"])
+    snapshots["end"] = (records[-1]["t"], gmap.mean.copy(), gmap.variance)
+    return MissionResult(records, snapshots, np.vstack(path), gmap, notes)

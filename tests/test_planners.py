@@ -57,7 +57,8 @@ def test_every_planner_flies_a_short_mission_within_budget_and_clear_of_obstacle
     field, noise, planner_rng = streams()
     truth = heat(world.scene, field)
     prior = mgp(world.scene)
-    records = run_mission(world, make_planner(name), prior, truth, 30.0, noise, planner_rng)
+    result = run_mission(world, make_planner(name), prior, truth, 30.0, noise, planner_rng)
+    records = result.records
     times = np.array([r["t"] for r in records])
     assert times[0] == 0.0 and np.all(np.diff(times) > 0)
     assert times[-1] <= 30.0 + 1e-9
@@ -68,6 +69,14 @@ def test_every_planner_flies_a_short_mission_within_budget_and_clear_of_obstacle
     lengths = np.array([r["path_length"] for r in records])
     assert np.all(np.diff(lengths) >= -1e-9) and lengths[-1] > 0
     assert np.mean([r["n_seen"] > 0 for r in records]) > 0.5  # images between waypoints may see nothing
+    # Snapshots: after the first image, the last image at or before mid-budget, and the end.
+    assert [result.snapshots[k][0] for k in ("start", "middle", "end")] == [0.0, 15.0, records[-1]["t"]]
+    np.testing.assert_array_equal(result.snapshots["end"][2], result.final_map.variance)
+    assert result.snapshots["end"][2].sum() <= result.snapshots["start"][2].sum()
+    path = result.path
+    assert path[0, 0] == 0.0 and np.all(np.diff(path[:, 0]) > 0) and path[-1, 0] <= 30.0 + 1e-9
+    assert path.shape[1] == 5
+    np.testing.assert_allclose(path[0, 1:4], [records[0][k] for k in "xyz"], atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ["ipp", "random"])
@@ -77,7 +86,7 @@ def test_same_seed_gives_identical_records(tank_world, name):
     for _ in range(2):
         field, noise, planner_rng = streams(3)
         truth = heat(tank_world.scene, field)
-        runs.append(run_mission(tank_world, make_planner(name), prior, truth, 25.0, noise, planner_rng))
+        runs.append(run_mission(tank_world, make_planner(name), prior, truth, 25.0, noise, planner_rng).records)
     strip = [[{k: v for k, v in r.items() if k != "plan_s"} for r in run] for run in runs]
     assert strip[0] == strip[1]
 
