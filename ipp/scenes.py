@@ -222,7 +222,7 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
     # The authors' start: 4 m off the wall at azimuth 225°, 4 m up, facing the axis (45°).
     start = [-(radius + 4) * np.sqrt(0.5), -(radius + 4) * np.sqrt(0.5), 4.0, np.pi / 4]
     return _scene("cylinder", mesh, mapped, box, start=start, radius=radius, height=height,
-                  dome_height=dome_height)
+                  dome_height=dome_height, coverage_order="spiral")
 
 
 # ----------------------------------------------------------------------------------------------------

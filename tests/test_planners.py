@@ -207,7 +207,7 @@ def test_two_opt_tour_is_a_permutation_no_longer_than_nearest_neighbour():
 @pytest.mark.parametrize(("make", "message"), [
     (lambda: InformativePlanner(waypoints=1), "waypoints=1, expected at least 2"),
     (lambda: InformativePlanner(sigma=0.0), "sigma=0.0, expected a positive number"),
-    (lambda: CoveragePlanner(order="zigzag"), "order='zigzag', expected one of spiral, tour"),
+    (lambda: CoveragePlanner(order="zigzag"), "order='zigzag', expected one of auto, spiral, tour"),
     (lambda: RandomPlanner(max_range=-1.0), "max_range=-1.0, expected a positive number"),
 ])
 def test_bad_planner_settings(make, message):

@@ -13,7 +13,7 @@ from ipp.mapping import GaussianMap
 from ipp.planners.base import World
 from ipp.trajectory import Trajectory
 
-ORDERS = ("spiral", "tour")
+ORDERS = ("auto", "spiral", "tour")
 
 
 def set_cover(world: World) -> tuple[np.ndarray, int]:
@@ -104,9 +104,11 @@ class CoveragePlanner:
     """Coverage planner (paper §V-A): greedy set cover of the library, ordered as a ``spiral`` sweep
     (height bands of ``band`` m, azimuth order, like the authors' 32 tank viewpoints at 6/12/18/24 m) or a
     short ``tour`` (nearest neighbour + 2-opt on collision-free path lengths, for a general mesh), flown as
-    one polynomial trajectory; if the budget outlasts the sweep it starts again from where it ended."""
+    one polynomial trajectory; if the budget outlasts the sweep it starts again from where it ended.
+    ``order="auto"`` takes the scene's preference (``scene.info["coverage_order"]``, the tank's is spiral),
+    else the tour."""
 
-    order: str = "spiral"
+    order: str = "auto"
     band: float = 6.0
     name: str = "coverage"
     unobservable: int = field(default=0, init=False)
@@ -123,7 +125,8 @@ class CoveragePlanner:
         chosen, self.unobservable = set_cover(world)
         poses = np.vstack([start, world.library.poses])  # node 0 = start, node i + 1 = library pose i
         lengths, predecessors = sight_graph(world, poses)
-        if self.order == "spiral":
+        order = world.scene.info.get("coverage_order", "tour") if self.order == "auto" else self.order
+        if order == "spiral":
             centre = world.scene.box.mean(axis=0)[:2]
             sequence = chosen[spiral_order(world.library.positions[chosen], centre, start, self.band)] + 1
         else:

@@ -1,0 +1,52 @@
+# ipp sweep: `python -m ipp.sweep planner=ipp,coverage,random` runs every combination × `trials` trials.
+# Groups: scene/ field/ prior/ sensor/ planner/ experiment/. Every paper parameter is an override.
+defaults:
+  - _self_
+  - scene: cylinder
+  - field: heat
+  - prior: mgp
+  - sensor: camera
+  - planner: ipp
+  - experiment: null
+  - override hydra/launcher: joblib
+
+experiment_name: default   # the `experiment` column of the records; presets set it
+trials: 30                 # trials per combination (paper: 30)
+trial: 0                   # swept over range(0, trials)
+seed: 0                    # trial i draws its field, prior and noise from SeedSequence([seed, i])
+budget: 120.0              # flight-time budget in s (scene configs set the paper's)
+results_dir: results       # one Parquet file per trial lands here
+cache_dir: null            # scene precomputations; null = $IPP_CACHE_DIR or ~/.cache/ipp
+n_jobs: 2                  # joblib worker processes (one BLAS thread each)
+
+trajectory:                # §IV-D.1
+  coefficients: 12         # k per segment
+  derivative: 4            # 4 = min snap (paper); 2 = min acceleration (authors' code)
+  time_rule: authors       # authors | ramp
+  enforce_limits: true     # stretch times so sampled speed/acceleration respect v_max / a_max
+  v_max: 4.0               # m/s
+  a_max: 3.0               # m/s²
+  yaw_rate_max_deg: 90.0   # °/s
+
+library:                   # §IV-D.2 / §IV-E.1 viewpoint library
+  spacing: 4.0             # m between candidate viewpoints
+  band: [3.0, 5.0]         # m from the surface
+  n_yaws: 36               # yaw candidates for the best-yaw search
+
+hydra:
+  mode: MULTIRUN
+  job:
+    chdir: false
+  sweeper:
+    params:
+      trial: range(0,${trials})
+  launcher:
+    n_jobs: ${n_jobs}
+  sweep:
+    dir: ${results_dir}/_hydra/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  run:
+    dir: ${results_dir}/_hydra/run_${now:%Y-%m-%d_%H-%M-%S}
+  callbacks:
+    progress:
+      _target_: ipp.sweep.SweepProgress

@@ -1,0 +1,4 @@
+# §V-A random baseline.
+_target_: ipp.planners.RandomPlanner
+waypoints: 4
+max_range: 16.0

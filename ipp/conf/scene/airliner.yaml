@@ -1,0 +1,9 @@
+# @package _global_
+# A Boeing-747-like airliner (§V-C, Fig. 7-8): 3616 facets, budget 240 s.
+scene:
+  _target_: ipp.scenes.airliner
+  length: 70.7
+  span: 64.0
+  height: 16.0
+  facets: 3616
+budget: 240.0

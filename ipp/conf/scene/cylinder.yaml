@@ -1,0 +1,9 @@
+# @package _global_
+# The paper's cylinder storage tank (§V): 2190 facets, budget 120 s.
+scene:
+  _target_: ipp.scenes.cylinder_tank
+  radius: 6.0
+  height: 20.0
+  dome_height: 1.2
+  facets: 2190
+budget: 120.0
