@@ -221,8 +221,11 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
     box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + 8.8]]
     # The authors' start: 4 m off the wall at azimuth 225°, 4 m up, facing the axis (45°).
     start = [-(radius + 4) * np.sqrt(0.5), -(radius + 4) * np.sqrt(0.5), 4.0, np.pi / 4]
+    # The authors' coverage sweep: 8 azimuths 4 m off the wall at heights 6/12/18/24 m (scaled with height).
+    lattice = {"radius": radius + 4, "n_azimuths": 8, "heights": tuple(float(h) for h in height * np.array(
+        [0.3, 0.6, 0.9, 1.2]))}
     return _scene("cylinder", mesh, mapped, box, start=start, radius=radius, height=height,
-                  dome_height=dome_height, coverage_order="spiral")
+                  dome_height=dome_height, coverage_order="spiral", coverage_lattice=lattice)
 
 
 # ----------------------------------------------------------------------------------------------------

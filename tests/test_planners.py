@@ -166,7 +166,7 @@ def test_objective_gain_equals_fusing_each_image_in_turn(tank_world):
 
 
 def test_set_cover_sees_every_observable_facet(tank_world):
-    chosen, unobservable = set_cover(tank_world)
+    chosen, unobservable = set_cover(tank_world.library.views, tank_world.scene.mapped)
     seen = np.zeros(tank_world.scene.n_facets, bool)
     for pose in chosen:
         seen[tank_world.library.views[pose][0]] = True
@@ -176,6 +176,16 @@ def test_set_cover_sees_every_observable_facet(tank_world):
     np.testing.assert_array_equal(seen & mapped, observable & mapped)
     assert unobservable == np.count_nonzero(mapped & ~observable)
     assert len(chosen) < len(tank_world.library)
+
+
+def test_tank_coverage_flies_the_authors_32_viewpoint_spiral(tank_world):
+    """Like the authors' sweep: 8 azimuths × heights 6/12/18/24 m, band by band from the start's height."""
+    route = CoveragePlanner().route(tank_world, tank_world.scene.start)
+    lattice = set(np.round(tank_world.scene.info["coverage_lattice"]["heights"], 6))
+    heights = route[1:, 2]
+    assert len(route) == 33 and set(np.round(heights, 6)) == lattice
+    assert np.all(np.diff(heights) >= 0)  # one band after the other, upward from the start at 4 m
+    np.testing.assert_allclose(np.hypot(route[1:, 0], route[1:, 1]), 10.0, atol=1e-9)
 
 
 def test_spiral_order_sweeps_bands_then_azimuths():
@@ -208,6 +218,7 @@ def test_two_opt_tour_is_a_permutation_no_longer_than_nearest_neighbour():
     (lambda: InformativePlanner(waypoints=1), "waypoints=1, expected at least 2"),
     (lambda: InformativePlanner(sigma=0.0), "sigma=0.0, expected a positive number"),
     (lambda: CoveragePlanner(order="zigzag"), "order='zigzag', expected one of auto, spiral, tour"),
+    (lambda: CoveragePlanner(candidates="all"), "candidates='all', expected one of auto, library"),
     (lambda: RandomPlanner(max_range=-1.0), "max_range=-1.0, expected a positive number"),
 ])
 def test_bad_planner_settings(make, message):

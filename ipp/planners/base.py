@@ -56,15 +56,19 @@ class World:
         return Trajectory.through(waypoints, self.limits, self.coefficients, self.derivative, self.time_rule,
                                   enforce_limits=self.enforce_limits)
 
-    def safe_trajectory(self, waypoints: np.ndarray, refinements: int = 3) -> Trajectory:
-        """Like :meth:`trajectory`, but if the polynomial bulges into an obstacle between waypoints that are
-        in line of sight, midpoints are inserted (up to ``refinements`` times) so it hugs the polyline."""
+    def safe_trajectory(self, waypoints: np.ndarray, refinements: int = 4) -> Trajectory:
+        """Like :meth:`trajectory`, but where the polynomial bulges into an obstacle between waypoints in
+        line of sight, a midpoint is inserted in each colliding segment (up to ``refinements`` rounds) so
+        it hugs the straight line there; the other segments keep their timing."""
         waypoints = np.asarray(waypoints, dtype=float)
         trajectory = self.trajectory(waypoints)
         for _ in range(refinements):
-            if self.esdf(trajectory.dense_positions(spacing=COLLISION_SPACING)).min() >= self.radius:
+            times = np.arange(0.0, trajectory.duration, COLLISION_SPACING / self.limits.v_max)
+            hits = times[self.esdf(trajectory.sample(times).position) < self.radius]
+            if len(hits) == 0:
                 break
-            waypoints = _with_midpoints(waypoints)
+            colliding = np.unique(np.searchsorted(trajectory.times, hits, side="right") - 1)
+            waypoints = _with_midpoints(waypoints, colliding)
             trajectory = self.trajectory(waypoints)
         return trajectory
 
@@ -89,13 +93,13 @@ class World:
         return np.column_stack([positions, best_yaw(self.scene, self.camera, positions)])
 
 
-def _with_midpoints(waypoints: np.ndarray) -> np.ndarray:
-    """(2N − 1, 4): a midpoint between consecutive waypoints, its yaw halfway the short way round."""
-    turn = (np.diff(waypoints[:, 3]) + np.pi) % (2 * np.pi) - np.pi
-    middle = np.column_stack([(waypoints[:-1, :3] + waypoints[1:, :3]) / 2, waypoints[:-1, 3] + turn / 2])
-    merged = np.empty((2 * len(waypoints) - 1, 4))
-    merged[0::2], merged[1::2] = waypoints, middle
-    return merged
+def _with_midpoints(waypoints: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Waypoints (N, 4) with a midpoint inserted in each of ``segments`` (indices), yaw halfway the short
+    way round."""
+    turn = (waypoints[segments + 1, 3] - waypoints[segments, 3] + np.pi) % (2 * np.pi) - np.pi
+    middle = np.column_stack([(waypoints[segments, :3] + waypoints[segments + 1, :3]) / 2,
+                              waypoints[segments, 3] + turn / 2])
+    return np.insert(waypoints, segments + 1, middle, axis=0)
 
 
 def next_measurement_offset(elapsed: float, period: float) -> float:

@@ -11,17 +11,19 @@ from scipy.sparse.csgraph import shortest_path
 from ipp.geometry import line_of_sight_many
 from ipp.mapping import GaussianMap
 from ipp.planners.base import World
+from ipp.sensors import Views
 from ipp.trajectory import Trajectory
+from ipp.viewpoints import tank_lattice
 
 ORDERS = ("auto", "spiral", "tour")
+CANDIDATES = ("auto", "library")
 
 
-def set_cover(world: World) -> tuple[np.ndarray, int]:
-    """Greedy set cover of the mapped facets by library views: (chosen pose indices, facets no pose sees).
-
-    Each step takes the pose that sees the most still-uncovered mapped facets (ties: lowest index).
+def set_cover(views: Views, mapped: np.ndarray) -> tuple[np.ndarray, int]:
+    """Greedy set cover of the ``mapped`` (F,) facets by the poses' ``views``: (chosen pose indices,
+    mapped facets no pose sees). Each step takes the pose that sees the most still-uncovered mapped
+    facets (ties: lowest index).
     """
-    views, mapped = world.library.views, world.scene.mapped
     sets = [facets[mapped[facets]] for facets in views.split()]
     observable = np.zeros(len(mapped), dtype=bool)
     for facets in sets:
@@ -101,34 +103,51 @@ def _path(predecessors: np.ndarray, a: int, b: int) -> list[int]:
 
 @dataclass
 class CoveragePlanner:
-    """Coverage planner (paper §V-A): greedy set cover of the library, ordered as a ``spiral`` sweep
-    (height bands of ``band`` m, azimuth order, like the authors' 32 tank viewpoints at 6/12/18/24 m) or a
-    short ``tour`` (nearest neighbour + 2-opt on collision-free path lengths, for a general mesh), flown as
-    one polynomial trajectory; if the budget outlasts the sweep it starts again from where it ended.
-    ``order="auto"`` takes the scene's preference (``scene.info["coverage_order"]``, the tank's is spiral),
-    else the tour."""
+    """Coverage planner (paper §V-A): greedy set cover of candidate viewpoints, ordered as a ``spiral``
+    sweep (height bands of ``band`` m, azimuth order) or a short ``tour`` (nearest neighbour + 2-opt on
+    collision-free path lengths, for a general mesh), flown as one polynomial trajectory; if the budget
+    outlasts the sweep it starts again from where it ended.
+
+    ``candidates="auto"`` uses the scene's own sweep lattice where it has one (the tank: the authors' 8
+    azimuths × heights 6/12/18/24 m, ``scene.info["coverage_lattice"]``) and the viewpoint library
+    otherwise; ``"library"`` always the library. ``order="auto"`` takes the scene's preference
+    (``scene.info["coverage_order"]``: the tank's is the spiral), else the tour."""
 
     order: str = "auto"
     band: float = 6.0
+    candidates: str = "auto"
     name: str = "coverage"
     unobservable: int = field(default=0, init=False)
 
     def __post_init__(self):
         if self.order not in ORDERS:
             raise ValueError(f"coverage planner: order={self.order!r}, expected one of {', '.join(ORDERS)}")
+        if self.candidates not in CANDIDATES:
+            raise ValueError(f"coverage planner: candidates={self.candidates!r}, expected one of "
+                             f"{', '.join(CANDIDATES)}")
         if not self.band > 0:
             raise ValueError(f"coverage planner: band={self.band!r}, expected a positive height in m")
 
+    def viewpoints(self, world: World) -> tuple[np.ndarray, Views]:
+        """Candidate poses (K, 4) with their views: the scene's sweep lattice or the library."""
+        lattice = world.scene.info.get("coverage_lattice") if self.candidates == "auto" else None
+        if lattice is None:
+            return world.library.poses, world.library.views
+        poses = world.with_best_yaw(tank_lattice(**lattice))
+        return poses, world.camera.views(world.scene, poses)
+
     def route(self, world: World, start: np.ndarray) -> np.ndarray:
         """Waypoints (n, 4): the start, then the cover's viewpoints in sweep order, with collision-free
-        detours through other library poses where two consecutive ones are not in line of sight."""
-        chosen, self.unobservable = set_cover(world)
-        poses = np.vstack([start, world.library.poses])  # node 0 = start, node i + 1 = library pose i
+        detours through library poses where two consecutive ones are not in line of sight."""
+        candidates, views = self.viewpoints(world)
+        chosen, self.unobservable = set_cover(views, world.scene.mapped)
+        # Graph nodes: 0 = the start, 1..K the candidates, then the library poses (for detours only).
+        poses = np.vstack([start, candidates, world.library.poses])
         lengths, predecessors = sight_graph(world, poses)
         order = world.scene.info.get("coverage_order", "tour") if self.order == "auto" else self.order
         if order == "spiral":
             centre = world.scene.box.mean(axis=0)[:2]
-            sequence = chosen[spiral_order(world.library.positions[chosen], centre, start, self.band)] + 1
+            sequence = chosen[spiral_order(candidates[chosen, :3], centre, start, self.band)] + 1
         else:
             nodes = np.concatenate([[0], chosen + 1])
             sequence = nodes[tour_order(lengths[np.ix_(nodes, nodes)])]
