@@ -34,7 +34,7 @@ STREAMS = ("field", "prior", "noise", "planner")
 """Named random streams of a trial, spawned from SeedSequence([seed, trial]): every planner and prior sees
 the same field and measurement noise in trial i (common random numbers)."""
 
-HASH_EXCLUDED = ("trial", "results_dir", "cache_dir", "n_jobs")
+HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs")  # which and where, not what
 PACKAGES = ("ipp", "numpy", "scipy", "trimesh", "embreex", "pygeodesic", "cma", "hydra-core", "pandas",
             "pyarrow", "joblib")
 PROGRESS_ENV = "IPP_SWEEP_PROGRESS"
@@ -125,7 +125,7 @@ def _write_aux(results_dir: Path, stem: str, scene, truth, result) -> None:
     import pandas as pd
 
     aux = results_dir / "_aux"
-    scene_file = aux / f"scene-{scene.key[:16]}.parquet"
+    scene_file = aux / f"scene-{scene.key}.parquet"
     if not scene_file.exists():
         records.write_table(scene_file, records.scene_table(scene.vertices, scene.faces, scene.mapped),
                             {"name": scene.name, "scene_key": scene.key})

@@ -103,12 +103,13 @@ def write_aux(aux, stem, budget, scene_key):
     ang = 0.3 * t / 5.0
     path = pd.DataFrame({"t": t, "x": 10 * np.cos(ang), "y": 10 * np.sin(ang), "z": 4.0 + t / 20, "yaw": ang + np.pi})
     write_parquet(aux / f"{stem}.path.parquet", path, {})
-    if not (aux / f"scene-{scene_key}.parquet").exists():
+    # Like the sweep: the file name holds a prefix of the key the maps' metadata gives.
+    if not (aux / f"scene-{scene_key[:4]}.parquet").exists():
         tri = verts[faces].reshape(len(faces), 9)
         mesh = pd.DataFrame(tri, columns=[f"{a}{i}" for i in range(3) for a in "xyz"])
         mesh.insert(0, "facet", np.arange(len(faces), dtype="int64"))
         mesh["mapped"] = centers[:, 2] > 2.5
-        write_parquet(aux / f"scene-{scene_key}.parquet", mesh, {"name": "tank"})
+        write_parquet(aux / f"scene-{scene_key[:4]}.parquet", mesh, {"name": "tank", "scene_key": scene_key})
 
 
 def trial_list():
@@ -135,7 +136,7 @@ def build_results(root: Path) -> Path:
                 "prior_correction": 0.0, "status": "ok", "wall_s": 12.5, "budget": budget}
         write_parquet(root / f"{stem}.parquet", trial_records(exp, scene, planner, prior, trial, budget), meta)
         if scene == "tank":
-            write_aux(aux, stem, budget, "k123")
+            write_aux(aux, stem, budget, "k123456789abcdef0123")
     (aux / f"{stem_of('paper', 'tank', 'random', 'mgp', 0)}.path.parquet").unlink()
     (root / "_failed").mkdir()
     (root / "_failed" / "paper_tank_heat_mgp_ipp_s7_t9.json").write_text('{"status": "failed", "traceback": "x"}')
@@ -257,6 +258,8 @@ def test_aux_files(results):
     assert times == {"start": 0.0, "middle": 50.0, "end": 100.0} and len(maps) == 80
     assert load.aux_files(results, stem_of("paper", "tank", "random", "mgp", 0)).missing() == ["path"]
     assert load.aux_files(results, stem_of("paper", "airliner", "ipp", "mgp", 0)).missing() == ["maps", "path", "scene"]
+    assert load.scene_file(results / "_aux", "k123456789abcdef0123") == aux.scene
+    assert load.scene_file(results / "_aux", "other") is None
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -276,7 +279,6 @@ def test_cli_writes_figures(cli):
         assert pdf.read_bytes()[:5] == b"%PDF-", stem
         assert str(png) in proc.stdout and str(pdf) in proc.stdout
     assert not list(out.glob("fig5_tank_random*")) and not list(out.glob("fig5_airliner*"))
-    assert "fig5" not in " ".join(p.name for p in out.glob("*random*"))
     assert "missing aux file(s) path" in proc.stdout  # random trial 0
     assert "no CI band" in proc.stdout  # the single-trial airliner groups
     assert (out / "summary.md").read_text().startswith("Mean ±")

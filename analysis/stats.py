@@ -1,0 +1,265 @@
+"""Zero-order-hold resampling, Student-t confidence bands, the summary table and paired differences.
+
+All tables here are tidy pandas DataFrames. Trials are identified by GROUP + (seed, trial) (+ stem when the
+records come from `analysis.load.load_results`); curves are per GROUP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+from .load import GROUP
+
+METRICS = ("trace", "rmse")
+MATCH = ["experiment", "scene", "field", "prior", "seed", "trial"]
+"""Paired comparisons match trials on these: common random numbers make trial i of every planner see the same
+field, start and noise streams. Experiment is included so one preset's trials are never paired with another's."""
+DEFAULT_TIMES = (30.0, 60.0, 120.0)
+
+
+def trial_keys(df: pd.DataFrame) -> list[str]:
+    """Columns identifying one trial in `df`: GROUP + seed + trial (+ stem when present)."""
+    return [*GROUP, "seed", "trial", *(["stem"] if "stem" in df else [])]
+
+
+def zoh(t: Sequence[float], y: Sequence[float], grid: Sequence[float]) -> np.ndarray:
+    """Zero-order hold: y at each grid time g is the value of the last record with t <= g (NaN before the first).
+
+    t, y: (R,) records (any order; ties keep input order, the later one wins); grid: (G,) → (G,) float64.
+    """
+    t, y, grid = (np.asarray(a, dtype="float64") for a in (t, y, grid))
+    order = np.argsort(t, kind="stable")
+    t, y = t[order], y[order]
+    idx = np.searchsorted(t, grid, side="right") - 1
+    out = np.full(grid.shape, np.nan)
+    ok = idx >= 0
+    out[ok] = y[idx[ok]]
+    return out
+
+
+def zoh_mean(t: Sequence[float], y: Sequence[float], horizon: float) -> float:
+    """Time-average of the ZOH step curve over [0, horizon]: the exact integral / horizon.
+
+    The last record holds until the horizon (a trial that stopped early keeps its final map). NaN when the curve
+    is undefined somewhere on [0, horizon] (first record after 0) or horizon <= 0.
+    """
+    t, y = np.asarray(t, dtype="float64"), np.asarray(y, dtype="float64")
+    order = np.argsort(t, kind="stable")
+    t, y = t[order], y[order]
+    if horizon <= 0 or len(t) == 0 or t[0] > 0:
+        return float("nan")
+    starts = np.clip(t, 0.0, horizon)
+    ends = np.clip(np.append(t[1:], np.inf), 0.0, horizon)
+    return float(np.sum(y * (ends - starts)) / horizon)
+
+
+def normalised_area(t: Sequence[float], y: Sequence[float], horizon: float) -> float:
+    """Normalised area under the ZOH curve: its time-average over [0, horizon] divided by its value at t = 0
+    (1 = no reduction; smaller = faster reduction). t, y: (R,)."""
+    y0 = zoh(t, y, [0.0])[0]
+    return float(zoh_mean(t, y, horizon) / y0) if np.isfinite(y0) and y0 != 0 else float("nan")
+
+
+def time_grid(horizon: float, step: float = 1.0) -> np.ndarray:
+    """Grid 0, step, 2·step, … < horizon, then horizon itself: (G,) float64."""
+    if step <= 0:
+        raise ValueError("step must be > 0")
+    return np.append(np.arange(0.0, horizon, step), float(horizon))
+
+
+def clip_times(times: Iterable[float], horizon: float) -> list[float]:
+    """Requested times clipped to [0, horizon], sorted, duplicates removed (e.g. 30, 60, 120 with a 100 s budget →
+    30, 60, 100)."""
+    return sorted({float(min(max(t, 0.0), horizon)) for t in times})
+
+
+def horizons(records: pd.DataFrame) -> dict[tuple, float]:
+    """Horizon T per GROUP tuple: the largest metadata budget of its trials, else (no `budget` known) its last t."""
+    out = {}
+    for key, g in records.groupby(GROUP, sort=True):
+        budget = g["budget"].max() if "budget" in g else np.nan
+        out[key] = float(budget) if np.isfinite(budget) else float(g["t"].max())
+    return out
+
+
+def resample(records: pd.DataFrame, step: float = 1.0, metrics: Sequence[str] = METRICS) -> pd.DataFrame:
+    """Each trial's metrics on its group's grid `time_grid(T, step)` by zero-order hold.
+
+    records: the load_results table. Returns one row per (trial, grid time): trial_keys + t + metrics.
+    """
+    keys = trial_keys(records)
+    frames = []
+    for gkey, group in records.groupby(GROUP, sort=True):
+        grid = time_grid(horizons(group)[gkey], step)
+        for tkey, trial in group.groupby(keys, sort=True):
+            frame = pd.DataFrame({"t": grid, **{m: zoh(trial["t"], trial[m], grid) for m in metrics}})
+            frames.append(frame.assign(**dict(zip(keys, tkey, strict=True))))
+    return pd.concat(frames, ignore_index=True)[[*keys, "t", *metrics]]
+
+
+def t_factor(n: np.ndarray | int, level: float = 0.95) -> np.ndarray:
+    """Two-sided Student-t quantile t.ppf((1 + level) / 2, n − 1); NaN where n < 2."""
+    n = np.asarray(n, dtype="float64")
+    with np.errstate(invalid="ignore"):
+        return np.where(n >= 2, sps.t.ppf(0.5 + level / 2.0, np.maximum(n - 1, 1)), np.nan)
+
+
+def ci_halfwidth(x: Sequence[float], level: float = 0.95) -> float:
+    """Half-width of the Student-t confidence interval of the mean of x (NaNs dropped):
+    t.ppf((1 + level)/2, n − 1) · std(x, ddof=1) / √n; NaN when n < 2."""
+    x = np.asarray(x, dtype="float64")
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return float("nan")
+    return float(t_factor(len(x), level) * np.std(x, ddof=1) / np.sqrt(len(x)))
+
+
+def _agg(df: pd.DataFrame, by: list[str], value: str, level: float) -> pd.DataFrame:
+    """n, mean, std (ddof=1) and CI half-width of `value` per `by`."""
+    g = df.groupby(by, sort=True)[value]
+    out = g.agg(n="count", mean="mean", std="std").reset_index()
+    out["half"] = t_factor(out["n"].to_numpy(), level) * out["std"] / np.sqrt(out["n"])
+    out["n"] = out["n"].astype("int64")
+    return out
+
+
+def band(resampled: pd.DataFrame, metrics: Sequence[str] = METRICS, level: float = 0.95) -> pd.DataFrame:
+    """Mean and Student-t confidence band per group and grid time.
+
+    resampled: output of `resample`. Returns one row per (group, metric, t): GROUP + metric, t, n, mean, std,
+    half, lo, hi (half/lo/hi NaN when n < 2).
+    """
+    long = resampled.melt(id_vars=[*GROUP, "t"], value_vars=list(metrics), var_name="metric")
+    out = _agg(long, [*GROUP, "metric", "t"], "value", level)
+    out["lo"], out["hi"] = out["mean"] - out["half"], out["mean"] + out["half"]
+    return out
+
+
+def trial_values(
+    records: pd.DataFrame, times: Iterable[float] = DEFAULT_TIMES, metrics: Sequence[str] = METRICS
+) -> pd.DataFrame:
+    """Per-trial scalars: each metric's ZOH value at the requested times (clipped to the group's horizon T), and
+    its normalised area over [0, T].
+
+    Returns one row per (trial, metric, stat, t): trial_keys + metric, stat ("value" | "area"), t (the time; T
+    for "area"), value.
+    """
+    keys, times = trial_keys(records), list(times)
+    rows = []
+    for gkey, group in records.groupby(GROUP, sort=True):
+        horizon = horizons(group)[gkey]
+        at = clip_times(times, horizon)
+        for tkey, trial in group.groupby(keys, sort=True):
+            base = dict(zip(keys, tkey, strict=True))
+            for m in metrics:
+                vals = zoh(trial["t"], trial[m], at)
+                pts = zip(at, vals, strict=True)
+                rows += [{**base, "metric": m, "stat": "value", "t": g, "value": v} for g, v in pts]
+                area = normalised_area(trial["t"], trial[m], horizon)
+                rows.append({**base, "metric": m, "stat": "area", "t": horizon, "value": area})
+    return pd.DataFrame(rows)
+
+
+def summarise(values: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Mean ± CI half-width of the per-trial scalars per group.
+
+    values: output of `trial_values`. Returns GROUP + metric, stat, t, n, mean, std, half.
+    """
+    return _agg(values, [*GROUP, "metric", "stat", "t"], "value", level)
+
+
+def paired_differences(
+    values: pd.DataFrame,
+    reference: str = "ipp",
+    baselines: Sequence[str] = ("coverage", "random"),
+    level: float = 0.95,
+) -> pd.DataFrame:
+    """Per-trial differences reference − baseline, matched on MATCH (+ metric, stat, t), then mean ± CI.
+
+    values: output of `trial_values`. Returns experiment, scene, field, prior, planner (= reference), baseline,
+    metric, stat, t, n (pairs), mean, std, half; empty when no baseline has matching trials.
+    """
+    on = [*MATCH, "metric", "stat", "t"]
+    ref = values[values["planner"] == reference][[*on, "value"]]
+    frames = []
+    for base in baselines:
+        other = values[values["planner"] == base][[*on, "value"]]
+        pairs = ref.merge(other, on=on, suffixes=("_ref", "_base"))
+        if len(pairs):
+            pairs["value"] = pairs["value_ref"] - pairs["value_base"]
+            frames.append(pairs.assign(planner=reference, baseline=base))
+    cols = ["experiment", "scene", "field", "prior", "planner", "baseline", "metric", "stat", "t"]
+    if not frames:
+        return pd.DataFrame(columns=[*cols, "n", "mean", "std", "half"])
+    return _agg(pd.concat(frames, ignore_index=True), cols, "value", level)
+
+
+SUMMARY_COLUMNS = [*GROUP, "baseline", "metric", "stat", "t", "n", "mean", "half", "std", "level"]
+
+
+def summary_table(
+    records: pd.DataFrame,
+    times: Iterable[float] = DEFAULT_TIMES,
+    level: float = 0.95,
+    reference: str = "ipp",
+    baselines: Sequence[str] = ("coverage", "random"),
+    metrics: Sequence[str] = METRICS,
+) -> pd.DataFrame:
+    """The summary: per group mean ± CI of each metric at the chosen times and of its normalised area (rows with
+    baseline ""), then the paired differences reference − baseline (baseline = its name).
+
+    Returns SUMMARY_COLUMNS; `half` is the CI half-width at `level` (NaN for n < 2).
+    """
+    values = trial_values(records, times, metrics)
+    absolute = summarise(values, level).assign(baseline="")
+    diffs = paired_differences(values, reference, baselines, level)
+    parts = [absolute] + ([diffs] if len(diffs) else [])
+    out = pd.concat(parts, ignore_index=True).assign(level=level)
+    out["n"] = out["n"].astype("int64")
+    return out[SUMMARY_COLUMNS]
+
+
+METRIC_LABELS = {"trace": "Tr(P)", "rmse": "RMSE", "nll": "NLL"}
+
+
+def _cell(mean: float, half: float, n: int) -> str:
+    if not np.isfinite(mean):
+        return "–"
+    return f"{mean:.4g} ± {half:.2g}" if np.isfinite(half) else f"{mean:.4g} (n={n})"
+
+
+def _column(metric: str, stat: str, t: float, diff: bool) -> str:
+    name = ("Δ" if diff else "") + METRIC_LABELS.get(metric, metric)
+    return f"{name} area" if stat == "area" else f"{name} @{t:g} s"
+
+
+def _markdown(df: pd.DataFrame, index: list[str], diff: bool) -> str:
+    df = df.assign(col=[_column(m, s, t, diff) for m, s, t in zip(df["metric"], df["stat"], df["t"], strict=True)])
+    df = df.assign(cell=[_cell(m, h, n) for m, h, n in zip(df["mean"], df["half"], df["n"], strict=True)])
+    order = list(dict.fromkeys(df.sort_values(["metric", "stat", "t"], ascending=[False, False, True])["col"]))
+    wide = df.pivot_table(index=index, columns="col", values="cell", aggfunc="first", sort=True)[order]
+    n = df.groupby(index, sort=True)["n"].max().rename("n")
+    wide = wide.join(n).reset_index().fillna("")
+    head = [*index, "n", *order]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(str(r[c]) for c in head) + " |" for _, r in wide.iterrows()]
+    return "\n".join(lines)
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    """The summary as markdown, per (experiment, scene) (their times differ with the budget): a table of mean ± CI
+    per group, then one of the paired differences (if any)."""
+    level = summary["level"].iloc[0] if len(summary) else 0.95
+    text = [f"Mean ± {level:.0%} CI half-width (Student t, n − 1 dof); area = time-average over [0, T] / value at "
+            "t = 0. Paired rows: per-trial planner − baseline (< 0: planner lower)."]
+    is_diff = summary["baseline"].fillna("") != ""
+    for (experiment, scene), part in summary.groupby(["experiment", "scene"], sort=True):
+        diff = is_diff[part.index]
+        text += ["", f"### {experiment} · {scene}", "", _markdown(part[~diff], ["field", "prior", "planner"], False)]
+        if diff.any():
+            text += ["", _markdown(part[diff], ["field", "prior", "planner", "baseline"], diff=True)]
+    return "\n".join(text) + "\n"

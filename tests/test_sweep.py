@@ -1,0 +1,213 @@
+"""The Hydra sweep end to end: every config composes and instantiates, the smoke sweep runs on the real
+joblib launcher with 2 workers, records are tidy Parquet, reruns resume, failures are recorded."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+from hydra import compose, initialize_config_module
+from hydra.utils import instantiate
+
+from ipp.records import COLUMNS, read_metadata
+from ipp.sweep import _call, config_hash, trial_streams
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "ipp" / "conf"
+
+
+def options(group):
+    return sorted(path.stem for path in (CONF / group).glob("*.yaml"))
+
+
+def composed(*overrides, hydra=False):
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra)
+
+
+def sweep(results, *overrides, cwd=ROOT, check=True):
+    """Run ``python -m ipp.sweep`` as a user would, in its own process."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-m", "ipp.sweep", f"results_dir={results}", *overrides], cwd=cwd,
+                          env=env, capture_output=True, text=True, timeout=600)
+    if check and done.returncode != 0:
+        raise AssertionError(f"sweep failed ({done.returncode}):\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}")
+    return done
+
+
+def test_config_groups_are_the_documented_ones():
+    assert options("scene") == ["airliner", "cylinder", "file"]
+    assert options("field") == ["csv", "heat"]
+    assert options("prior") == ["identity", "lbmatern", "mgp", "spd"]
+    assert options("planner") == ["coverage", "ipp", "random"]
+    assert options("experiment") == ["airliner", "planners", "priors", "smoke"]
+    assert (ROOT / "conf").resolve() == CONF  # the top-level conf/ is the packaged one
+
+
+@pytest.mark.parametrize("planner", ["ipp", "coverage", "random"])
+def test_every_planner_config_instantiates(planner):
+    built = instantiate(composed(f"planner={planner}").planner)
+    assert built.name == planner
+
+
+def test_scene_sensor_field_and_prior_configs_instantiate(tmp_path):
+    cfg = composed("scene.facets=300", "prior=mgp")
+    scene = instantiate(cfg.scene)
+    camera = instantiate(cfg.sensor)
+    assert scene.name == "cylinder" and camera.frequency == 0.2 and cfg.budget == 120.0
+    streams = trial_streams(0, 0)
+    truth = _call(cfg.field, streams["field"], scene=scene)
+    assert truth.shape == (scene.n_facets,) and truth.max() == 1.0
+    traces = []
+    for prior in options("prior"):
+        node = composed(f"prior={prior}").prior
+        built = _call(node, streams["prior"], scene=scene)
+        assert built.cov.shape == (scene.n_facets, scene.n_facets)
+        traces.append((prior, built.trace))
+    matched = dict(traces)
+    assert matched["identity"] == pytest.approx(matched["mgp"], rel=1e-9)
+    assert matched["spd"] == pytest.approx(matched["mgp"], rel=1e-9)
+    airliner = composed("scene=airliner")
+    assert airliner.budget == 240.0 and instantiate(airliner.scene).n_facets > 3000
+
+
+def test_experiment_presets_compose():
+    assert composed("experiment=planners", hydra=True).hydra.sweeper.params.planner == "ipp,coverage,random"
+    assert composed("experiment=priors", hydra=True).hydra.sweeper.params.prior == "mgp,identity,spd"
+    launcher = composed(hydra=True).hydra.launcher
+    assert launcher._target_.endswith("JoblibLauncher") and launcher.n_jobs == 2
+    assert composed("experiment=airliner").scene._target_ == "ipp.scenes.airliner"
+    smoke = composed("experiment=smoke")
+    assert smoke.trials == 2 and smoke.budget == 20.0 and smoke.experiment_name == "smoke"
+    assert composed("budget=50", "scene=airliner").budget == 50.0  # the command line beats the scene
+
+
+def test_config_hash_ignores_only_the_trial_and_where_things_go():
+    base = composed()
+    assert config_hash(base) == config_hash(composed("trial=3", "trials=5", "results_dir=/elsewhere", "n_jobs=1"))
+    assert config_hash(base) != config_hash(composed("budget=60"))
+    assert config_hash(base) != config_hash(composed("planner.sigma=2.0"))
+
+
+def test_trial_streams_are_common_across_planners_and_distinct_across_trials():
+    a, b, c = trial_streams(0, 1), trial_streams(0, 1), trial_streams(0, 2)
+    assert a["field"].random() == b["field"].random()
+    assert trial_streams(0, 1)["noise"].random() != c["noise"].random()
+    assert set(a) == {"field", "prior", "noise", "planner"}
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """The CI smoke sweep: 3 planners × 2 trials, 20 s budget, joblib launcher with 2 workers."""
+    results = tmp_path_factory.mktemp("smoke") / "results"
+    done = sweep(results, "experiment=smoke", "n_jobs=2", cwd=tmp_path_factory.mktemp("elsewhere"))
+    return results, done
+
+
+def test_smoke_sweep_writes_one_tidy_parquet_file_per_trial(smoke):
+    results, done = smoke
+    assert "[ipp] sweep of 6 trials on 2 workers" in done.stdout
+    assert "6/6 trials done, 0 failed" in done.stdout
+    assert f"python -m analysis.figures {results}" in done.stdout
+    files = sorted(results.glob("*.parquet"))
+    assert len(files) == 6
+    table = pd.read_parquet(results)
+    assert list(table.columns) == list(COLUMNS)
+    assert not any(isinstance(dtype, pd.CategoricalDtype) for dtype in table.dtypes)
+    assert table.groupby(["planner", "trial"]).size().to_dict() == {(p, t): 5 for p in ("coverage", "ipp", "random")
+                                                                    for t in (0, 1)}
+    assert set(table.experiment) == {"smoke"} and set(table.scene) == {"cylinder"}
+    assert table.t.max() <= 20.0 and (table.clearance >= 0.6).all()
+    meta = read_metadata(files[0])
+    for key in ("config", "config_hash", "git_sha", "versions", "prior_min_eigenvalue", "prior_correction",
+                "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error"):
+        assert key in meta
+    assert meta["status"] == "ok" and meta["final_min_eigenvalue"] >= -1e-9 * meta["final_trace"]
+
+
+def test_smoke_sweep_uses_common_random_numbers(smoke):
+    results, _ = smoke
+    truths = {}
+    for maps in (results / "_aux").glob("*.maps.parquet"):
+        trial = int(maps.name.split("-trial")[1][:3])
+        truths.setdefault(trial, []).append(pd.read_parquet(maps).truth.to_numpy())
+    for trial, fields in truths.items():
+        assert len(fields) == 3
+        for other in fields[1:]:
+            np.testing.assert_array_equal(fields[0], other)  # every planner maps the same field
+    assert not np.array_equal(truths[0][0], truths[1][0])
+
+
+def test_rerun_resumes_without_duplicating(smoke):
+    results, _ = smoke
+    before = len(pd.read_parquet(results))
+    done = sweep(results, "experiment=smoke", "n_jobs=2")
+    assert "6 trials: 0 ran, 6 already complete, 0 failed" in done.stdout
+    assert len(pd.read_parquet(results)) == before
+    # Two more trials: only the new ones run.
+    done = sweep(results, "experiment=smoke", "trials=3", "n_jobs=2")
+    assert "9 trials: 3 ran, 6 already complete, 0 failed" in done.stdout
+    assert len(pd.read_parquet(results)) == before + 3 * 5
+
+
+def test_a_failing_trial_is_recorded_and_the_sweep_exits_non_zero(tmp_path):
+    results = tmp_path / "results"
+    done = sweep(results, "planner=random,coverage", "trials=1", "budget=10", "scene.facets=300", "field=csv",
+                 f"field.path={tmp_path / 'missing.csv'}", check=False)
+    assert done.returncode == 1
+    assert "2 trials: 0 ran, 0 already complete, 2 failed" in done.stdout
+    failures = sorted((results / "_failed").glob("*.json"))
+    assert len(failures) == 2 and not list(results.glob("*.parquet"))
+    record = json.loads(failures[0].read_text())
+    assert record["status"] == "failed" and "does not exist" in record["error"] and "Traceback" in record["traceback"]
+
+
+def test_user_mesh_and_fea_field_run_through_the_sweep(tmp_path):
+    """scene=file + field=csv as an engineer would: a CAD part in millimetres and its nodal temperatures."""
+    part = trimesh.creation.box((6000.0, 4000.0, 5000.0))
+    part.apply_translation([0, 0, 2500.0])
+    vertices, faces = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, max_edge=1800.0)
+    part = trimesh.Trimesh(vertices, faces)
+    part.export(tmp_path / "part.stl")
+    nodes, _ = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, max_edge=500.0)  # FEA-dense nodes
+    pd.DataFrame({"x": nodes[:, 0], "y": nodes[:, 1], "z": nodes[:, 2], "value": 20 + nodes[:, 2] / 100}).to_csv(
+        tmp_path / "temps.csv", index=False)
+    results = tmp_path / "results"
+    sweep(results, "scene=file", f"scene.path={tmp_path / 'part.stl'}", "scene.scale=0.001", "scene.unmapped_below=0.01",
+          "field=csv", f"field.path={tmp_path / 'temps.csv'}", "field.scale=0.001", "planner=random,coverage",
+          "trials=1", "budget=15", "n_jobs=1")
+    table = pd.read_parquet(results)
+    assert set(table.scene) == {"part"} and set(table.planner) == {"random", "coverage"}
+    assert table.trace.is_monotonic_decreasing or table.groupby("planner").trace.apply(
+        lambda s: s.is_monotonic_decreasing).all()
+
+
+def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):
+    """What CI checks: the analysis CLI draws the paper's figures from the real sweep, and the notebook
+    runs top to bottom on it."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    results, _ = smoke
+    out = tmp_path / "figures"
+    done = subprocess.run([sys.executable, "-m", "analysis.figures", str(results), "--out", str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for stem in ["fig4_cylinder_mgp", *(f"fig5_cylinder_{p}_trial0" for p in ("coverage", "ipp", "random"))]:
+        for suffix in (".png", ".pdf"):
+            assert (out / f"{stem}{suffix}").stat().st_size > 5000, stem
+    summary = pd.read_csv(out / "summary.csv")
+    assert set(summary.planner) >= {"ipp", "coverage", "random"}
+    notebook = nbformat.read(ROOT / "analysis" / "explore.ipynb", as_version=4)
+    os.environ["IPP_RESULTS"] = str(results)
+    try:
+        NotebookClient(notebook, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
+    finally:
+        os.environ.pop("IPP_RESULTS")
+    errors = [output for cell in notebook.cells for output in cell.get("outputs", []) if output.output_type == "error"]
+    assert not errors
