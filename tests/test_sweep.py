@@ -136,7 +136,7 @@ def test_smoke_sweep_uses_common_random_numbers(smoke):
     for maps in (results / "_aux").glob("*.maps.parquet"):
         trial = int(maps.name.split("-trial")[1][:3])
         truths.setdefault(trial, []).append(pd.read_parquet(maps).truth.to_numpy())
-    for trial, fields in truths.items():
+    for fields in truths.values():
         assert len(fields) == 3
         for other in fields[1:]:
             np.testing.assert_array_equal(fields[0], other)  # every planner maps the same field
@@ -178,7 +178,8 @@ def test_user_mesh_and_fea_field_run_through_the_sweep(tmp_path):
     pd.DataFrame({"x": nodes[:, 0], "y": nodes[:, 1], "z": nodes[:, 2], "value": 20 + nodes[:, 2] / 100}).to_csv(
         tmp_path / "temps.csv", index=False)
     results = tmp_path / "results"
-    sweep(results, "scene=file", f"scene.path={tmp_path / 'part.stl'}", "scene.scale=0.001", "scene.unmapped_below=0.01",
+    sweep(results, "scene=file", f"scene.path={tmp_path / 'part.stl'}", "scene.scale=0.001",
+          "scene.unmapped_below=0.01",
           "field=csv", f"field.path={tmp_path / 'temps.csv'}", "field.scale=0.001", "planner=random,coverage",
           "trials=1", "budget=15", "n_jobs=1")
     table = pd.read_parquet(results)
@@ -206,7 +207,9 @@ def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):
     notebook = nbformat.read(ROOT / "analysis" / "explore.ipynb", as_version=4)
     os.environ["IPP_RESULTS"] = str(results)
     try:
-        NotebookClient(notebook, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
+        client = NotebookClient(notebook, timeout=300, kernel_name="python3",
+                                resources={"metadata": {"path": str(ROOT)}})
+        client.execute()
     finally:
         os.environ.pop("IPP_RESULTS")
     errors = [output for cell in notebook.cells for output in cell.get("outputs", []) if output.output_type == "error"]
