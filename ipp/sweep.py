@@ -232,7 +232,7 @@ class SweepProgress(Callback):
         counts = {name: outcomes.count(name) for name in ("ok", "skipped", "failed")}
         print(f"[ipp] {len(outcomes)} trials: {counts['ok']} ran, {counts['skipped']} already complete, "
               f"{counts['failed']} failed; results in {results_dir}", flush=True)
-        print(f"[ipp] figures: python -m analysis.figures {results_dir} --out {results_dir / 'figures'}", flush=True)
+        print(f"[ipp] figures: python -m analysis.figures {results_dir} --out {results_dir / '_figures'}", flush=True)
         if counts["failed"]:
             print(f"[ipp] failed trials and their tracebacks: {results_dir / '_failed'}", file=sys.stderr)
             sys.exit(1)
