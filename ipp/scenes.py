@@ -237,14 +237,17 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
     wings, tailplane and fin, unioned into one watertight mesh; the underside facing the ground is unmapped.
 
     The belly is 1.5 m above the ground (z = 0). Flight box: the bounds grown by the camera's 8 m range,
-    floor 2 m above the ground.
+    floor 2 m above the ground. The mission starts 5 m ahead of the nose, facing it (paper §V-C).
     """
     from ipp._airliner import airliner_mesh  # the geometry recipe lives beside, this is the scene
 
     mesh, mapped = airliner_mesh(length=length, span=span, height=height, facets=facets)
     box = _grown_box(mesh.bounds)
     box[0, 2] = FLOOR_CLEARANCE  # the aircraft stands on its gear: the ground is z = 0, not its belly
-    return _scene("airliner", mesh, mapped, box, length=length, span=span, height=height)
+    # The paper's UAV "starts from the head of the airplane": 5 m ahead of the nose tip, facing it.
+    nose = mesh.vertices[np.argmax(mesh.vertices[:, 0])]
+    start = [nose[0] + 5.0, nose[1], max(nose[2], FLOOR_CLEARANCE + 1.0), np.pi]
+    return _scene("airliner", mesh, mapped, box, start=start, length=length, span=span, height=height)
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -214,3 +214,15 @@ def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):
         os.environ.pop("IPP_RESULTS")
     errors = [output for cell in notebook.cells for output in cell.get("outputs", []) if output.output_type == "error"]
     assert not errors
+
+
+def test_experiment_recipe_runs_sweep_and_figures(tmp_path):
+    """experiments/fig4_planners.sh end to end, shrunk by overrides to one cheap trial."""
+    results = tmp_path / "fig4"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(["bash", str(ROOT / "experiments" / "fig4_planners.sh"), str(results), "trials=1",
+                           "planner=random", "budget=10", "scene.facets=300"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert len(list(results.glob("*.parquet"))) == 1
+    assert (results / "_figures" / "summary.csv").exists()

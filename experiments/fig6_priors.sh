@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Paper Fig. 6: mGP vs identity vs random-SPD priors, ipp planner, tank, 30 trials each.
+# Usage: experiments/fig6_priors.sh [RESULTS_DIR] [extra Hydra overrides]
+set -euo pipefail
+out=${1:-results/fig6}
+python -m ipp.sweep experiment=priors results_dir="$out" "${@:2}"
+python -m analysis.figures "$out" --out "$out/_figures"
