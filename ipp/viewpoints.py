@@ -44,6 +44,8 @@ BAND = (3.0, 5.0)  # m from the mesh: around the authors' 4 m from the wall, ins
 N_YAWS = 36  # yaw candidates, 10° apart
 MARGIN = 0.4  # m of clearance beyond the UAV radius: library poses are safely free, not just touching
 LIBRARY_VERSION = 1  # bump when the recipe changes: it is part of the cache key
+YAW_SPACING = 1.5  # m between nodes of the best-yaw table
+YAW_TABLE_VERSION = 1
 
 
 def yaw_grid(n_yaws: int = N_YAWS) -> np.ndarray:
@@ -80,6 +82,51 @@ def best_yaw(scene: Scene, camera: Camera, positions, n_yaws: int = N_YAWS) -> n
     n_yaws = checks.count("n_yaws", n_yaws)
     _, counts = _yaw_views(scene, camera, positions, n_yaws)
     return yaw_grid(n_yaws)[counts.argmax(axis=1)] if len(positions) else np.zeros(0)
+
+
+@dataclass(frozen=True, eq=False)
+class YawTable:
+    """The paper's "best yaw angle library" (§IV-E.1): the best yaw precomputed at every node of a grid
+    over the flight box, read at the nearest node, so that planning (CMA-ES moves waypoints freely) looks
+    a yaw up instead of searching it. Nodes too far from the surface to see anything hold -π.
+
+    Attributes: ``origin`` (3,) of node (0, 0, 0), ``spacing`` in m, ``yaws`` (nx, ny, nz) radians.
+    """
+
+    origin: np.ndarray
+    spacing: float
+    yaws: np.ndarray
+
+    def __call__(self, positions) -> np.ndarray:
+        """(K,) yaws at positions (K, 3) (nearest node; positions outside the grid take the edge's)."""
+        positions = checks.points("positions", positions)
+        index = np.rint((positions - self.origin) / self.spacing).astype(np.int64)
+        index = np.clip(index, 0, np.array(self.yaws.shape) - 1)
+        return self.yaws[index[:, 0], index[:, 1], index[:, 2]]
+
+
+def build_yaw_table(scene: Scene, camera: Camera, esdf: ESDF, spacing: float = YAW_SPACING,
+                    n_yaws: int = N_YAWS, directory=None) -> YawTable:
+    """:class:`YawTable` of ``scene`` over ``esdf.box``, cached on disk with the scene.
+
+    Only nodes within the camera's range of the mesh are searched (:func:`best_yaw`, in one batch).
+    """
+    spacing = checks.positive("build_yaw_table: spacing", spacing, "m")
+    n_yaws = checks.count("n_yaws", n_yaws)
+    low, high = esdf.box
+    shape = tuple(int(n) for n in np.floor((high - low) / spacing).astype(np.int64) + 1)
+    key = content_hash("yaw-table", scene.key, esdf.box, astuple(camera), spacing, n_yaws, YAW_TABLE_VERSION)
+
+    def compute() -> dict[str, np.ndarray]:
+        axes = [low[d] + spacing * np.arange(shape[d]) for d in range(3)]
+        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        yaws = np.full(len(nodes), -math.pi)
+        near = np.abs(esdf.mesh_distance(nodes)) <= camera.max_range
+        yaws[near] = best_yaw(scene, camera, nodes[near], n_yaws)
+        return {"yaws": yaws.reshape(shape)}
+
+    table = cached("yaw-table", key, compute, directory=directory, keys=("yaws",))
+    return YawTable(origin=np.asarray(low, dtype=np.float64), spacing=spacing, yaws=table["yaws"])
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -163,3 +163,24 @@ def test_bad_inputs_elsewhere(tank):
         tank_lattice(radius=0)
     with pytest.raises(ValueError, match="heights="):
         tank_lattice(heights=[])
+
+
+def test_yaw_table_holds_the_best_yaw_at_its_nodes(small_tank, tmp_path):
+    from ipp.geometry import ESDF
+    from ipp.sensors import Camera
+    from ipp.viewpoints import best_yaw, build_yaw_table
+
+    camera = Camera()
+    esdf = ESDF.build(small_tank, directory=tmp_path)
+    table = build_yaw_table(small_tank, camera, esdf, spacing=2.0, directory=tmp_path)
+    rng = np.random.default_rng(0)
+    index = np.column_stack([rng.integers(0, n, 40) for n in table.yaws.shape])
+    nodes = table.origin + 2.0 * index
+    near = np.abs(esdf.mesh_distance(nodes)) <= camera.max_range
+    assert near.sum() >= 10
+    np.testing.assert_array_equal(table(nodes[near]), best_yaw(small_tank, camera, nodes[near]))
+    np.testing.assert_array_equal(table(nodes[~near]), -np.pi)
+    # Off-node positions take the nearest node's yaw; the second build comes from the cache, identical.
+    np.testing.assert_array_equal(table(nodes + 0.9), table(nodes))
+    again = build_yaw_table(small_tank, camera, esdf, spacing=2.0, directory=tmp_path)
+    np.testing.assert_array_equal(again.yaws, table.yaws)

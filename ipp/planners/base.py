@@ -18,7 +18,7 @@ from ipp.mapping import GaussianMap, InformationGain
 from ipp.scenes import Scene
 from ipp.sensors import Camera
 from ipp.trajectory import Limits, Trajectory, segment_times
-from ipp.viewpoints import Library, best_yaw, build_library
+from ipp.viewpoints import YAW_SPACING, Library, YawTable, build_library, build_yaw_table
 
 COLLISION_SPACING = 0.25  # m between trajectory samples checked against the ESDF (half a voxel)
 
@@ -26,12 +26,13 @@ COLLISION_SPACING = 0.25  # m between trajectory samples checked against the ESD
 @dataclass(frozen=True, eq=False)
 class World:
     """Everything a planner may consult besides the map: the scene, the camera, the collision field,
-    the viewpoint library and the trajectory settings (paper §IV-D)."""
+    the viewpoint library, the best-yaw table and the trajectory settings (paper §IV-D)."""
 
     scene: Scene
     camera: Camera
     esdf: ESDF
     library: Library
+    yaws: YawTable
     limits: Limits = field(default_factory=Limits)
     coefficients: int = 12
     derivative: int = 4
@@ -41,15 +42,16 @@ class World:
 
     @classmethod
     def build(cls, scene: Scene, camera: Camera | None = None, cache=None, library: dict | None = None,
-              **settings) -> World:
-        """The world of ``scene``: ESDF and library from the cache (built on a miss)."""
+              yaw_spacing: float = YAW_SPACING, **settings) -> World:
+        """The world of ``scene``: ESDF, library and best-yaw table from the cache (built on a miss)."""
         camera = Camera() if camera is None else camera
         esdf = ESDF.build(scene, directory=cache)
         lib = build_library(scene, camera, esdf, directory=cache, **(library or {}))
+        yaws = build_yaw_table(scene, camera, esdf, yaw_spacing, directory=cache)
         if len(lib) == 0:
             raise ValueError(f"scene {scene.name!r}: the viewpoint library is empty, expected poses that see "
                              "mapped facets (is the flight box too tight?)")
-        return cls(scene=scene, camera=camera, esdf=esdf, library=lib, **settings)
+        return cls(scene=scene, camera=camera, esdf=esdf, library=lib, yaws=yaws, **settings)
 
     def trajectory(self, waypoints: np.ndarray) -> Trajectory:
         """The polynomial through ``waypoints`` (N, 4) [x, y, z, yaw] with this world's settings."""
@@ -89,8 +91,8 @@ class World:
         return clear
 
     def with_best_yaw(self, positions: np.ndarray) -> np.ndarray:
-        """(K, 4) poses: ``positions`` (K, 3) with the yaw that sees the most mapped facets (§IV-E.1)."""
-        return np.column_stack([positions, best_yaw(self.scene, self.camera, positions)])
+        """(K, 4) poses: ``positions`` (K, 3) with the best-yaw table's yaw (§IV-E.1)."""
+        return np.column_stack([positions, self.yaws(positions)])
 
 
 def _with_midpoints(waypoints: np.ndarray, segments: np.ndarray) -> np.ndarray:
