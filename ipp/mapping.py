@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg.blas import dsyrk
 
 if TYPE_CHECKING:
     from ipp.priors import Prior
@@ -114,6 +115,12 @@ class GaussianMap:
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
 
 
+def _gram(columns: np.ndarray) -> np.ndarray:
+    """``A Aᵀ`` (F, F) for ``A`` (F, m) by BLAS syrk: one triangle, half the flops of a general product."""
+    upper = dsyrk(1.0, columns, trans=0, lower=0)
+    return np.triu(upper) + np.triu(upper, 1).T
+
+
 def merge_repeats(facets, noise_var) -> tuple[np.ndarray, np.ndarray]:
     """Merge repeated facets of a batch of measurements: precisions add.
 
@@ -136,8 +143,7 @@ class InformationGain:
 
     def __init__(self, gmap: GaussianMap):
         self.cov = gmap.cov  # read only
-        mapped = gmap.mapped
-        self.cov_squared = gmap.cov[:, mapped] @ gmap.cov[mapped, :]
+        self.cov_squared = _gram(gmap.cov[:, gmap.mapped])
 
     def __call__(self, facets, noise_var) -> float:
         """Gain of fusing readings of ``facets`` (m,) with variances ``noise_var`` (m,); 0 for none."""
