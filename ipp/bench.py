@@ -106,6 +106,52 @@ def sensing(repeats: int) -> dict:
     return rows
 
 
+def _sequential_gain(gmap, camera, scene, poses) -> float:
+    """The authors' method: one full covariance update (Eq. 4) per image on a copy of the map."""
+    posterior = gmap.copy()
+    for pose in poses:
+        facets, distances = camera.views(scene, pose[None])[0]
+        posterior.fuse_covariance(facets, camera.noise_var(distances))
+    return gmap.trace() - posterior.trace()
+
+
+def planning(facets: int, repeats: int, trajectories: int = 20) -> dict:
+    """Objective fast vs sequential reference on the same trajectories; greedy, replan, one trial each."""
+    from ipp.fields import heat
+    from ipp.mapping import GaussianMap
+    from ipp.mission import run_mission
+    from ipp.planners import PLANNERS, InformativePlanner, Objective, World
+    from ipp.priors import mgp
+    from ipp.scenes import cylinder_tank
+
+    scene = cylinder_tank(facets=facets)
+    world, prior = World.build(scene), mgp(scene)
+    gmap = GaussianMap.from_prior(prior, scene.mapped)
+    rng = np.random.default_rng(0)
+    routes = [np.vstack([scene.start, world.library.poses[rng.choice(len(world.library), 3, replace=False)]])
+              for _ in range(trajectories)]
+    paths = [world.trajectory(route) for route in routes]
+    setup_s, objective = once(lambda: Objective(world, gmap, 0.0, 120.0, 100.0))
+    images = [objective.images(path) for path in paths]
+    fast = [objective.information(poses) for poses in images]
+    fast_s = median_time(lambda: [objective.information(poses) for poses in images], repeats) / trajectories
+    reference_s, reference = once(lambda: [_sequential_gain(gmap, world.camera, scene, poses) for poses in images])
+    reference_s /= trajectories
+    max_rel = max(abs(a - b) / abs(b) for a, b in zip(fast, reference, strict=True))
+    planner = InformativePlanner()
+    greedy_s = median_time(lambda: planner.greedy(world, objective, scene.start), repeats)
+    replan_s = median_time(lambda: planner.plan(world, gmap, scene.start, 0.0, 120.0, np.random.default_rng(1)),
+                           max(1, repeats // 2))
+    truth = heat(scene, 0)
+    trial_s = {name: once(lambda make=make: run_mission(world, make(), prior, truth, 120.0, np.random.default_rng(1),
+                                                       np.random.default_rng(2)))[0]
+               for name, make in PLANNERS.items()}
+    return {"facets": scene.n_facets, "trajectories": trajectories, "images_per_trajectory": float(np.mean(
+        [len(poses) for poses in images])), "setup_s": setup_s, "fast_s": fast_s, "reference_s": reference_s,
+        "speedup": reference_s / fast_s, "speedup_with_setup": reference_s / (fast_s + setup_s / 450),
+        "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
+
+
 def report(results: dict) -> None:
     f = results["foundation"]
     print(f"tank, {f['facets']} facets")
@@ -126,6 +172,14 @@ def report(results: dict) -> None:
         occlusion = r["visible_1000_occluded_s"] / r["visible_1000_unoccluded_s"]
         batch = r["visible_1000_occluded_s"] / r["visible_1_occluded_s"]
         print(f"  {name}: occlusion costs {occlusion:.2f}x for 1000 poses; 1000 poses batched cost {batch:.0f}x one")
+    o = results["objective"]
+    print(f"objective on the tank ({o['facets']} facets, {o['trajectories']} trajectories, "
+          f"{o['images_per_trajectory']:.1f} images each):")
+    print(f"  fast gain {o['fast_s'] * 1e3:8.2f} ms   sequential Kalman {o['reference_s'] * 1e3:8.1f} ms   "
+          f"speedup {o['speedup']:6.0f}x ({o['speedup_with_setup']:.0f}x with P W P ({o['setup_s']:.2f} s) "
+          f"amortised over 450 evaluations)   max relative difference {o['max_rel_diff']:.1e}")
+    print(f"  greedy search {o['greedy_s']:.2f} s   full replan (greedy + CMA-ES 45 it.) {o['replan_s']:.2f} s")
+    print("  one 120 s trial: " + "   ".join(f"{name} {seconds:.1f} s" for name, seconds in o["trial_s"].items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,6 +205,7 @@ def _run(args) -> dict:
                     "numpy": np.__version__},
         "foundation": foundation(args.facets, args.repeats),
         "sensing": sensing(args.repeats),
+        "objective": planning(args.facets, args.repeats),
     }
 
 
