@@ -110,7 +110,8 @@ def build_world(cfg: DictConfig, scene):
     t = cfg.trajectory
     limits = Limits(v_max=t.v_max, a_max=t.a_max, yaw_rate_max=math.radians(t.yaw_rate_max_deg))
     library = {"spacing": cfg.library.spacing, "band": tuple(cfg.library.band), "n_yaws": cfg.library.n_yaws}
-    return World.build(scene, instantiate(cfg.sensor), cache=cfg.cache_dir, library=library, limits=limits,
+    return World.build(scene, instantiate(cfg.sensor), cache=cfg.cache_dir, library=library,
+                       yaw_spacing=cfg.library.yaw_spacing, limits=limits,
                        coefficients=t.coefficients, derivative=t.derivative, time_rule=t.time_rule,
                        enforce_limits=t.enforce_limits)
 
@@ -187,6 +188,16 @@ def _count_jobs(config: DictConfig) -> int:
     return sum(len(batch) for batch in BasicSweeper.split_arguments(overrides, None))
 
 
+def _workers(config: DictConfig) -> str:
+    """How the jobs run, for the first line: joblib's worker count, else the launcher's name."""
+    launcher = config.hydra.launcher
+    if "n_jobs" in launcher:
+        return f"{launcher.n_jobs} workers" if int(launcher.n_jobs) > 0 else "all CPUs"
+    name = config.hydra.runtime.choices.get("hydra/launcher", "the configured launcher")
+    limit = f", at most {launcher.array_parallelism} at a time" if "array_parallelism" in launcher else ""
+    return f"{name} ({str(launcher._target_).rsplit('.', 1)[-1]}{limit})"
+
+
 def _format_duration(seconds: float) -> str:
     minutes, seconds = divmod(int(round(seconds)), 60)
     return f"{minutes}m{seconds:02d}s" if minutes else f"{seconds}s"
@@ -222,8 +233,8 @@ class SweepProgress(Callback):
         total = _count_jobs(config)
         state.write_text(json.dumps({"total": total, "started": time.time()}))
         (sweep_dir / "progress.log").write_text("")
-        os.environ[PROGRESS_ENV] = str(state)  # inherited by the launcher's worker processes
-        print(f"[ipp] sweep of {total} trials on {config.n_jobs} workers", flush=True)
+        os.environ[PROGRESS_ENV] = str(state)  # inherited by joblib's workers and submitit's (local, sbatch) jobs
+        print(f"[ipp] sweep of {total} trials on {_workers(config)}", flush=True)
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
         state = Path(os.environ.pop(PROGRESS_ENV, Path(config.hydra.sweep.dir) / "progress.json"))

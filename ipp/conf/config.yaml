@@ -8,7 +8,7 @@ defaults:
   - sensor: camera
   - planner: ipp
   - experiment: null
-  - override hydra/launcher: joblib
+  - override hydra/launcher: workers  # joblib, n_jobs processes; or local | slurm | ray_cluster (conf/hydra/launcher/)
 
 experiment_name: default   # the `experiment` column of the records; presets set it
 trials: 30                 # trials per combination (paper: 30)
@@ -17,7 +17,7 @@ seed: 0                    # trial i draws its field, prior and noise from SeedS
 budget: 120.0              # flight-time budget in s (scene configs set the paper's)
 results_dir: results       # one Parquet file per trial lands here
 cache_dir: null            # scene precomputations; null = $IPP_CACHE_DIR or ~/.cache/ipp
-n_jobs: 2                  # joblib worker processes (one BLAS thread each)
+n_jobs: 2                  # joblib worker processes (one BLAS thread each; hydra/launcher=workers)
 
 trajectory:                # §IV-D.1
   coefficients: 12         # k per segment
@@ -32,6 +32,7 @@ library:                   # §IV-D.2 / §IV-E.1 viewpoint library
   spacing: 4.0             # m between candidate viewpoints
   band: [3.0, 5.0]         # m from the surface
   n_yaws: 36               # yaw candidates for the best-yaw search
+  yaw_spacing: 1.5         # m between nodes of the best-yaw table used while optimising
 
 hydra:
   mode: MULTIRUN
@@ -40,8 +41,6 @@ hydra:
   sweeper:
     params:
       trial: range(0,${trials})
-  launcher:
-    n_jobs: ${n_jobs}
   sweep:
     dir: ${results_dir}/_hydra/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
