@@ -83,8 +83,8 @@ class World:
     def reachable(self, start: np.ndarray, max_range: float) -> np.ndarray:
         """(L,) bool: library poses in line of sight of ``start`` and within ``max_range`` m (§IV-D.4)."""
         positions = self.library.positions
-        near = np.linalg.norm(positions - start[:3], axis=1) <= max_range
-        near &= np.linalg.norm(positions - start[:3], axis=1) > 1e-6  # not the pose itself
+        distances = np.linalg.norm(positions - start[:3], axis=1)
+        near = (distances <= max_range) & (distances > 1e-6)  # not the pose itself
         clear = np.zeros(len(positions), dtype=bool)
         if near.any():
             clear[near] = line_of_sight_many(self.esdf, start[:3], positions[near], self.radius)
