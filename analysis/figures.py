@@ -112,7 +112,8 @@ def _curve(ax, b: pd.DataFrame, label: str, color: str) -> None:
 
 
 def comparison_groups(records: pd.DataFrame, by: str) -> list[tuple[dict, list[str]]]:
-    """Figure groups: each (experiment, scene, field, <the other of planner/prior>) with >= 2 values of `by`.
+    """Figure groups: each (experiment, scene, field, <the other of planner/prior>) with >= 2 values of `by`;
+    for `by="planner"` also a scene flown with a single planner and prior (the airliner's Fig. 8).
 
     Returns [(key dict, values of `by`)], sorted.
     """
@@ -120,7 +121,9 @@ def comparison_groups(records: pd.DataFrame, by: str) -> list[tuple[dict, list[s
     out = []
     for key, g in records.groupby(fixed, sort=True):
         values = _order(g[by].unique())
-        if len(values) >= 2:
+        scene = records[(records["experiment"] == g["experiment"].iloc[0]) & (records["scene"] == g["scene"].iloc[0])]
+        alone = by == "planner" and scene[["planner", "prior"]].drop_duplicates().shape[0] == 1
+        if len(values) >= 2 or alone:
             out.append((dict(zip(fixed, key, strict=True)), values))
     return out
 

@@ -4,4 +4,4 @@
 set -euo pipefail
 out=${1:-results/fig8}
 python -m ipp.sweep experiment=airliner results_dir="$out" "${@:2}"
-python -m analysis.figures "$out" --out "$out/_figures"
+python -m analysis.figures "$out" --out "$out/_figures" --times 60 120 240

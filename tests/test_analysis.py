@@ -429,3 +429,16 @@ def test_notebook_executes_with_nbclient(results, tmp_path):
             os.environ["IPP_RESULTS"] = env_before
     images = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {})]
     assert images
+
+
+def test_a_scene_flown_by_one_planner_and_prior_still_gets_its_curves():
+    """The airliner's Fig. 8: one planner, one prior — a Fig. 4-style figure, but no Fig. 6 one."""
+    import pandas as pd
+
+    from analysis.figures import comparison_groups
+
+    records = pd.DataFrame({"experiment": "airliner", "scene": "airliner", "field": "heat", "prior": "mgp",
+                            "planner": "ipp", "trial": [0, 1]})
+    assert comparison_groups(records, "planner") == [({"experiment": "airliner", "scene": "airliner",
+                                                       "field": "heat", "prior": "mgp"}, ["ipp"])]
+    assert comparison_groups(records, "prior") == []
