@@ -8,12 +8,21 @@ skips the ``_``-prefixed folders and the ``.``-prefixed temporary files)::
     _aux/<stem>.path.parquet          the flown path every 0.5 s
     _aux/scene-<key>.parquet          the mesh (triangle corners, mapped flag), once per scene
     _failed/<stem>.json               a trial that raised: its traceback (retried on the next run)
+
+Every file is written to a ``.``-prefixed temporary in the same folder (named after the target, the host
+and the writer's process id), synced, and published with one ``os.replace``: a killed writer leaves at most
+a temporary, which no reader picks up and :func:`remove_stale_temporaries` deletes on the next run. Files
+carry Parquet page checksums over the data and a digest (:data:`DIGEST_KEY`) over the rest (column names
+and types, row count, metadata); :func:`is_complete` checks both and reads the whole file back, so a
+damaged trial file counts as missing and its trial is rerun.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import socket
 import tempfile
 from pathlib import Path
 
@@ -22,32 +31,85 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ipp.cache import fsync_folder, kill_point
+
 META_KEY = b"ipp"
+DIGEST_KEY = b"ipp_sha256"
+"""SHA-256 of what Parquet's page checksums do not cover: column names and types, row count and the other
+schema metadata (ours and pandas')."""
 COLUMNS = ("experiment", "scene", "field", "prior", "planner", "trial", "seed", "config_hash", "t", "trace",
            "rmse", "nll", "x", "y", "z", "yaw", "n_seen", "path_length", "clearance", "plan_s", "replan")
 
 
+def _host() -> str:
+    return socket.gethostname().replace(".", "_").replace("-", "_") or "host"
+
+
 def _atomic(path: Path, write) -> None:
-    """Call ``write(temporary_path)`` then publish it at ``path`` with one ``os.replace``."""
+    """Call ``write(temporary_path)`` then publish it at ``path`` with one ``os.replace``.
+
+    The temporary is ``.<name>.<host>-<pid>.<random>.tmp`` beside ``path``: hidden from dataset readers, and
+    attributable to its writer so that a later run can delete it once that process is gone.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_host()}-{os.getpid()}.",
+                                     suffix=".tmp")
     os.close(fd)
     try:
         write(temporary)
         with open(temporary, "rb") as handle:
             os.fsync(handle.fileno())
+        kill_point("records", path.name)
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+    fsync_folder(path.parent)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: Path) -> int:
+    """Delete the temporaries in ``folder`` (not recursive) whose writer, a process on this host, is gone
+    (killed mid-write); returns how many. Temporaries of live processes and of other hosts are kept."""
+    removed = 0
+    for temporary in Path(folder).glob(".*.tmp"):
+        try:
+            _, writer, _ = temporary.name[:-len(".tmp")].rsplit(".", 2)
+            host, pid = writer.rsplit("-", 1)
+            pid = int(pid)
+        except ValueError:
+            continue  # not one of ours
+        if host == _host() and not _alive(pid):
+            temporary.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
+def _digest(schema: pa.Schema, rows: int) -> bytes:
+    digest = hashlib.sha256(f"{schema.remove_metadata().to_string()}\x00{rows}\x00".encode())
+    metadata = schema.metadata or {}
+    for key in sorted(k for k in metadata if k != DIGEST_KEY):
+        digest.update(key + b"\x00" + metadata[key] + b"\x00")
+    return digest.hexdigest().encode()
 
 
 def write_table(path: Path, table: pd.DataFrame, metadata: dict) -> None:
-    """Write ``table`` as Parquet with ``metadata`` (JSON) under the schema key b"ipp", atomically."""
+    """Write ``table`` as Parquet with ``metadata`` (JSON) under the schema key b"ipp", atomically, with
+    page checksums over the data and a digest over the schema metadata (see :func:`is_complete`)."""
     arrow = pa.Table.from_pandas(table, preserve_index=False)
     arrow = arrow.replace_schema_metadata({**(arrow.schema.metadata or {}),
                                            META_KEY: json.dumps(metadata, default=_plain).encode()})
-    _atomic(Path(path), lambda temporary: pq.write_table(arrow, temporary))
+    arrow = arrow.replace_schema_metadata({**arrow.schema.metadata, DIGEST_KEY: _digest(arrow.schema, len(arrow))})
+    _atomic(Path(path), lambda temporary: pq.write_table(arrow, temporary, write_page_checksum=True))
 
 
 def read_metadata(path: Path) -> dict:
@@ -75,10 +137,19 @@ def trial_table(records: list[dict], labels: dict) -> pd.DataFrame:
 
 
 def is_complete(path: Path) -> bool:
-    """A trial file that exists and reads back with status ``ok`` (a damaged file is not complete)."""
+    """A trial file that exists, has status ``ok``, whose metadata matches its digest and whose data reads
+    back whole with valid page checksums. A damaged file is not complete: the trial runs again and
+    replaces it."""
     try:
-        return read_metadata(path).get("status") == "ok"
-    except (OSError, KeyError, ValueError, pa.ArrowException):
+        parquet = pq.ParquetFile(path, page_checksum_verification=True)
+        schema = parquet.schema_arrow
+        digest = (schema.metadata or {}).get(DIGEST_KEY)
+        if digest is not None and digest != _digest(schema, parquet.metadata.num_rows):
+            return False  # (files from before digests were written have none: they count if they read back)
+        if json.loads(schema.metadata[META_KEY]).get("status") != "ok":
+            return False
+        return parquet.read().num_rows == parquet.metadata.num_rows > 0
+    except Exception:  # unreadable in any way: not complete
         return False
 
 

@@ -296,7 +296,8 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
     mesh = _read_mesh(path)
     if not np.isfinite(mesh.vertices).all():
         bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
-        raise SceneError(f"mesh file {str(path)!r} has {bad} vertices with NaN/inf coordinates")
+        raise SceneError(f"mesh file {str(path)!r} has {bad} vertices with NaN/inf coordinates, "
+                         "expected finite coordinates")
     mesh = trimesh.Trimesh(mesh.vertices * scale, mesh.faces, process=True)  # merges duplicate vertices
     degenerate = mesh.area_faces <= DEGENERATE_AREA
     if degenerate.mean() > 0.5:

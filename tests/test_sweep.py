@@ -156,15 +156,17 @@ def test_rerun_resumes_without_duplicating(smoke):
 
 
 def test_a_failing_trial_is_recorded_and_the_sweep_exits_non_zero(tmp_path):
+    # A missing field file is bad input now, caught before any job (exit 2, tests/test_reliability.py); the
+    # identity prior checks its mean only after the costly part, so this one fails in the trials.
     results = tmp_path / "results"
-    done = sweep(results, "planner=random,coverage", "trials=1", "budget=10", "scene.facets=300", "field=csv",
-                 f"field.path={tmp_path / 'missing.csv'}", check=False)
+    done = sweep(results, "planner=random,coverage", "trials=1", "budget=10", "scene.facets=300", "prior=identity",
+                 "prior.mean=nope", check=False)
     assert done.returncode == 1
     assert "2 trials: 0 ran, 0 already complete, 2 failed" in done.stdout
     failures = sorted((results / "_failed").glob("*.json"))
     assert len(failures) == 2 and not list(results.glob("*.parquet"))
     record = json.loads(failures[0].read_text())
-    assert record["status"] == "failed" and "does not exist" in record["error"] and "Traceback" in record["traceback"]
+    assert record["status"] == "failed" and "nope" in record["error"] and "Traceback" in record["traceback"]
 
 
 def test_user_mesh_and_fea_field_run_through_the_sweep(tmp_path):

@@ -24,7 +24,8 @@ class PlanReport:
     evaluations: int = 0
     greedy_s: float = 0.0
     cmaes_s: float = 0.0
-    fallback: str = ""
+    fallback: str = ""  # why CMA-ES was abandoned for the greedy plan (recorded by the mission), else ""
+    nonfinite: int = 0  # CMA-ES evaluations whose objective was NaN/inf (ranked last, never chosen)
 
 
 @dataclass
@@ -107,6 +108,10 @@ class InformativePlanner:
 
         Randomness comes only from ``rng`` (pycma's ``randn`` option; with it pycma never touches
         ``np.random``'s global state); ``verbose=-9`` and ``verb_log=0`` keep it silent and off disk.
+
+        Numerical guards: a candidate whose objective is NaN/inf is ranked last and never returned (counted
+        in ``report.nonfinite``); a non-finite candidate, or no finite objective at all, raises
+        ``FloatingPointError``, which :meth:`plan` turns into the greedy plan with ``report.fallback`` set.
         """
         width = 4 if self.optimize_yaw else 3
         lower, upper = world.esdf.box
@@ -126,13 +131,21 @@ class InformativePlanner:
             candidates = strategy.ask()
             scores = []
             for x in candidates:
+                if not np.all(np.isfinite(x)):  # a degenerate search distribution: nothing left to trust
+                    raise FloatingPointError(f"CMA-ES proposed a non-finite candidate after {evaluations} "
+                                             "evaluations")
                 evaluation = objective(world.trajectory(self._decode(world, start, x)))
                 evaluations += 1
-                utility = evaluation.utility if np.isfinite(evaluation.utility) else -np.inf
-                scores.append(-utility if np.isfinite(utility) else 1e300)
-                if best_eval is None or utility > best_eval.utility:
+                if not np.isfinite(evaluation.utility):
+                    self.report.nonfinite += 1
+                    scores.append(1e300)  # ranked last; never the answer
+                    continue
+                scores.append(-evaluation.utility)
+                if best_eval is None or evaluation.utility > best_eval.utility:
                     best_x, best_eval = np.array(x), evaluation
             strategy.tell(candidates, scores)
+        if best_eval is None:
+            raise FloatingPointError(f"CMA-ES found no finite objective in {evaluations} evaluations")
         return self._decode(world, start, best_x), best_eval, evaluations
 
     def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
@@ -152,12 +165,15 @@ class InformativePlanner:
             return greedy_trajectory
         try:
             waypoints, evaluation, count = self.optimize_waypoints(world, objective, start, route, rng)
-        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as error:
-            self.report.fallback = f"{type(error).__name__}: {error}"
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError, ZeroDivisionError) as error:
+            # a failed Cholesky in the objective, NaN from CMA-ES: fly the greedy plan, say so in the records
+            self.report.fallback = f"CMA-ES abandoned, flew the greedy plan: {type(error).__name__}: {error}"
+            self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
             return greedy_trajectory
         self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
         self.report.optimized, self.report.evaluations = evaluation, count
-        if evaluation is not None and evaluation.utility > self.report.greedy.utility:
+        greedy_utility = self.report.greedy.utility if np.isfinite(self.report.greedy.utility) else -np.inf
+        if evaluation is not None and evaluation.utility > greedy_utility:
             self.report.chosen = "cmaes"
             return world.trajectory(waypoints)
         return greedy_trajectory
