@@ -97,7 +97,7 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         times, poses = trajectory.measurement_poses(camera.frequency, next_measurement_offset(elapsed, camera.period))
         keep = times <= until + 1e-9
         times, poses = times[keep], poses[keep]
-        lengths = _arc_lengths(trajectory, times, until)
+        *lengths, flown_here = _arc_lengths(trajectory, np.append(times, until), until)  # one sampling pass
         clearance = _clearance(world, trajectory, until)
         for t, at, length in zip(times, poses, lengths, strict=True):
             image(elapsed + t, at, flown + length, clearance, plan_s, replan)
@@ -105,7 +105,7 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         path.append(np.column_stack([elapsed + sampled.time, sampled.position, sampled.yaw]))
         end = trajectory.sample(until)
         pose = np.append(end.position, end.yaw)
-        flown += _arc_lengths(trajectory, np.array([until]), until)[0]
+        flown += flown_here
         elapsed += until
     path.append(np.array([[elapsed, *pose]]))
     snapshots.setdefault("middle", snapshots["start"])

@@ -100,8 +100,10 @@ def test_cmaes_never_returns_worse_than_its_greedy_start(tank_world):
         start = tank_world.library.poses[trial * 7 % len(tank_world.library)]
         trajectory = planner.plan(tank_world, gmap, start, 0.0, 120.0, rng)
         flown = Objective(tank_world, gmap, 0.0, 120.0, planner.collision_weight)(trajectory)
-        assert planner.report.optimized.utility >= planner.report.greedy.utility - 1e-12 or \
-            planner.report.chosen == "greedy"
+        best = max(planner.report.greedy.utility, planner.report.optimized.utility)
+        assert planner.report.chosen == ("cmaes" if planner.report.optimized.utility > planner.report.greedy.utility
+                                         else "greedy")
+        assert flown.utility == pytest.approx(best, rel=1e-12)  # the better of the two is flown
         assert flown.utility >= planner.report.greedy.utility - 1e-12
         assert planner.report.evaluations >= 6 * 10  # pycma's default population for 9-D is 10
 

@@ -186,8 +186,7 @@ def test_user_mesh_and_fea_field_run_through_the_sweep(tmp_path):
           "trials=1", "budget=15", "n_jobs=1")
     table = pd.read_parquet(results)
     assert set(table.scene) == {"part"} and set(table.planner) == {"random", "coverage"}
-    assert table.trace.is_monotonic_decreasing or table.groupby("planner").trace.apply(
-        lambda s: s.is_monotonic_decreasing).all()
+    assert table.sort_values("t").groupby("planner").trace.apply(lambda s: s.is_monotonic_decreasing).all()
 
 
 def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):

@@ -17,7 +17,7 @@ from ipp.geometry import ESDF, UAV_RADIUS, line_of_sight_many
 from ipp.mapping import GaussianMap, InformationGain
 from ipp.scenes import Scene
 from ipp.sensors import Camera
-from ipp.trajectory import Limits, Trajectory, segment_times
+from ipp.trajectory import Limits, Trajectory, segment_times, wrap_angle
 from ipp.viewpoints import YAW_SPACING, Library, YawTable, build_library, build_yaw_table
 
 COLLISION_SPACING = 0.25  # m between trajectory samples checked against the ESDF (half a voxel)
@@ -77,7 +77,7 @@ class World:
     def travel_time(self, start: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """(K,) rest-to-rest time from pose ``start`` (4,) to each of ``ends`` (K, 4) (the greedy's TIME)."""
         distances = np.linalg.norm(ends[:, :3] - start[:3], axis=1)
-        yaw_changes = (ends[:, 3] - start[3] + np.pi) % (2 * np.pi) - np.pi
+        yaw_changes = wrap_angle(ends[:, 3] - start[3])
         return segment_times(distances, self.limits, self.time_rule, yaw_changes=yaw_changes)
 
     def reachable(self, start: np.ndarray, max_range: float) -> np.ndarray:
@@ -98,7 +98,7 @@ class World:
 def _with_midpoints(waypoints: np.ndarray, segments: np.ndarray) -> np.ndarray:
     """Waypoints (N, 4) with a midpoint inserted in each of ``segments`` (indices), yaw halfway the short
     way round."""
-    turn = (waypoints[segments + 1, 3] - waypoints[segments, 3] + np.pi) % (2 * np.pi) - np.pi
+    turn = wrap_angle(waypoints[segments + 1, 3] - waypoints[segments, 3])
     middle = np.column_stack([(waypoints[segments, :3] + waypoints[segments + 1, :3]) / 2,
                               waypoints[segments, 3] + turn / 2])
     return np.insert(waypoints, segments + 1, middle, axis=0)
