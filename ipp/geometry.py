@@ -287,19 +287,10 @@ def _mesh_sdf(scene: Scene, origin: np.ndarray, shape, resolution: float) -> np.
 # ----------------------------------------------------------------------------------------------------
 
 def _trilinear(values: np.ndarray, origin: np.ndarray, resolution: float, points: np.ndarray) -> np.ndarray:
-    """(K,) trilinear interpolation of node values at points (K, 3); clamped to the grid outside it."""
-    shape = np.array(values.shape)
-    u = (points - origin) / resolution
-    base = np.clip(np.floor(u).astype(np.int64), 0, shape - 2)
-    t = np.clip(u - base, 0.0, 1.0)
-    strides = np.array([shape[1] * shape[2], shape[2], 1])
-    flat = values.ravel()
-    first = base @ strides
-    result = np.zeros(len(points))
-    for corner in np.ndindex(2, 2, 2):
-        weight = np.prod(np.where(np.array(corner, dtype=bool), t, 1.0 - t), axis=1)
-        result += weight * flat[first + np.dot(corner, strides)]
-    return result
+    """(K,) trilinear interpolation of node values at points (K, 3); clamped to the grid outside it
+    (``scipy.ndimage.map_coordinates``, order 1: one C loop instead of eight numpy passes)."""
+    grid = ((points - origin) / resolution).T
+    return ndimage.map_coordinates(values, grid, order=1, mode="nearest", output=np.float64)
 
 
 def _step(esdf: ESDF, step) -> float:

@@ -3,6 +3,9 @@
 ``fuse`` is the only mutator: it updates the map in place, because the covariance is a dense F×F matrix
 and a copy per measurement would double the memory traffic. Planners never call it; they work on
 ``copy()`` or on the covariance read-only.
+
+Every F×F update goes through BLAS rank-k kernels (syrk / syr2k) on one triangle, mirrored after: half
+the flops of general products, and the matrices stay exactly symmetric.
 """
 
 from __future__ import annotations
@@ -11,7 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.linalg.blas import dsyrk
+from scipy.linalg.blas import dsyr2k, dsyrk
+from scipy.linalg.lapack import dpotrf, dpotri
 
 if TYPE_CHECKING:
     from ipp.priors import Prior
@@ -33,13 +37,29 @@ class GaussianMap:
         if self.cov.shape != (n, n):
             raise ValueError(f"GaussianMap: cov has shape {self.cov.shape}, expected ({n}, {n}) for {n} facets")
         self.mapped = np.ones(n, dtype=bool) if mapped is None else np.asarray(mapped, dtype=bool)
+        self._cov_squared: np.ndarray | None = None  # P W P, formed on first use, then kept current by fusion
 
     @classmethod
     def from_prior(cls, prior: Prior, mapped: np.ndarray | None = None) -> GaussianMap:
         return cls(prior.mean, prior.cov, mapped)
 
     def copy(self) -> GaussianMap:
-        return GaussianMap(self.mean, self.cov, self.mapped)
+        twin = GaussianMap(self.mean, self.cov, self.mapped)
+        if self._cov_squared is not None:
+            twin._cov_squared = self._cov_squared.copy()
+        return twin
+
+    @property
+    def cov_squared(self) -> np.ndarray:
+        """(F, F) ``P W P``, W the diagonal mask of mapped facets: what the information gain reads (Eq. 5).
+
+        Formed on first use (one F²·F_m syrk); from then on each fusion of m facets corrects it by a
+        rank-2m update, O(F² m), instead of the F³ of forming it again at every replan. Read only.
+        """
+        if self._cov_squared is None:
+            self._cov_squared = np.empty_like(self.cov)
+            _gram(self.cov[:, self.mapped], out=self._cov_squared)
+        return self._cov_squared
 
     # -- fusion ---------------------------------------------------------------------------------------
 
@@ -64,18 +84,31 @@ class GaussianMap:
         whitened, factor = self._gain_factor(facets, noise_var)
         residual = sla.solve_triangular(factor[0], values - self.mean[facets], lower=True, check_finite=False)
         self.mean += whitened.T @ residual
-        self._downdate(whitened)
+        self._downdate(facets, whitened, factor[0])
 
     def fuse_covariance(self, facets, noise_var) -> None:
         """Covariance-only update (Eq. 4): what planning uses, since P⁺ does not depend on the values."""
         facets, _, noise_var = self._check(facets, np.zeros(len(np.atleast_1d(facets))), noise_var)
         if len(facets):
-            self._downdate(self._gain_factor(facets, noise_var)[0])
+            whitened, factor = self._gain_factor(facets, noise_var)
+            self._downdate(facets, whitened, factor[0])
 
-    def _downdate(self, whitened: np.ndarray) -> None:
-        self.cov -= whitened.T @ whitened
-        self.cov += self.cov.T
-        self.cov *= 0.5
+    def _downdate(self, facets: np.ndarray, whitened: np.ndarray, factor: np.ndarray) -> None:
+        """``P⁺ = P − WᵀW`` (Eq. 4), and ``Q = P W P`` with it if formed.
+
+        With ``B = L⁻¹ H Q`` (= W M P, M the mapped mask) and ``C = L⁻¹ H Q Hᵀ L⁻ᵀ`` (= W M Wᵀ),
+        ``P⁺ M P⁺ = Q − WᵀE − EᵀW`` for ``E = B − C W / 2``: one syr2k, no F×F×F product.
+        """
+        if self._cov_squared is not None:
+            squared = self._cov_squared
+            rows = sla.solve_triangular(factor, squared[facets], lower=True, check_finite=False)  # B (m, F)
+            inner = sla.solve_triangular(factor, rows[:, facets].T, lower=True, check_finite=False)  # C (m, m)
+            correction = rows - 0.5 * (inner @ whitened)  # E (m, F)
+            # C-order symmetric Q is its own Fortran-order transpose: BLAS updates it in place
+            dsyr2k(-1.0, whitened.T, correction.T, beta=1.0, c=squared.T, trans=0, lower=1, overwrite_c=1)
+            _mirror_upper(squared)
+        dsyrk(-1.0, whitened.T, beta=1.0, c=self.cov.T, trans=0, lower=1, overwrite_c=1)
+        _mirror_upper(self.cov)
 
     def _check(self, facets, values, noise_var):
         facets = np.asarray(facets, dtype=np.int64).ravel()
@@ -115,10 +148,26 @@ class GaussianMap:
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
 
 
-def _gram(columns: np.ndarray) -> np.ndarray:
-    """``A Aᵀ`` (F, F) for ``A`` (F, m) by BLAS syrk: one triangle, half the flops of a general product."""
-    upper = dsyrk(1.0, columns, trans=0, lower=0)
-    return np.triu(upper) + np.triu(upper, 1).T
+def _gram(columns: np.ndarray, out: np.ndarray) -> None:
+    """Write ``A Aᵀ`` (F, F) for ``A = columns`` (F, m) into the C-contiguous ``out`` by BLAS syrk."""
+    out[...] = 0.0
+    dsyrk(1.0, columns.T, beta=0.0, c=out.T, trans=1, lower=1, overwrite_c=1)  # out's upper triangle
+    _mirror_upper(out)
+
+
+_MIRROR_BLOCK = 256  # rows per block: two blocks of a 20k-facet matrix fit in cache
+
+
+def _mirror_upper(matrix: np.ndarray) -> None:
+    """Copy the upper triangle of the square C-contiguous ``matrix`` onto its lower one, in place, block by
+    block (a whole-matrix transposed copy would stride through memory)."""
+    n = len(matrix)
+    for start in range(0, n, _MIRROR_BLOCK):
+        stop = min(start + _MIRROR_BLOCK, n)
+        diagonal = matrix[start:stop, start:stop]
+        lower = np.tril_indices(stop - start, -1)
+        diagonal[lower] = diagonal.T[lower]
+        matrix[stop:, start:stop] = matrix[start:stop, stop:].T
 
 
 def merge_repeats(facets, noise_var) -> tuple[np.ndarray, np.ndarray]:
@@ -137,19 +186,33 @@ class InformationGain:
 
     For a batch of readings of facets V (repeats merged) with noise R = diag(r_V), the covariance update is
     order-free, and ``Tr_m(P⁻) − Tr_m(P⁺) = Tr(S⁻¹ (P W P)_VV)`` with ``S = P_VV + R`` and ``W`` the
-    diagonal mask of mapped facets. ``P W P`` (F, F) is formed once per replan; each candidate then costs
-    one |V|×|V| Cholesky instead of a full O(F²·|V|) update per reading.
+    diagonal mask of mapped facets. ``P W P`` (F, F) is the map's own :attr:`GaussianMap.cov_squared`, kept
+    current by fusion; each candidate then costs one |V|×|V| Cholesky and inverse instead of a full
+    O(F²·|V|) update per reading.
     """
 
     def __init__(self, gmap: GaussianMap):
         self.cov = gmap.cov  # read only
-        self.cov_squared = _gram(gmap.cov[:, gmap.mapped])
+        self.cov_squared = gmap.cov_squared  # read only
 
     def __call__(self, facets, noise_var) -> float:
-        """Gain of fusing readings of ``facets`` (m,) with variances ``noise_var`` (m,); 0 for none."""
+        """Gain of fusing readings of ``facets`` (m,) with variances ``noise_var`` (m,); 0 for none.
+
+        Raises ``numpy.linalg.LinAlgError`` if S is not positive definite (a broken covariance)."""
         facets, noise_var = merge_repeats(facets, noise_var)
-        if len(facets) == 0:
+        size = len(facets)
+        if size == 0:
             return 0.0
-        block = np.ix_(facets, facets)
-        factor = sla.cho_factor(self.cov[block] + np.diag(noise_var), lower=True, check_finite=False)
-        return float(np.trace(sla.cho_solve(factor, self.cov_squared[block], check_finite=False)))
+        block = facets[:, None] * len(self.cov) + facets  # flat indices of the V×V block: gathered twice
+        innovation = self.cov.take(block)
+        innovation.flat[:: size + 1] += noise_var
+        # S is symmetric, so its C-order buffer is S in Fortran order too: LAPACK works on it in place.
+        factor, info = dpotrf(innovation.T, lower=1, clean=0, overwrite_a=1)
+        if info == 0:
+            inverse, info = dpotri(factor, lower=1, overwrite_c=1)  # lower triangle of S⁻¹
+        if info != 0:
+            raise np.linalg.LinAlgError(f"information gain: S = P_VV + R is not positive definite (LAPACK info {info})")
+        # Tr(S⁻¹ Q_VV) = Σ_ij S⁻¹_ij Q_ij over the symmetric pair: twice the strict lower triangle + diagonal
+        lower = np.tril(inverse)
+        squared = self.cov_squared.take(block)
+        return float(2.0 * np.vdot(lower, squared) - np.dot(np.diagonal(lower), np.diagonal(squared)))

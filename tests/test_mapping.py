@@ -165,3 +165,64 @@ def test_information_gain_of_nothing_is_zero():
     from ipp.mapping import InformationGain
 
     assert InformationGain(GaussianMap(np.zeros(3), np.eye(3)))([], []) == 0.0
+
+
+@pytest.mark.parametrize("n", [40, 600])  # 600: the in-place mirror crosses several 256-row blocks
+def test_cov_squared_is_kept_equal_to_P_W_P_through_fusions(n):
+    """The incremental rank-2m update of Q = P W P (GaussianMap._downdate) against forming it afresh."""
+    rng = np.random.default_rng(n)
+    mean, cov = random_prior(rng, n=n)
+    mapped = rng.uniform(size=n) < 0.7
+    gmap = GaussianMap(mean, cov, mapped)
+    np.testing.assert_allclose(gmap.cov_squared, cov[:, mapped] @ cov[:, mapped].T, rtol=0, atol=1e-12 * n)
+    for step in range(12):
+        facets, values, noise = random_measurements(rng, n, m=30)
+        if step % 2:
+            gmap.fuse(facets, values, noise)
+        else:
+            gmap.fuse_covariance(facets, noise)
+        fresh = gmap.cov[:, mapped] @ gmap.cov[:, mapped].T
+        scale = np.abs(fresh).max()
+        assert np.abs(gmap.cov_squared - fresh).max() <= 1e-11 * scale
+        np.testing.assert_array_equal(gmap.cov, gmap.cov.T)  # mirrored, not merely close
+        np.testing.assert_array_equal(gmap.cov_squared, gmap.cov_squared.T)
+
+
+def test_fusion_with_cov_squared_matches_batch_regression():
+    """Fusion that also carries Q still equals Eq. 2's batch GP regression (the in-place BLAS path)."""
+    rng = np.random.default_rng(3)
+    mean, cov = random_prior(rng, n=300)
+    facets, values, noise = random_measurements(rng, 300, m=50)
+    gmap = GaussianMap(mean, cov)
+    gmap.cov_squared  # noqa: B018  (form Q, so fusion takes the rank-2m path)
+    gmap.fuse(facets, values, noise)
+    want_mean, want_cov = gp_regression(mean, cov, facets, values, noise)
+    np.testing.assert_allclose(gmap.mean, want_mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(gmap.cov, want_cov, rtol=0, atol=1e-10)
+
+
+def test_fast_gain_on_a_fused_map_equals_sequential_kalman():
+    """The gain read from the incrementally maintained Q, after several fusions, against the naive loop."""
+    from ipp.mapping import InformationGain
+
+    rng = np.random.default_rng(11)
+    mean, cov = random_prior(rng, n=300)
+    mapped = rng.uniform(size=300) < 0.8
+    gmap = GaussianMap(mean, cov, mapped)
+    gmap.cov_squared  # noqa: B018
+    for _ in range(5):
+        gmap.fuse(*random_measurements(rng, 300, m=30))
+    facets, _, noise = random_measurements(rng, 300, m=60)
+    want = sequential_kalman_gain(gmap.cov, mapped, facets, noise)
+    assert InformationGain(gmap)(facets, noise) == pytest.approx(want, rel=1e-9)
+
+
+def test_copy_carries_an_independent_cov_squared():
+    rng = np.random.default_rng(5)
+    mean, cov = random_prior(rng, n=50)
+    gmap = GaussianMap(mean, cov)
+    before = gmap.cov_squared.copy()
+    twin = gmap.copy()
+    twin.fuse_covariance(*random_measurements(rng, 50)[::2])
+    np.testing.assert_array_equal(gmap.cov_squared, before)
+    assert not np.allclose(twin.cov_squared, before)

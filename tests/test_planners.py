@@ -167,6 +167,22 @@ def test_objective_gain_equals_fusing_each_image_in_turn(tank_world):
     assert objective.information(poses) == pytest.approx(gmap.trace() - reference.trace(), rel=1e-9)
 
 
+def test_objective_scores_a_batch_exactly_as_one_at_a_time(tank_world):
+    """evaluate_many shares one ESDF and one visibility query across a CMA-ES generation; each score must
+    equal the trajectory scored alone, including a colliding one and one whose images lie past the budget."""
+    gmap = GaussianMap.from_prior(identity(tank_world.scene, trace=900.0), tank_world.scene.mapped)
+    objective = Objective(tank_world, gmap, 2.0, 12.0, 100.0)
+    poses = tank_world.library.poses
+    inside = np.append(tank_world.scene.centers[0], 0.0)  # a waypoint on the surface: collides
+    trajectories = [tank_world.trajectory(poses[[0, 5, 9, 14]]), tank_world.trajectory(poses[[3, 4]]),
+                    tank_world.trajectory(np.vstack([poses[1], inside, poses[20]]))]
+    batch = objective.evaluate_many(trajectories)
+    alone = [objective.evaluate_many([t])[0] for t in trajectories]
+    assert batch == alone
+    assert batch[2].collisions > 0 and batch[0].gain > 0 and batch[1].gain > 0
+    assert len(objective.images(trajectories[0])) < len(trajectories[0].measurement_poses(0.2, 3.0)[0])  # cut at B
+
+
 def test_set_cover_sees_every_observable_facet(tank_world):
     chosen, unobservable = set_cover(tank_world.library.views, tank_world.scene.mapped)
     seen = np.zeros(tank_world.scene.n_facets, bool)

@@ -362,14 +362,14 @@ def _break_cmaes(failure: str, monkeypatch) -> None:
         monkeypatch.setattr(cma.CMAEvolutionStrategy, "ask",
                             lambda self, *args, **kwargs: [np.full(self.N, np.nan) for _ in range(self.popsize)])
         return
-    evaluate, optimize, inside = base.Objective.__call__, InformativePlanner.optimize_waypoints, []
+    evaluate, optimize, inside = base.Objective.evaluate_many, InformativePlanner.optimize_waypoints, []
 
-    def broken_objective(self, trajectory):
+    def broken_objective(self, trajectories):
         if not inside:
-            return evaluate(self, trajectory)
+            return evaluate(self, trajectories)
         if failure == "failed Cholesky in the objective":
             raise np.linalg.LinAlgError("Matrix is not positive definite")
-        return dataclasses.replace(evaluate(self, trajectory), utility=float("nan"))
+        return [dataclasses.replace(e, utility=float("nan")) for e in evaluate(self, trajectories)]
 
     def optimizing(*args, **kwargs):
         inside.append(1)
@@ -378,7 +378,7 @@ def _break_cmaes(failure: str, monkeypatch) -> None:
         finally:
             inside.pop()
 
-    monkeypatch.setattr(base.Objective, "__call__", broken_objective)
+    monkeypatch.setattr(base.Objective, "evaluate_many", broken_objective)
     monkeypatch.setattr(InformativePlanner, "optimize_waypoints", optimizing)
 
 

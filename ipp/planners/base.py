@@ -147,18 +147,33 @@ class Objective:
 
     def information(self, poses: np.ndarray) -> float:
         """Tr(P⁻) − Tr(P⁺) of images from ``poses`` (M, 4) (paper Eq. 5, the fast form)."""
+        return self._informations([poses])[0]
+
+    def _informations(self, batches: list[np.ndarray]) -> list[float]:
+        """Gain of each batch of image poses (M_b, 4), with one visibility query for all of them."""
+        poses = np.concatenate(batches) if batches else np.empty((0, 4))
         if len(poses) == 0:
-            return 0.0
+            return [0.0] * len(batches)
         views = self.world.camera.views(self.world.scene, poses)
-        return self.gain(views.facets, self.world.camera.noise_var(views.distances))
+        noise = self.world.camera.noise_var(views.distances)
+        ends = views.indptr[np.cumsum([0] + [len(b) for b in batches])]
+        return [self.gain(views.facets[a:b], noise[a:b]) for a, b in zip(ends[:-1], ends[1:], strict=True)]
 
     def __call__(self, trajectory: Trajectory) -> Evaluation:
-        samples = trajectory.dense_positions(spacing=COLLISION_SPACING)
-        distances = self.world.esdf(samples)
-        collisions = int(np.count_nonzero(distances < self.world.radius))
-        gain = self.information(self.images(trajectory))
-        utility = gain / max(trajectory.duration, 1e-9) - self.collision_weight * collisions
-        return Evaluation(utility, gain, trajectory.duration, collisions, float(distances.min()))
+        return self.evaluate_many([trajectory])[0]
+
+    def evaluate_many(self, trajectories: list[Trajectory]) -> list[Evaluation]:
+        """Score each trajectory (as ``__call__``) with one ESDF query and one visibility query for all:
+        a CMA-ES generation is scored together, so per-query overheads are paid once per generation."""
+        samples = [trajectory.dense_positions(spacing=COLLISION_SPACING) for trajectory in trajectories]
+        clearances = np.split(self.world.esdf(np.concatenate(samples)), np.cumsum([len(s) for s in samples])[:-1])
+        gains = self._informations([self.images(trajectory) for trajectory in trajectories])
+        out = []
+        for trajectory, distances, gain in zip(trajectories, clearances, gains, strict=True):
+            collisions = int(np.count_nonzero(distances < self.world.radius))
+            utility = gain / max(trajectory.duration, 1e-9) - self.collision_weight * collisions
+            out.append(Evaluation(utility, gain, trajectory.duration, collisions, float(distances.min())))
+        return out
 
 
 class Planner(Protocol):

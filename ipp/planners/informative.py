@@ -129,12 +129,11 @@ class InformativePlanner:
         best_x, best_eval, evaluations = None, None, 0
         while not strategy.stop():
             candidates = strategy.ask()
+            if not np.all(np.isfinite(candidates)):  # a degenerate search distribution: nothing left to trust
+                raise FloatingPointError(f"CMA-ES proposed a non-finite candidate after {evaluations} evaluations")
+            trajectories = [world.trajectory(self._decode(world, start, x)) for x in candidates]
             scores = []
-            for x in candidates:
-                if not np.all(np.isfinite(x)):  # a degenerate search distribution: nothing left to trust
-                    raise FloatingPointError(f"CMA-ES proposed a non-finite candidate after {evaluations} "
-                                             "evaluations")
-                evaluation = objective(world.trajectory(self._decode(world, start, x)))
+            for x, evaluation in zip(candidates, objective.evaluate_many(trajectories), strict=True):
                 evaluations += 1
                 if not np.isfinite(evaluation.utility):
                     self.report.nonfinite += 1
