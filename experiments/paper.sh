@@ -1,9 +1,15 @@
 #!/usr/bin/env bash
-# The whole paper: Fig. 4, Fig. 6 and Fig. 8 one after the other, each with its figures.
+# The whole paper: Fig. 4 + Fig. 6 (tank) and Fig. 8 (airliner), each with its figures.
 # Usage: experiments/paper.sh [RESULTS_ROOT] [extra Hydra overrides for every sweep, e.g. trials=5]
+#
+# Fig. 4's ipp arm and Fig. 6's mGP arm are the same 30 trials (tank, mGP prior, ipp planner, same seeds):
+# both tank sweeps write to one folder under one experiment name, so the second finds those trials already
+# complete and runs only identity and SPD; the figures command draws Fig. 4 and Fig. 6 from that folder.
 set -euo pipefail
 root=${1:-results}
 here=$(dirname "$0")
-"$here/fig4_planners.sh" "$root/fig4" "${@:2}"
-"$here/fig6_priors.sh" "$root/fig6" "${@:2}"
+tank="$root/tank"
+python -m ipp.sweep experiment=planners experiment_name=tank results_dir="$tank" "${@:2}"
+python -m ipp.sweep experiment=priors experiment_name=tank results_dir="$tank" "${@:2}"
+python -m analysis.figures "$tank" --out "$tank/_figures"
 "$here/fig8_airliner.sh" "$root/fig8" "${@:2}"

@@ -204,15 +204,17 @@ class InformationGain:
         if size == 0:
             return 0.0
         block = facets[:, None] * len(self.cov) + facets  # flat indices of the V×V block: gathered twice
-        innovation = self.cov.take(block)
+        innovation, squared = self.cov.take(block), self.cov_squared.take(block)
         innovation.flat[:: size + 1] += noise_var
+        diagonal = np.diagonal(squared)
+        # LAPACK below leaves S's strict upper triangle in place; its share of Σ S∘Q, taken out again at the end
+        upper = 0.5 * (np.vdot(innovation, squared) - np.dot(np.diagonal(innovation), diagonal))
         # S is symmetric, so its C-order buffer is S in Fortran order too: LAPACK works on it in place.
         factor, info = dpotrf(innovation.T, lower=1, clean=0, overwrite_a=1)
         if info == 0:
-            inverse, info = dpotri(factor, lower=1, overwrite_c=1)  # lower triangle of S⁻¹
+            inverse, info = dpotri(factor, lower=1, overwrite_c=1)  # S⁻¹ on and below the diagonal
         if info != 0:
             raise np.linalg.LinAlgError(f"information gain: S = P_VV + R is not positive definite (LAPACK info {info})")
-        # Tr(S⁻¹ Q_VV) = Σ_ij S⁻¹_ij Q_ij over the symmetric pair: twice the strict lower triangle + diagonal
-        lower = np.tril(inverse)
-        squared = self.cov_squared.take(block)
-        return float(2.0 * np.vdot(lower, squared) - np.dot(np.diagonal(lower), np.diagonal(squared)))
+        # Tr(S⁻¹ Q_VV) = Σ_ij S⁻¹_ij Q_ij = 2 Σ_{i≥j} S⁻¹_ij Q_ij − Σ_i S⁻¹_ii Q_ii (both symmetric)
+        lower = np.vdot(inverse.T, squared) - upper
+        return float(2.0 * lower - np.dot(np.diagonal(inverse), diagonal))

@@ -263,7 +263,7 @@ def _segment_coefficients(knot_derivatives: np.ndarray, times: np.ndarray, coeff
     ends = np.concatenate(
         [knot_derivatives[:-1] * u_scale[:, :, None], knot_derivatives[1:] * u_scale[:, :, None]], axis=1
     )
-    return np.einsum("ij,sjd->sid", a_inv, ends)
+    return np.matmul(a_inv, ends)  # (k, k) @ (S, k, D); matmul, not einsum: ~10× less overhead
 
 
 @lru_cache(maxsize=64)
@@ -477,8 +477,8 @@ class Trajectory:
         coef = _segment_coefficients(kd[:, :, :3], times, k)  # (S, k, 3)
         _, v1, v2, _ = _rate_grid(k)
         scale = 2.0 / times[:, None]
-        speed = np.linalg.norm(np.einsum("gk,skd->sgd", v1, coef), axis=2) * scale
-        accel = np.linalg.norm(np.einsum("gk,skd->sgd", v2, coef), axis=2) * scale**2
+        speed = np.linalg.norm(np.matmul(v1, coef), axis=2) * scale  # (S, G)
+        accel = np.linalg.norm(np.matmul(v2, coef), axis=2) * scale**2
         return float(max(speed.max() / limits.v_max, np.sqrt(accel.max() / limits.a_max)))
 
     @staticmethod
@@ -567,7 +567,7 @@ class Trajectory:
         spacing = checks.positive("spacing", spacing, "m")
         k = self.coefficients.shape[1]
         u = np.linspace(-1.0, 1.0, 65)
-        grid = np.einsum("gk,skd->sgd", np.vander(u, k, increasing=True), self.coefficients[:, :, :3])  # (S, 65, 3)
+        grid = np.matmul(np.vander(u, k, increasing=True), self.coefficients[:, :, :3])  # (S, 65, 3)
         pos = np.concatenate([grid[:, :-1].reshape(-1, 3), grid[-1:, -1]])
         base = (self.times[:-1, None] + self.segment_times[:, None] * (u[:-1] + 1.0) / 2.0).ravel()
         base = np.append(base, self.duration)
