@@ -34,6 +34,7 @@ from unittest import mock
 
 import hydra
 import numpy as np
+import scipy.linalg as sla
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException, InstantiationException, MissingConfigException, OverrideParseException
@@ -136,14 +137,25 @@ def build_world(cfg: DictConfig, scene):
 
 
 def _covariance_health(cov: np.ndarray) -> dict:
-    """Symmetry error and smallest eigenvalue of the final covariance, and whether both are within
-    ``PSD_TOLERANCE × trace`` (``covariance_ok``; a trial whose map is not is flagged, not hidden)."""
+    """Symmetry error of the final covariance and whether it is symmetric PSD within ``PSD_TOLERANCE × trace``
+    (``covariance_ok``; a trial whose map is not is flagged, not hidden).
+
+    PSD is decided by a Cholesky factorisation of ``P + bound·I`` (it succeeds iff every eigenvalue exceeds
+    −bound; a sixth of the cost of all eigenvalues). Only a failing map pays for ``final_min_eigenvalue``, the
+    diagnostic; a healthy one records None there.
+    """
     symmetry = float(np.abs(cov - cov.T).max())
     trace = float(np.trace(cov))
-    smallest = float(np.linalg.eigvalsh(cov)[0]) if np.isfinite(cov).all() else math.nan
     bound = PSD_TOLERANCE * max(abs(trace), np.finfo(float).tiny)
+    finite = bool(np.isfinite(cov).all())
+    try:
+        sla.cholesky(cov + bound * np.eye(len(cov)), lower=True, overwrite_a=True, check_finite=False)
+        positive = finite
+    except np.linalg.LinAlgError:
+        positive = False
+    smallest = None if positive else (float(np.linalg.eigvalsh(cov)[0]) if finite else math.nan)
     return {"final_symmetry_error": symmetry, "final_min_eigenvalue": smallest, "final_trace": trace,
-            "covariance_ok": bool(symmetry <= bound and smallest >= -bound)}
+            "covariance_ok": bool(symmetry <= bound and positive)}
 
 
 def _write_aux(results_dir: Path, stem: str, scene, truth, result) -> None:
@@ -189,7 +201,7 @@ def run_trial(cfg: DictConfig) -> str:
         health = _covariance_health(result.final_map.cov)
         if not health["covariance_ok"]:
             print(f"[ipp] warning: trial {stem}: final covariance not symmetric PSD (symmetry error "
-                  f"{health['final_symmetry_error']:.3g}, min eigenvalue {health['final_min_eigenvalue']:.3g}, "
+                  f"{health['final_symmetry_error']:.3g}, min eigenvalue {health['final_min_eigenvalue']}, "
                   f"trace {health['final_trace']:.3g}); recorded as covariance_ok=false", file=sys.stderr)
         table = records.trial_table(result.records, _labels(cfg, scene.name, digest))
         meta = {"config": OmegaConf.to_container(cfg, resolve=True), "config_hash": digest, "git_sha": _git_sha(),

@@ -335,8 +335,34 @@ def test_every_trial_records_a_healthy_final_covariance(baseline):
         meta = read_metadata(path)
         assert meta["covariance_ok"] is True
         assert meta["final_symmetry_error"] <= 1e-9 * meta["final_trace"]
-        assert meta["final_min_eigenvalue"] >= -1e-9 * meta["final_trace"]
+        assert meta["final_min_eigenvalue"] is None  # only a failing map pays for its eigenvalues
         assert isinstance(meta["planner_notes"], list)
+
+
+@pytest.mark.parametrize(("damage", "ok"), [("none", True), ("tiny negative eigenvalue", True),
+                                            ("negative eigenvalue", False), ("asymmetric", False), ("NaN", False)])
+def test_covariance_health_flags_what_is_not_symmetric_psd(damage, ok):
+    """The Cholesky PSD check against eigenvalues constructed on purpose, at either side of the tolerance."""
+    from ipp.sweep import PSD_TOLERANCE, _covariance_health
+
+    rng = np.random.default_rng(0)
+    basis, _ = np.linalg.qr(rng.standard_normal((50, 50)))
+    eigenvalues = rng.uniform(0.1, 2.0, 50)
+    bound = PSD_TOLERANCE * eigenvalues[1:].sum()
+    eigenvalues[0] = {"none": 0.0, "tiny negative eigenvalue": -0.5 * bound}.get(damage, -10 * bound)
+    cov = (basis * eigenvalues) @ basis.T
+    cov = 0.5 * (cov + cov.T)
+    if damage == "asymmetric":
+        cov[0, 1] += 1e-3
+        cov[0, 0] += 10 * bound  # PSD, but not symmetric
+    if damage == "NaN":
+        cov[3, 3] = np.nan
+    health = _covariance_health(cov)
+    assert health["covariance_ok"] is ok
+    if damage == "negative eigenvalue":
+        assert health["final_min_eigenvalue"] == pytest.approx(eigenvalues[0], rel=1e-6)
+    if ok:
+        assert health["final_min_eigenvalue"] is None
 
 
 @pytest.fixture(scope="module")

@@ -127,7 +127,8 @@ def test_smoke_sweep_writes_one_tidy_parquet_file_per_trial(smoke):
     for key in ("config", "config_hash", "git_sha", "versions", "prior_min_eigenvalue", "prior_correction",
                 "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error"):
         assert key in meta
-    assert meta["status"] == "ok" and meta["final_min_eigenvalue"] >= -1e-9 * meta["final_trace"]
+    assert meta["status"] == "ok" and meta["covariance_ok"] is True
+    assert meta["final_min_eigenvalue"] is None  # computed only for a map that fails the PSD check
 
 
 def test_smoke_sweep_uses_common_random_numbers(smoke):

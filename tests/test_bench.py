@@ -1,0 +1,105 @@
+"""``python -m ipp.bench --full``: the scale curve on tiny tanks, and the graph stand-in for geodesics."""
+
+import json
+import tempfile
+
+import numpy as np
+import pytest
+
+from ipp import bench
+from ipp.geodesic import facet_distances
+from ipp.scenes import cylinder_tank
+
+
+@pytest.fixture(scope="module")
+def tank300():
+    return cylinder_tank(facets=300)
+
+
+def test_stand_in_is_a_symmetric_upper_bound_close_to_the_geodesics(tank300, tmp_path):
+    stand_in = bench.stand_in_distances(tank300)
+    exact = facet_distances(tank300, cache=tmp_path)
+    off = ~np.eye(tank300.n_facets, dtype=bool)
+    euclidean = np.linalg.norm(tank300.centers[:, None] - tank300.centers[None], axis=2)
+    assert np.array_equal(stand_in, stand_in.T)
+    assert np.all(np.diagonal(stand_in) == 0.0)
+    assert np.all(stand_in >= euclidean - 1e-9)
+    assert np.all(stand_in >= exact - 1e-6)  # every graph path lies on the surface
+    assert np.mean(stand_in[off] / exact[off] - 1.0) < 0.15
+
+
+def test_stand_in_goes_under_the_exact_key_of_a_temporary_cache_only(tank300, tmp_path, monkeypatch):
+    monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "user"))
+    with pytest.raises(ValueError, match="never the user's cache"):
+        bench.write_stand_in(tank300, None)
+    with pytest.raises(ValueError, match="never the user's cache"):
+        bench.write_stand_in(tank300, tmp_path / "user")
+    stored = bench.write_stand_in(tank300, tmp_path / "temporary")
+    # facet_distances reads it back instead of running MMP (which would give different numbers)
+    assert np.array_equal(facet_distances(tank300, cache=tmp_path / "temporary"), stored)
+    assert not (tmp_path / "user").exists()
+
+
+def _fake_planning(facets: int, repeats: int) -> dict:
+    """The quick mode's objective section without its three 120 s trials (minutes); report() reads these."""
+    return {"facets": facets, "trajectories": 1, "images_per_trajectory": 1.0, "setup_s": 1.0, "fast_s": 1.0,
+            "reference_s": 2.0, "speedup": 2.0, "speedup_with_setup": 2.0, "max_rel_diff": 0.0, "greedy_s": 1.0,
+            "replan_s": 1.0, "trial_s": {"ipp": 1.0}}
+
+
+def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
+    user_cache, temporaries = tmp_path / "user-cache", tmp_path / "tmp"
+    temporaries.mkdir()
+    monkeypatch.setenv("IPP_CACHE_DIR", str(user_cache))  # the children inherit it
+    monkeypatch.setattr(tempfile, "tempdir", str(temporaries))  # where the per-size caches go
+    monkeypatch.setattr(bench, "sensing", lambda repeats: {})
+    monkeypatch.setattr(bench, "planning", _fake_planning)
+    out = tmp_path / "out"
+    ballast = np.ones(100_000_000)  # 800 MB in this process: no child may report it as its own peak
+    assert bench.main(["--full", "--out", str(out), "--facets", "300", "--repeats", "1", "--sizes", "300", "500",
+                       "--trial-budget", "10", "--exact-limit", "400"]) == 0
+    parent_peak = bench._peak_mb()
+    del ballast
+    results = json.loads((out / "bench.json").read_text())
+    printed = capsys.readouterr().out
+
+    assert {"machine", "foundation", "objective", "scale"} <= set(results)
+    assert {"speedup", "max_rel_diff"} <= set(results["objective"])
+    scale = results["scale"]
+    assert scale["sizes"] == [300, 500] and [row["size"] for row in scale["rows"]] == [300, 500]
+    assert scale["failures"] == []
+    for row in scale["rows"]:
+        assert set(row["stages"]) == set(bench.SCALE_STAGES)
+        for stage, entry in row["stages"].items():
+            assert entry["status"] == "ok", (row["size"], stage, entry)
+            assert entry["time_s"] > 0 and 0 < entry["peak_mb"] < parent_peak - 400, (row["size"], stage, entry)
+        assert row["stages"]["trial"]["images"] >= 1 and row["stages"]["replan"]["evaluations"] > 0
+        shares = row["stages"]["profile"]["shares"]
+        assert all(value >= 0 for value in shares.values()) and sum(shares.values()) == pytest.approx(1.0)
+        assert row["stages"]["objective"]["max_rel_diff"] < 1e-6
+    exact, stand_in = scale["rows"]
+    assert exact["geodesic_stand_in"] is False and exact["geodesic_s"] > 0 and exact["geodesic_extrapolated_s"] > 0
+    assert stand_in["geodesic_stand_in"] is True and stand_in["geodesic_extrapolated_s"] > 0
+    assert stand_in["geodesic_s"] is None
+    assert {"prior", "trial", "geodesics (extrapolated)", "prior peak MB"} <= set(scale["slopes"])
+    assert scale["memory_fit"]["largest_stage"] in bench.SCALE_STAGES
+    assert "stand-in" in printed and "largest tank in 24 GB" in printed
+
+    for size in (300, 500):  # the stand-in (and everything else) stayed in the removed temporary caches
+        key = bench._geodesic_key(cylinder_tank(facets=size))
+        assert not (user_cache / "geodesic" / f"{key}.npz").exists()
+    assert list(temporaries.iterdir()) == []
+
+
+def test_a_child_that_dies_is_reported_and_its_dependents_skipped(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "user-cache"))
+    monkeypatch.setenv("IPP_TEST_KILL", "cache:esdf/*")  # SIGKILL the ESDF child as it stores its result
+    options = bench._parser().parse_args(["--sizes", "300", "--trial-budget", "5", "--repeats", "1"])
+    result = bench.scale(options)
+    bench.report_scale(result)
+    stages = result["rows"][0]["stages"]
+    assert stages["geodesics"]["status"] == stages["prior"]["status"] == "ok"
+    assert stages["esdf"]["status"] == "killed" and "signal 9" in stages["esdf"]["error"]
+    assert all(stages[name]["status"] == "skipped" for name in bench.SCALE_STAGES[3:])
+    assert [(f["stage"], f["status"]) for f in result["failures"]][0] == ("esdf", "killed")
+    assert "KILLED" in capsys.readouterr().out
