@@ -132,8 +132,45 @@ def _routes(world, rng: np.random.Generator, count: int) -> list[np.ndarray]:
             for _ in range(count)]
 
 
-def planning(facets: int, repeats: int, trajectories: int = 20) -> dict:
-    """Objective fast vs sequential reference on the same trajectories; greedy, replan, one trial each."""
+def _eq4_gain(gmap, views, noise) -> float:
+    """The authors' method written as the paper's Eq. 4: on a copy of P, one full covariance update
+    ``P ← P − P Hᵀ (H P Hᵀ + R)⁻¹ H P`` per image with dense products; the drop of Tr over mapped facets.
+    ``views`` (CSR, one row per image) and ``noise`` (variances) are precomputed, as for the fast gain."""
+    import scipy.linalg as sla
+
+    cov = gmap.cov.copy()
+    for image in range(len(views.indptr) - 1):
+        span = slice(views.indptr[image], views.indptr[image + 1])
+        facets = views.facets[span]
+        if len(facets):
+            innovation = cov[np.ix_(facets, facets)] + np.diag(noise[span])
+            cov -= cov[:, facets] @ sla.solve(innovation, cov[facets], assume_a="pos")
+    return float(np.diagonal(gmap.cov)[gmap.mapped].sum() - np.diagonal(cov)[gmap.mapped].sum())
+
+
+def candidate_trajectories(world, gmap, start, count: int) -> list:
+    """``count`` of the trajectories CMA-ES scores in one real replan from ``start`` (every k-th of its 450):
+    the objective's workload as planning meets it."""
+    from ipp.planners import InformativePlanner, Objective
+
+    seen = []
+    score = Objective.evaluate_many
+
+    def recording(self, trajectories):
+        seen.extend(trajectories)
+        return score(self, trajectories)
+
+    Objective.evaluate_many = recording
+    try:
+        InformativePlanner().plan(world, gmap, start, 0.0, 120.0, np.random.default_rng(1))
+    finally:
+        Objective.evaluate_many = score
+    return seen[:: max(1, len(seen) // count)][:count]
+
+
+def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
+    """Objective: the fast gain vs the sequential references on the same CMA-ES candidate trajectories
+    (visibility computed once for both); greedy, replan and one trial per planner."""
     from ipp.fields import heat
     from ipp.mapping import GaussianMap
     from ipp.mission import run_mission
@@ -144,14 +181,21 @@ def planning(facets: int, repeats: int, trajectories: int = 20) -> dict:
     scene = cylinder_tank(facets=facets)
     world, prior = World.build(scene), mgp(scene)
     gmap = GaussianMap.from_prior(prior, scene.mapped)
-    paths = [world.trajectory(route) for route in _routes(world, np.random.default_rng(0), trajectories)]
-    setup_s, objective = once(lambda: Objective(world, gmap, 0.0, 120.0, 100.0))
-    images = [objective.images(path) for path in paths]
-    fast = [objective.information(poses) for poses in images]
-    fast_s = median_time(lambda: [objective.information(poses) for poses in images], repeats) / trajectories
-    reference_s, reference = once(lambda: [_sequential_gain(gmap, world.camera, scene, poses) for poses in images])
-    reference_s /= trajectories
-    max_rel = max(abs(a - b) / abs(b) for a, b in zip(fast, reference, strict=True))
+    setup_s, objective = once(lambda: Objective(world, gmap, 0.0, 120.0, 100.0))  # forms P W P
+    paths = candidate_trajectories(world, gmap, scene.start, trajectories)
+    views = [world.camera.views(scene, objective.images(path)) for path in paths]
+    noise = [world.camera.noise_var(v.distances) for v in views]
+
+    def fast():
+        return [objective.gain(v.facets, r) for v, r in zip(views, noise, strict=True)]
+
+    gains, fast_s = fast(), median_time(fast, repeats) / len(paths)
+    eq4_s, eq4 = once(lambda: [_eq4_gain(gmap, v, r) for v, r in zip(views, noise, strict=True)])
+    fuse_s, fused = once(lambda: [_fused_gain(gmap, v, r) for v, r in zip(views, noise, strict=True)])
+    with_views_s = median_time(lambda: [objective.information(objective.images(path)) for path in paths],
+                               repeats) / len(paths)
+    max_rel = max(abs(a - b) / abs(b) for reference in (eq4, fused) for a, b in zip(gains, reference, strict=True)
+                  if b)
     planner = InformativePlanner()
     greedy_s = median_time(lambda: planner.greedy(world, objective, scene.start), repeats)
     replan_s = median_time(lambda: planner.plan(world, gmap, scene.start, 0.0, 120.0, np.random.default_rng(1)),
@@ -160,10 +204,26 @@ def planning(facets: int, repeats: int, trajectories: int = 20) -> dict:
     trial_s = {name: once(lambda make=make: run_mission(world, make(), prior, truth, 120.0, np.random.default_rng(1),
                                                        np.random.default_rng(2)))[0]
                for name, make in PLANNERS.items()}
-    return {"facets": scene.n_facets, "trajectories": trajectories, "images_per_trajectory": float(np.mean(
-        [len(poses) for poses in images])), "setup_s": setup_s, "fast_s": fast_s, "reference_s": reference_s,
-        "speedup": reference_s / fast_s, "speedup_with_setup": reference_s / (fast_s + setup_s / 450),
-        "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
+    eq4_s, fuse_s = eq4_s / len(paths), fuse_s / len(paths)
+    return {"facets": scene.n_facets, "trajectories": len(paths),
+            "images_per_trajectory": float(np.mean([len(v.indptr) - 1 for v in views])),
+            "facets_per_trajectory": float(np.median([len(np.unique(v.facets)) for v in views])),
+            "setup_s": setup_s, "fast_s": fast_s, "reference_s": eq4_s, "fuse_reference_s": fuse_s,
+            "speedup": eq4_s / fast_s, "speedup_vs_fuse": fuse_s / fast_s,
+            "speedup_with_setup": eq4_s / (fast_s + setup_s / 450), "with_views_s": with_views_s,
+            "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
+
+
+def _fused_gain(gmap, views, noise) -> float:
+    """The same sequential method with this package's own update (``GaussianMap.fuse_covariance``: syrk on
+    one triangle, mirrored) on a copy of the mean and covariance only."""
+    from ipp.mapping import GaussianMap
+
+    posterior = GaussianMap(gmap.mean, gmap.cov, gmap.mapped)
+    for image in range(len(views.indptr) - 1):
+        span = slice(views.indptr[image], views.indptr[image + 1])
+        posterior.fuse_covariance(views.facets[span], noise[span])
+    return gmap.trace() - posterior.trace()
 
 
 def report(results: dict) -> None:
@@ -187,11 +247,14 @@ def report(results: dict) -> None:
         batch = r["visible_1000_occluded_s"] / r["visible_1_occluded_s"]
         print(f"  {name}: occlusion costs {occlusion:.2f}x for 1000 poses; 1000 poses batched cost {batch:.0f}x one")
     o = results["objective"]
-    print(f"objective on the tank ({o['facets']} facets, {o['trajectories']} trajectories, "
-          f"{o['images_per_trajectory']:.1f} images each):")
-    print(f"  fast gain {o['fast_s'] * 1e3:8.2f} ms   sequential Kalman {o['reference_s'] * 1e3:8.1f} ms   "
-          f"speedup {o['speedup']:6.0f}x ({o['speedup_with_setup']:.0f}x with P W P ({o['setup_s']:.2f} s) "
-          f"amortised over 450 evaluations)   max relative difference {o['max_rel_diff']:.1e}")
+    print(f"objective on the tank ({o['facets']} facets; {o['trajectories']} of the trajectories CMA-ES scores in a "
+          f"replan, {o['images_per_trajectory']:.1f} images, {o['facets_per_trajectory']:.0f} facets each; "
+          "visibility computed once for all):")
+    print(f"  fast gain {o['fast_s'] * 1e3:.2f} ms   Eq. 4 per image (dense, on a copy) {o['reference_s'] * 1e3:.1f} ms"
+          f"   speedup {o['speedup']:.0f}x   |   this package's syrk update per image {o['fuse_reference_s'] * 1e3:.1f}"
+          f" ms   speedup {o['speedup_vs_fuse']:.0f}x   |   max relative difference {o['max_rel_diff']:.1e}")
+    print(f"  with P W P ({o['setup_s']:.2f} s) amortised over 450 evaluations: {o['speedup_with_setup']:.0f}x;"
+          f" fast gain including its visibility query {o['with_views_s'] * 1e3:.2f} ms")
     print(f"  greedy search {o['greedy_s']:.2f} s   full replan (greedy + CMA-ES 45 it.) {o['replan_s']:.2f} s")
     print("  one 120 s trial: " + "   ".join(f"{name} {seconds:.1f} s" for name, seconds in o["trial_s"].items()))
 

@@ -10,9 +10,11 @@ equilateral parent); that does not affect exactness, only speed.
 The polyhedral distance differs from the smooth surface's (e.g. the cylinder the mesh approximates) by the
 faceting, ~0.1 % on the default tank (tests/test_geodesic.py checks <= 0.5 %).
 
-Cost: one MMP propagation per facet, ~50 ms each for the default 2224-facet tank (~2 min cold, single
-core; it grows faster than F², so a 20k-facet mesh takes hours). Results are cached on disk under the
-scene's content hash, so this is paid once per mesh.
+Cost: one MMP propagation per facet, ~65 ms each for the default 2224-facet tank (≈ 2.4 min on one core;
+it grows as ~F^2.6, so a 16k-facet mesh takes ~7 hours). The propagations are independent, so meshes of
+more than :data:`PARALLEL_MIN_FACETS` facets spread them over all cores (joblib worker processes; the
+rows are bit-identical to a single process). Results are cached on disk under the scene's content hash,
+so this is paid once per mesh.
 
 Disconnected meshes: facets in different connected components (sharing no vertex path) are at infinite
 geodesic distance, stored as ``np.inf``; the Matérn kernel of ``inf`` is 0, i.e. uncorrelated, which is the
@@ -39,59 +41,81 @@ ALGORITHM = "mmp-centroid-v1"
 """Part of the cache key: change it whenever the method changes, so stale entries are not reused."""
 
 _UNREACHED = 1e99  # Kirsanov's GEODESIC_INF is 1e100; anything this large means "not reached"
+PARALLEL_MIN_FACETS = 1000  # below this, starting worker processes costs more than the propagations
 
 
 class GeodesicError(RuntimeError):
     """The exact geodesic solver failed on this mesh (e.g. degenerate or non-manifold faces)."""
 
 
-def facet_distances(scene: Scene, cache: str | os.PathLike | None = None) -> np.ndarray:
+def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs: int | None = None) -> np.ndarray:
     """Geodesic distance d_g between facet centres (paper Eq. 1), computed once per mesh and cached.
 
     Args:
         scene: the surface; only ``vertices`` and ``faces`` matter (the cache key is ``scene.key``).
         cache: cache folder (default ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``, see :func:`ipp.cache.cache_dir`).
+        n_jobs: processes for a cold computation (default: every core if the mesh has more than
+            :data:`PARALLEL_MIN_FACETS` facets, else 1).
 
     Returns:
         (F, F) float64, metres: symmetric, zero diagonal, non-negative; ``np.inf`` between facets in
         different connected components.
     """
     key = content_hash(scene.key, ALGORITHM)
-    arrays = cached("geodesic", key, lambda: _compute(scene), directory=cache, keys=("distances",))
+    if n_jobs is None:
+        n_jobs = (os.cpu_count() or 1) if scene.n_facets > PARALLEL_MIN_FACETS else 1
+    arrays = cached("geodesic", key, lambda: _compute(scene, n_jobs), directory=cache, keys=("distances",))
     return arrays["distances"]
 
 
-def distances_from(scene: Scene, sources: np.ndarray) -> np.ndarray:
+def distances_from(scene: Scene, sources: np.ndarray, n_jobs: int = 1) -> np.ndarray:
     """Uncached d_g (Eq. 1) rows: from the centres of facets ``sources`` (S,) to all F facet centres.
+
+    ``n_jobs`` > 1 splits the sources over that many worker processes (each builds its own solver).
 
     Returns:
         (S, F) float64, metres, not symmetrised (row i is one MMP propagation from ``sources[i]``);
         ``np.inf`` for facets in another connected component.
     """
     sources = np.asarray(sources, dtype=np.int64).reshape(-1)
-    rows = np.full((len(sources), scene.n_facets), np.inf)
-    for facets in _components(scene.faces, len(scene.vertices)):
-        local = np.full(scene.n_facets, -1)
+    if n_jobs > 1 and len(sources) > 1:
+        from joblib import Parallel, delayed
+
+        # a few chunks per worker even out the per-source cost; "loky" explicitly, since inside a sweep's
+        # worker joblib would otherwise fall back to threads, which this GIL-holding solver cannot use
+        chunks = np.array_split(sources, min(len(sources), 4 * n_jobs))
+        rows = Parallel(n_jobs=n_jobs, backend="loky")(
+            delayed(_distances_from)(scene.vertices, scene.faces, chunk) for chunk in chunks)
+        return np.vstack(rows)
+    return _distances_from(scene.vertices, scene.faces, sources)
+
+
+def _distances_from(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """:func:`distances_from` in this process, from the mesh arrays (cheap to send to a worker)."""
+    n_facets = len(faces)
+    rows = np.full((len(sources), n_facets), np.inf)
+    for facets in _components(faces, len(vertices)):
+        local = np.full(n_facets, -1)
         local[facets] = np.arange(len(facets))
         wanted = np.flatnonzero(local[sources] >= 0)
         if len(wanted) == 0:
             continue
-        solver, centre_ids = _refined_solver(scene.vertices, scene.faces[facets])
+        solver, centre_ids = _refined_solver(vertices, faces[facets])
         rows[np.ix_(wanted, facets)] = _rows(solver, centre_ids, local[sources[wanted]])
     return rows
 
 
-def _compute(scene: Scene) -> dict[str, np.ndarray]:
+def _compute(scene: Scene, n_jobs: int = 1) -> dict[str, np.ndarray]:
     start = time.perf_counter()
-    distances = distances_from(scene, np.arange(scene.n_facets))
+    distances = distances_from(scene, np.arange(scene.n_facets), n_jobs=n_jobs)
     # MMP is exact, so D and Dᵀ agree to rounding; averaging removes that last asymmetry.
     with np.errstate(invalid="ignore"):  # inf - inf between components; masked out below
         gap = np.abs(distances - distances.T)
     asymmetry = float(np.max(gap, where=np.isfinite(distances), initial=0.0))
     distances = 0.5 * (distances + distances.T)
     np.fill_diagonal(distances, 0.0)
-    log.info("geodesic distances for %d facets in %.1f s (max |D - D^T| = %.2e m)",
-             scene.n_facets, time.perf_counter() - start, asymmetry)
+    log.info("geodesic distances for %d facets in %.1f s on %d processes (max |D - D^T| = %.2e m)",
+             scene.n_facets, time.perf_counter() - start, n_jobs, asymmetry)
     return {"distances": distances, "max_asymmetry": np.float64(asymmetry)}
 
 

@@ -104,8 +104,7 @@ class GaussianMap:
             rows = sla.solve_triangular(factor, squared[facets], lower=True, check_finite=False)  # B (m, F)
             inner = sla.solve_triangular(factor, rows[:, facets].T, lower=True, check_finite=False)  # C (m, m)
             correction = rows - 0.5 * (inner @ whitened)  # E (m, F)
-            # C-order symmetric Q is its own Fortran-order transpose: BLAS updates it in place
-            dsyr2k(-1.0, whitened.T, correction.T, beta=1.0, c=squared.T, trans=0, lower=1, overwrite_c=1)
+            _subtract_symmetric_product(squared, whitened, correction)
             _mirror_upper(squared)
         dsyrk(-1.0, whitened.T, beta=1.0, c=self.cov.T, trans=0, lower=1, overwrite_c=1)
         _mirror_upper(self.cov)
@@ -153,6 +152,20 @@ def _gram(columns: np.ndarray, out: np.ndarray) -> None:
     out[...] = 0.0
     dsyrk(1.0, columns.T, beta=0.0, c=out.T, trans=1, lower=1, overwrite_c=1)  # out's upper triangle
     _mirror_upper(out)
+
+
+SYR2K_ROWS = 256
+"""Rows per dsyr2k call: OpenBLAS 0.3.31 (numpy/scipy's wheels) segfaults in dsyr2k for ~800 rows on a
+≥ 12k-facet matrix (seen on this machine); a sum over row blocks is the same update."""
+
+
+def _subtract_symmetric_product(matrix: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+    """``matrix −= aᵀb + bᵀa`` on the upper triangle of the C-contiguous symmetric ``matrix`` (F, F), in place,
+    for ``a``, ``b`` (m, F): BLAS syr2k over blocks of :data:`SYR2K_ROWS` rows (a C-order symmetric matrix is
+    its own Fortran-order transpose, so BLAS writes into it directly)."""
+    for start in range(0, len(a), SYR2K_ROWS):
+        rows = slice(start, start + SYR2K_ROWS)
+        dsyr2k(-1.0, a[rows].T, b[rows].T, beta=1.0, c=matrix.T, trans=0, lower=1, overwrite_c=1)
 
 
 _MIRROR_BLOCK = 256  # rows per block: two blocks of a 20k-facet matrix fit in cache

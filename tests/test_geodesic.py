@@ -230,3 +230,14 @@ def test_two_processes_compute_once(tmp_path, small_tank):
     assert len(list(folder.glob("*.npz"))) == 1
     assert not list(folder.glob("*.tmp"))
     assert log.read_text().count("computed") == 1
+
+
+def test_rows_from_worker_processes_equal_one_process():
+    """The parallel cold computation splits the sources over processes: each row is the same propagation,
+    so the result must be bit-identical."""
+    from ipp.geodesic import distances_from
+    from ipp.scenes import cylinder_tank
+
+    scene = cylinder_tank(facets=300)
+    sources = np.arange(0, scene.n_facets, 25)
+    np.testing.assert_array_equal(distances_from(scene, sources, n_jobs=2), distances_from(scene, sources))

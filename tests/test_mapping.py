@@ -226,3 +226,30 @@ def test_copy_carries_an_independent_cov_squared():
     twin.fuse_covariance(*random_measurements(rng, 50)[::2])
     np.testing.assert_array_equal(gmap.cov_squared, before)
     assert not np.allclose(twin.cov_squared, before)
+
+
+def test_symmetric_product_in_row_blocks_equals_the_dense_update():
+    """The rank-2m update of Q in blocks of SYR2K_ROWS rows (m = 600 > 256: three blocks) against numpy."""
+    from ipp.mapping import _mirror_upper, _subtract_symmetric_product
+
+    rng = np.random.default_rng(2)
+    _, matrix = random_prior(rng, n=300)
+    a, b = rng.standard_normal((600, 300)), rng.standard_normal((600, 300))
+    want = matrix - (a.T @ b + b.T @ a)
+    _subtract_symmetric_product(matrix, a, b)
+    _mirror_upper(matrix)
+    np.testing.assert_allclose(matrix, want, rtol=0, atol=1e-11 * np.abs(want).max())
+
+
+def test_large_rank_update_does_not_crash_blas():
+    """Regression: one dsyr2k call with 800 rows on a 12,000-facet matrix segfaulted (OpenBLAS 0.3.31),
+    killing 16k-facet missions at their first fusion after a replan; the blocked update must survive it."""
+    from threadpoolctl import threadpool_limits
+
+    from ipp.mapping import _subtract_symmetric_product
+
+    matrix = np.zeros((12000, 12000))
+    rows = np.random.default_rng(0).standard_normal((800, 12000))
+    with threadpool_limits(1):
+        _subtract_symmetric_product(matrix, rows[:, :], rows[::-1].copy())
+    assert np.isfinite(matrix[0, :10]).all() and matrix[0, 0] != 0.0
