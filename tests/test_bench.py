@@ -16,6 +16,15 @@ def tank300():
     return cylinder_tank(facets=300)
 
 
+@pytest.fixture(scope="module")
+def tank300_world(tank300, tmp_path_factory):
+    from ipp.planners import World
+    from ipp.priors import mgp
+
+    cache = tmp_path_factory.mktemp("cache")
+    return World.build(tank300, cache=cache), mgp(tank300, cache=cache)
+
+
 def test_stand_in_is_a_symmetric_upper_bound_close_to_the_geodesics(tank300, tmp_path):
     stand_in = bench.stand_in_distances(tank300)
     exact = facet_distances(tank300, cache=tmp_path)
@@ -42,9 +51,31 @@ def test_stand_in_goes_under_the_exact_key_of_a_temporary_cache_only(tank300, tm
 
 def _fake_planning(facets: int, repeats: int) -> dict:
     """The quick mode's objective section without its three 120 s trials (minutes); report() reads these."""
-    return {"facets": facets, "trajectories": 1, "images_per_trajectory": 1.0, "setup_s": 1.0, "fast_s": 1.0,
-            "reference_s": 2.0, "speedup": 2.0, "speedup_with_setup": 2.0, "max_rel_diff": 0.0, "greedy_s": 1.0,
-            "replan_s": 1.0, "trial_s": {"ipp": 1.0}}
+    return {"facets": facets, "trajectories": 1, "images_per_trajectory": 1.0, "facets_per_trajectory": 1.0,
+            "setup_s": 1.0, "fast_s": 1.0, "reference_s": 2.0, "fuse_reference_s": 2.0, "speedup": 2.0,
+            "speedup_vs_fuse": 2.0, "speedup_with_setup": 2.0, "with_views_s": 1.0, "max_rel_diff": 0.0,
+            "greedy_s": 1.0, "replan_s": 1.0, "trial_s": {"ipp": 1.0}}
+
+
+def test_both_sequential_references_equal_the_fast_gain_on_cma_candidates(tank300_world):
+    """The quick mode's objective workload: CMA-ES candidates of a real replan, scored by the fast gain, by
+    Eq. 4 written out densely and by the package's own update; all three agree to 1e-9."""
+    from ipp.mapping import GaussianMap
+    from ipp.planners import Objective
+
+    world, prior = tank300_world
+    gmap = GaussianMap.from_prior(prior, world.scene.mapped)
+    objective = Objective(world, gmap, 0.0, 120.0, 100.0)
+    paths = bench.candidate_trajectories(world, gmap, world.scene.start, 8)
+    assert len(paths) == 8
+    gains = []
+    for path in paths:
+        views = world.camera.views(world.scene, objective.images(path))
+        noise = world.camera.noise_var(views.distances)
+        gains.append(objective.gain(views.facets, noise))
+        assert bench._eq4_gain(gmap, views, noise) == pytest.approx(gains[-1], rel=1e-9, abs=1e-12)
+        assert bench._fused_gain(gmap, views, noise) == pytest.approx(gains[-1], rel=1e-9, abs=1e-12)
+    assert sum(gain > 0 for gain in gains) >= 4  # most candidates see something
 
 
 def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
