@@ -179,7 +179,7 @@ def test_second_call_reads_the_cache(tmp_path, monkeypatch):
     first = geodesic.facet_distances(scene, cache=tmp_path)
     assert entry_path(scene, tmp_path).exists()
 
-    def fail(_scene):
+    def fail(*_arguments):
         raise AssertionError("recomputed although cached")
 
     monkeypatch.setattr(geodesic, "_compute", fail)
@@ -203,10 +203,10 @@ def test_corrupt_entry_is_rebuilt(tmp_path):
 def _worker(scene, cache, log, barrier, queue):
     real = geodesic._compute
 
-    def logged(scene_):
+    def logged(*arguments):
         with open(log, "a") as handle:
             handle.write("computed\n")
-        return real(scene_)
+        return real(*arguments)
 
     geodesic._compute = logged  # this is a forked child: patching affects only it
     barrier.wait()
