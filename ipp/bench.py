@@ -113,18 +113,6 @@ def sensing(repeats: int) -> dict:
     return rows
 
 
-def _sequential_gain(gmap, camera, scene, poses) -> float:
-    """The authors' method: one full covariance update (Eq. 4) per image on a copy of the map's mean and
-    covariance only (a full ``copy()`` would carry P W P and update it too, slowing the reference 3×)."""
-    from ipp.mapping import GaussianMap
-
-    posterior = GaussianMap(gmap.mean, gmap.cov, gmap.mapped)
-    for pose in poses:
-        facets, distances = camera.views(scene, pose[None])[0]
-        posterior.fuse_covariance(facets, camera.noise_var(distances))
-    return gmap.trace() - posterior.trace()
-
-
 def _routes(world, rng: np.random.Generator, count: int) -> list[np.ndarray]:
     """``count`` waypoint arrays (4, 4): the scene's start, then 3 distinct random library poses."""
     library = world.library.poses
@@ -464,22 +452,28 @@ def _world_and_map(scene, options):
 
 def stage_objective(scene, options) -> dict:
     """``Objective`` setup (forms P W P), the fast gain per evaluation on 20 random trajectories, and the
-    sequential Kalman reference on 3 of them: speedup on those 3, max rel. diff."""
+    sequential reference (this package's update per image, :func:`_fused_gain`) on 3 of them, visibility
+    computed once for both: speedup on those 3, max rel. diff."""
     from ipp.planners import Objective
 
     world, gmap = _world_and_map(scene, options)
     paths = [world.trajectory(route) for route in _routes(world, np.random.default_rng(0), OBJECTIVE_TRAJECTORIES)]
     setup_s, objective = once(lambda: Objective(world, gmap, 0.0, options.trial_budget, 100.0))
-    images = [objective.images(path) for path in paths]
-    fast = [objective.information(poses) for poses in images]
-    fast_s = median_time(lambda: [objective.information(poses) for poses in images], options.repeats)
-    checked = images[:REFERENCE_TRAJECTORIES]
-    fast_checked_s = median_time(lambda: [objective.information(poses) for poses in checked], options.repeats)
-    reference_s, reference = once(lambda: [_sequential_gain(gmap, world.camera, scene, poses) for poses in checked])
-    max_rel = max(abs(a - b) / max(abs(b), 1e-12) for a, b in zip(fast[:len(checked)], reference, strict=True))
-    return {"time_s": setup_s, "setup_s": setup_s, "fast_s": fast_s / len(images),
-            "reference_s": reference_s / len(checked), "speedup": reference_s / fast_checked_s,
-            "max_rel_diff": max_rel, "images_per_trajectory": float(np.mean([len(poses) for poses in images]))}
+    views = [world.camera.views(scene, objective.images(path)) for path in paths]
+    noise = [world.camera.noise_var(v.distances) for v in views]
+
+    def fast(count):
+        return [objective.gain(v.facets, r) for v, r in zip(views[:count], noise[:count], strict=True)]
+
+    gains, fast_s = fast(len(views)), median_time(lambda: fast(len(views)), options.repeats)
+    checked = REFERENCE_TRAJECTORIES
+    fast_checked_s = median_time(lambda: fast(checked), options.repeats)
+    pairs = list(zip(views, noise, strict=True))[:checked]
+    reference_s, reference = once(lambda: [_fused_gain(gmap, v, r) for v, r in pairs])
+    max_rel = max(abs(a - b) / max(abs(b), 1e-12) for a, b in zip(gains, reference, strict=False))
+    return {"time_s": setup_s, "setup_s": setup_s, "fast_s": fast_s / len(views), "reference_s": reference_s / checked,
+            "speedup": reference_s / fast_checked_s, "max_rel_diff": max_rel,
+            "images_per_trajectory": float(np.mean([len(v.indptr) - 1 for v in views]))}
 
 
 def stage_replan(scene, options) -> dict:
