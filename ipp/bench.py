@@ -171,8 +171,7 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
     gmap = GaussianMap.from_prior(prior, scene.mapped)
     setup_s, objective = once(lambda: Objective(world, gmap, 0.0, 120.0, 100.0))  # forms P W P
     paths = candidate_trajectories(world, gmap, scene.start, trajectories)
-    views = [world.camera.views(scene, objective.images(path)) for path in paths]
-    noise = [world.camera.noise_var(v.distances) for v in views]
+    views, noise = _visibility(world, objective, paths)
 
     def fast():
         return [objective.gain(v.facets, r) for v, r in zip(views, noise, strict=True)]
@@ -200,6 +199,13 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
             "speedup": eq4_s / fast_s, "speedup_vs_fuse": fuse_s / fast_s,
             "speedup_with_setup": eq4_s / (fast_s + setup_s / 450), "with_views_s": with_views_s,
             "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
+
+
+def _visibility(world, objective, paths) -> tuple[list, list]:
+    """Views (CSR, one row per image) and noise variances of each trajectory's images: computed once, so the
+    fast gain and the sequential references are timed on the algebra alone."""
+    views = [world.camera.views(world.scene, objective.images(path)) for path in paths]
+    return views, [world.camera.noise_var(v.distances) for v in views]
 
 
 def _fused_gain(gmap, views, noise) -> float:
@@ -459,8 +465,7 @@ def stage_objective(scene, options) -> dict:
     world, gmap = _world_and_map(scene, options)
     paths = [world.trajectory(route) for route in _routes(world, np.random.default_rng(0), OBJECTIVE_TRAJECTORIES)]
     setup_s, objective = once(lambda: Objective(world, gmap, 0.0, options.trial_budget, 100.0))
-    views = [world.camera.views(scene, objective.images(path)) for path in paths]
-    noise = [world.camera.noise_var(v.distances) for v in views]
+    views, noise = _visibility(world, objective, paths)
 
     def fast(count):
         return [objective.gain(v.facets, r) for v, r in zip(views[:count], noise[:count], strict=True)]

@@ -148,8 +148,8 @@ class GaussianMap:
 
 
 def _gram(columns: np.ndarray, out: np.ndarray) -> None:
-    """Write ``A Aᵀ`` (F, F) for ``A = columns`` (F, m) into the C-contiguous ``out`` by BLAS syrk."""
-    out[...] = 0.0
+    """Write ``A Aᵀ`` (F, F) for ``A = columns`` (F, m) into the C-contiguous ``out`` by BLAS syrk (beta = 0:
+    ``out``'s prior contents are never read, so it may come from ``np.empty``)."""
     dsyrk(1.0, columns.T, beta=0.0, c=out.T, trans=1, lower=1, overwrite_c=1)  # out's upper triangle
     _mirror_upper(out)
 

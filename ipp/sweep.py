@@ -148,8 +148,10 @@ def _covariance_health(cov: np.ndarray) -> dict:
     trace = float(np.trace(cov))
     bound = PSD_TOLERANCE * max(abs(trace), np.finfo(float).tiny)
     finite = bool(np.isfinite(cov).all())
+    shifted = cov.copy()  # one F×F temporary, factorised in place
+    shifted.flat[:: len(cov) + 1] += bound
     try:
-        sla.cholesky(cov + bound * np.eye(len(cov)), lower=True, overwrite_a=True, check_finite=False)
+        sla.cholesky(shifted, lower=True, overwrite_a=True, check_finite=False)
         positive = finite
     except np.linalg.LinAlgError:
         positive = False

@@ -42,11 +42,15 @@ def information_form(mean, cov, facets, values, noise_var):
 
 @pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize("oracle", [gp_regression, information_form])
-def test_fusion_equals_batch_posterior(seed, oracle):
+@pytest.mark.parametrize("n", [40, 300])  # 300: the in-place mirror crosses two 256-row blocks
+@pytest.mark.parametrize("carry_q", [False, True], ids=["P", "P and P W P"])  # True: the rank-2m path too
+def test_fusion_equals_batch_posterior(seed, oracle, n, carry_q):
     rng = np.random.default_rng(seed)
-    mean, cov = random_prior(rng)
+    mean, cov = random_prior(rng, n=n)
     facets, values, noise = random_measurements(rng, len(mean))
     gmap = GaussianMap(mean, cov)
+    if carry_q:
+        gmap.cov_squared  # noqa: B018  (formed, so fusion updates it alongside P)
     gmap.fuse(facets, values, noise)
     want_mean, want_cov = oracle(mean, cov, facets, values, noise)
     np.testing.assert_allclose(gmap.mean, want_mean, rtol=0, atol=1e-8)
@@ -188,19 +192,6 @@ def test_cov_squared_is_kept_equal_to_P_W_P_through_fusions(n):
         np.testing.assert_array_equal(gmap.cov_squared, gmap.cov_squared.T)
 
 
-def test_fusion_with_cov_squared_matches_batch_regression():
-    """Fusion that also carries Q still equals Eq. 2's batch GP regression (the in-place BLAS path)."""
-    rng = np.random.default_rng(3)
-    mean, cov = random_prior(rng, n=300)
-    facets, values, noise = random_measurements(rng, 300, m=50)
-    gmap = GaussianMap(mean, cov)
-    gmap.cov_squared  # noqa: B018  (form Q, so fusion takes the rank-2m path)
-    gmap.fuse(facets, values, noise)
-    want_mean, want_cov = gp_regression(mean, cov, facets, values, noise)
-    np.testing.assert_allclose(gmap.mean, want_mean, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(gmap.cov, want_cov, rtol=0, atol=1e-10)
-
-
 def test_fast_gain_on_a_fused_map_equals_sequential_kalman():
     """The gain read from the incrementally maintained Q, after several fusions, against the naive loop."""
     from ipp.mapping import InformationGain
@@ -249,7 +240,9 @@ def test_large_rank_update_does_not_crash_blas():
     from ipp.mapping import _subtract_symmetric_product
 
     matrix = np.zeros((12000, 12000))
-    rows = np.random.default_rng(0).standard_normal((800, 12000))
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((800, 12000)), rng.standard_normal((800, 12000))
     with threadpool_limits(1):
-        _subtract_symmetric_product(matrix, rows[:, :], rows[::-1].copy())
-    assert np.isfinite(matrix[0, :10]).all() and matrix[0, 0] != 0.0
+        _subtract_symmetric_product(matrix, a, b)
+    want = -(a[:, 0] @ b + b[:, 0] @ a)  # row 0 lies wholly in the upper triangle the update writes
+    np.testing.assert_allclose(matrix[0], want, rtol=0, atol=1e-9 * np.abs(want).max())

@@ -10,6 +10,7 @@ from ipp.fields import heat
 from ipp.mapping import GaussianMap
 from ipp.mission import run_mission
 from ipp.planners import PLANNERS, CoveragePlanner, InformativePlanner, Objective, RandomPlanner, World
+from ipp.planners.base import COLLISION_SPACING
 from ipp.planners.coverage import set_cover, spiral_order, tour_order
 from ipp.priors import Prior, identity, mgp
 from ipp.scenes import _grown_box, _scene
@@ -179,6 +180,13 @@ def test_objective_scores_a_batch_exactly_as_one_at_a_time(tank_world):
     batch = objective.evaluate_many(trajectories)
     alone = [objective.evaluate_many([t])[0] for t in trajectories]
     assert batch == alone
+    for trajectory, evaluation in zip(trajectories, batch, strict=True):  # against the pieces, queried directly
+        clearance = tank_world.esdf(trajectory.dense_positions(spacing=COLLISION_SPACING))
+        assert evaluation.collisions == np.count_nonzero(clearance < tank_world.radius)
+        assert evaluation.clearance == clearance.min()
+        assert evaluation.gain == objective.information(objective.images(trajectory))
+        penalty = 100.0 * evaluation.collisions
+        assert evaluation.utility == pytest.approx(evaluation.gain / trajectory.duration - penalty)
     assert batch[2].collisions > 0 and batch[0].gain > 0 and batch[1].gain > 0
     assert len(objective.images(trajectories[0])) < len(trajectories[0].measurement_poses(0.2, 3.0)[0])  # cut at B
 
