@@ -207,6 +207,22 @@ class InformationGain:
     def __init__(self, gmap: GaussianMap):
         self.cov = gmap.cov  # read only
         self.cov_squared = gmap.cov_squared  # read only
+        # Gather buffers reused across candidates: a fresh |V|×|V| result per call costs more than the gather
+        # itself (page faults on new memory), and a CMA-ES replan scores hundreds of candidates.
+        self._work = (np.empty(0), np.empty(0))
+
+    def _blocks(self, facets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """P_VV and Q_VV (|V|, |V|) for sorted unique ``facets``, in the reused buffers (valid until the next call)."""
+        size, n = len(facets), len(self.cov)
+        if facets[0] < 0 or facets[-1] >= n:
+            raise IndexError(f"information gain: facet index {facets[0] if facets[0] < 0 else facets[-1]} "
+                             f"out of range, expected 0..{n - 1}")
+        if len(self._work[0]) < size * size:
+            self._work = (np.empty(size * size), np.empty(size * size))
+        block = facets[:, None] * n + facets  # flat indices of the V×V block: one index for both gathers
+        # mode="clip" skips numpy's per-element bounds error path; the range is checked above.
+        return tuple(matrix.take(block, out=work[: size * size].reshape(size, size), mode="clip")
+                     for matrix, work in zip((self.cov, self.cov_squared), self._work, strict=True))
 
     def __call__(self, facets, noise_var) -> float:
         """Gain of fusing readings of ``facets`` (m,) with variances ``noise_var`` (m,); 0 for none.
@@ -216,8 +232,7 @@ class InformationGain:
         size = len(facets)
         if size == 0:
             return 0.0
-        block = facets[:, None] * len(self.cov) + facets  # flat indices of the V×V block: gathered twice
-        innovation, squared = self.cov.take(block), self.cov_squared.take(block)
+        innovation, squared = self._blocks(facets)
         innovation.flat[:: size + 1] += noise_var
         diagonal = np.diagonal(squared)
         # LAPACK below leaves S's strict upper triangle in place; its share of Σ S∘Q, taken out again at the end

@@ -171,6 +171,27 @@ def test_information_gain_of_nothing_is_zero():
     assert InformationGain(GaussianMap(np.zeros(3), np.eye(3)))([], []) == 0.0
 
 
+def test_information_gain_reuses_its_buffers_without_mixing_candidates():
+    """Candidates of shrinking and growing size through one instance's reused gather buffers give exactly
+    what a fresh instance gives each of them."""
+    from ipp.mapping import InformationGain
+
+    rng = np.random.default_rng(3)
+    mean, cov = random_prior(rng, n=80)
+    gmap = GaussianMap(mean, cov, rng.uniform(size=80) < 0.8)
+    candidates = [random_measurements(rng, 80, m=m)[::2] for m in (60, 7, 1, 45, 60)]
+    shared = InformationGain(gmap)
+    assert [shared(f, r) for f, r in candidates] == [InformationGain(gmap)(f, r) for f, r in candidates]
+
+
+@pytest.mark.parametrize("facet", [-1, 3])
+def test_information_gain_rejects_a_facet_outside_the_map(facet):
+    from ipp.mapping import InformationGain
+
+    with pytest.raises(IndexError, match=rf"facet index {facet} out of range, expected 0\.\.2"):
+        InformationGain(GaussianMap(np.zeros(3), np.eye(3)))([0, facet], [0.1, 0.1])
+
+
 @pytest.mark.parametrize("n", [40, 600])  # 600: the in-place mirror crosses several 256-row blocks
 def test_cov_squared_is_kept_equal_to_P_W_P_through_fusions(n):
     """The incremental rank-2m update of Q = P W P (GaussianMap._downdate) against forming it afresh."""
