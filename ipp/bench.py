@@ -36,6 +36,18 @@ def median_time(function, repeats: int) -> float:
     return float(np.median(times))
 
 
+def interleaved_times(functions: dict, rounds: int) -> dict[str, np.ndarray]:
+    """Wall times (rounds,) of each of ``functions`` (name → callable), all called in turn in every round:
+    a slow spell of a noisy machine then hits every side alike, and per-round ratios cancel it."""
+    times = {name: [] for name in functions}
+    for _ in range(rounds):
+        for name, function in functions.items():
+            started = time.perf_counter()
+            function()
+            times[name].append(time.perf_counter() - started)
+    return {name: np.array(values) for name, values in times.items()}
+
+
 def once(function) -> tuple[float, object]:
     started = time.perf_counter()
     result = function()
@@ -176,9 +188,12 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
     def fast():
         return [objective.gain(v.facets, r) for v, r in zip(views, noise, strict=True)]
 
-    gains, fast_s = fast(), median_time(fast, repeats) / len(paths)
-    eq4_s, eq4 = once(lambda: [_eq4_gain(gmap, v, r) for v, r in zip(views, noise, strict=True)])
-    fuse_s, fused = once(lambda: [_fused_gain(gmap, v, r) for v, r in zip(views, noise, strict=True)])
+    def reference(gain):
+        return [gain(gmap, v, r) for v, r in zip(views, noise, strict=True)]
+
+    gains, eq4, fused = fast(), reference(_eq4_gain), reference(_fused_gain)
+    times = interleaved_times({"fast": fast, "eq4": partial(reference, _eq4_gain),
+                               "fuse": partial(reference, _fused_gain)}, repeats)
     with_views_s = median_time(lambda: [objective.information(objective.images(path)) for path in paths],
                                repeats) / len(paths)
     max_rel = max(abs(a - b) / abs(b) for reference in (eq4, fused) for a, b in zip(gains, reference, strict=True)
@@ -191,12 +206,13 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
     trial_s = {name: once(lambda make=make: run_mission(world, make(), prior, truth, 120.0, np.random.default_rng(1),
                                                        np.random.default_rng(2)))[0]
                for name, make in PLANNERS.items()}
-    eq4_s, fuse_s = eq4_s / len(paths), fuse_s / len(paths)
+    fast_s, eq4_s, fuse_s = (float(np.median(times[name])) / len(paths) for name in ("fast", "eq4", "fuse"))
     return {"facets": scene.n_facets, "trajectories": len(paths),
             "images_per_trajectory": float(np.mean([len(v.indptr) - 1 for v in views])),
             "facets_per_trajectory": float(np.median([len(np.unique(v.facets)) for v in views])),
             "setup_s": setup_s, "fast_s": fast_s, "reference_s": eq4_s, "fuse_reference_s": fuse_s,
-            "speedup": eq4_s / fast_s, "speedup_vs_fuse": fuse_s / fast_s,
+            "speedup": float(np.median(times["eq4"] / times["fast"])),
+            "speedup_vs_fuse": float(np.median(times["fuse"] / times["fast"])),
             "speedup_with_setup": eq4_s / (fast_s + setup_s / 450), "with_views_s": with_views_s,
             "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
 
@@ -472,12 +488,17 @@ def stage_objective(scene, options) -> dict:
 
     gains, fast_s = fast(len(views)), median_time(lambda: fast(len(views)), options.repeats)
     checked = REFERENCE_TRAJECTORIES
-    fast_checked_s = median_time(lambda: fast(checked), options.repeats)
     pairs = list(zip(views, noise, strict=True))[:checked]
-    reference_s, reference = once(lambda: [_fused_gain(gmap, v, r) for v, r in pairs])
+
+    def sequential():
+        return [_fused_gain(gmap, v, r) for v, r in pairs]
+
+    reference = sequential()
+    times = interleaved_times({"fast": partial(fast, checked), "reference": sequential}, options.repeats)
     max_rel = max(abs(a - b) / max(abs(b), 1e-12) for a, b in zip(gains, reference, strict=False))
-    return {"time_s": setup_s, "setup_s": setup_s, "fast_s": fast_s / len(views), "reference_s": reference_s / checked,
-            "speedup": reference_s / fast_checked_s, "max_rel_diff": max_rel,
+    return {"time_s": setup_s, "setup_s": setup_s, "fast_s": fast_s / len(views),
+            "reference_s": float(np.median(times["reference"])) / checked,
+            "speedup": float(np.median(times["reference"] / times["fast"])), "max_rel_diff": max_rel,
             "images_per_trajectory": float(np.mean([len(v.indptr) - 1 for v in views]))}
 
 
