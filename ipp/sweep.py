@@ -5,11 +5,9 @@ mission, write one Parquet file (``ipp.records``). A trial already complete unde
 is skipped, so rerunning a sweep resumes it; a trial that raises is recorded in ``_failed/`` and the sweep
 goes on, exiting non-zero at the end with a summary.
 
-Before any job runs, :func:`preflight` composes every distinct combination of the sweep and builds its
-cheap parts (camera, planner, trajectory limits, scene, field; budget, trials, seed; results and cache
-folders writable). Bad input stops the command there, with nothing written, one line on stderr
-(``error: budget=-5.0, expected a positive flight time in s``) and exit status 2; HYDRA_FULL_ERROR=1 adds
-the traceback.
+Before any job runs, :func:`ipp.preflight.preflight` checks every distinct combination of the sweep. Bad
+input stops the command there, with nothing written, one line on stderr (``error: budget=-5.0, expected a
+positive flight time in s``) and exit status 2; HYDRA_FULL_ERROR=1 adds the traceback.
 
 Exit status: 0 every trial complete; 1 some trial failed (recorded in ``_failed/``) or an internal error;
 2 bad input (nothing ran, nothing written).
@@ -18,16 +16,13 @@ Exit status: 0 every trial complete; 1 some trial failed (recorded in ``_failed/
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import math
 import os
 import subprocess
 import sys
-import tempfile
 import time
 import traceback
-import warnings
 from importlib import metadata
 from pathlib import Path
 from unittest import mock
@@ -36,16 +31,16 @@ import hydra
 import numpy as np
 import scipy.linalg as sla
 from hydra.core.hydra_config import HydraConfig
-from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import HydraException, InstantiationException, MissingConfigException, OverrideParseException
+from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
+from omegaconf.errors import OmegaConfBaseException
 from threadpoolctl import threadpool_limits
 
-from ipp import checks, records
-from ipp.cache import cache_dir, kill_point
+from ipp import records
+from ipp.cache import kill_point
+from ipp.preflight import InputError, abort, preflight
 
 STREAMS = ("field", "prior", "noise", "planner")
 """Named random streams of a trial, spawned from SeedSequence([seed, trial]): every planner and prior sees
@@ -56,7 +51,6 @@ PACKAGES = ("ipp", "numpy", "scipy", "trimesh", "embreex", "pygeodesic", "cma", 
             "pyarrow", "joblib")
 PROGRESS_ENV = "IPP_SWEEP_PROGRESS"
 EXIT_FAILED = 1  # some trial failed (see results_dir/_failed/), or an internal error
-EXIT_BAD_INPUT = 2  # bad input found before any job ran; nothing was written
 PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_TOLERANCE × trace
 
 
@@ -223,229 +217,10 @@ def run_trial(cfg: DictConfig) -> str:
         return "failed"
 
 
-# -- pre-flight: bad input before any job runs -------------------------------------------------------
-
-class InputError(ValueError):
-    """Bad input found before any trial ran (a setting, a mesh or field file, a folder): the message is one
-    line naming the value and what was expected. The command prints ``error: <message>`` and exits with
-    :data:`EXIT_BAD_INPUT`, having written nothing."""
-
+# -- pre-flight (ipp.preflight), then progress and summary ----------------------------------------------
 
 _PREFLIGHT_PASSED = False  # set in the main process once every combination checked out: jobs may start
 
-
-def _one_line(text: str) -> str:
-    return "; ".join(line.strip() for line in str(text).splitlines() if line.strip())
-
-
-def _describe(error: BaseException, label: str = "") -> str:
-    """One line for the user from a Hydra, OmegaConf or validation error; ``label`` names the config group
-    being built, for errors whose message does not say (a ValueError's message always does)."""
-    if isinstance(error, MissingConfigException) and error.options and error.missing_cfg_file:
-        group, _, name = str(error.missing_cfg_file).rpartition("/")
-        return f"{group}={name}, expected one of {', '.join(sorted(error.options))}"
-    if isinstance(error, MissingMandatoryValue):
-        return _unset(getattr(error, "full_key", None) or label)
-    if isinstance(error, InstantiationException) and error.__cause__ is not None:
-        error = error.__cause__
-    if isinstance(error, ValueError):
-        return _one_line(error)
-    if isinstance(error, OverrideParseException):
-        return (f"cannot parse the override {error.override!r}: {_one_line(error.message).split('; See ')[0]}; "
-                "expected key=value (https://hydra.cc/docs/advanced/override_grammar/basic)")
-    text = _one_line(error)
-    if text.startswith("Could not override '"):  # `foo=1`: no such key
-        key = text.split("'")[1]
-        return f"{key}: no such setting, expected a key of ipp/conf (to add a new key, write +{key}=...)"
-    if isinstance(error, OmegaConfBaseException):
-        text = text.split("; full_key:")[0]
-        label = getattr(error, "full_key", None) or label
-    return f"{label}: {text}" if label and label != "settings" else text
-
-
-HINTS = {"scene.path": "a mesh file (STL/OBJ/PLY)", "field.path": "a CSV file with header x,y,z,value"}
-
-
-def _unset(key: str) -> str:
-    return f"{key} is not set, expected {HINTS.get(key, 'a value')}: add {key}=... to the command"
-
-
-def _abort(error: BaseException, label: str = "") -> None:
-    """Report bad input as ``error: ...`` (after the traceback if HYDRA_FULL_ERROR=1) and exit with 2."""
-    if os.environ.get("HYDRA_FULL_ERROR") == "1":
-        traceback.print_exception(error)
-    message = str(error) if isinstance(error, InputError) else _describe(error, label)
-    print(f"error: {_one_line(message)}", file=sys.stderr, flush=True)
-    raise SystemExit(EXIT_BAD_INPUT)  # a BaseException: passes Hydra's callback and error wrappers
-
-
-def _job_overrides(config: DictConfig, loader=None) -> list[list[str]]:
-    """The override list of every job Hydra's basic sweeper will launch (sweeper params + command line)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-
-    params = [f"{key}={value}" for key, value in (config.hydra.sweeper.params or {}).items()]
-    overrides = OverridesParser.create(config_loader=loader).parse_overrides(params + list(config.hydra.overrides.task))
-    return [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
-
-
-def _check_writable(label: str, folder) -> Path:
-    """``folder`` exists as a writable folder or can be created: probe its nearest existing ancestor with a
-    file made and deleted at once (nothing is left behind, nothing is created in ``folder``'s place)."""
-    path = Path(folder).expanduser().absolute()
-    ancestor = path
-    while not ancestor.exists() and ancestor != ancestor.parent:
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        where = "" if ancestor == path else f": {str(ancestor)!r} is a file"
-        raise InputError(f"{label}={str(path)!r}{where or ' is a file'}, expected a folder")
-    try:
-        fd, probe = tempfile.mkstemp(dir=ancestor, prefix=".ipp-write-probe-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as error:
-        raise InputError(f"{label}={str(path)!r}, expected a writable folder ({error.strerror} in "
-                         f"{str(ancestor)!r})") from None
-    return path
-
-
-def _check_settings(cfg: DictConfig) -> None:
-    """Config-level settings of one job (the components validate their own)."""
-    try:
-        budget = float(cfg.budget) if not isinstance(cfg.budget, bool) else math.nan
-    except (TypeError, ValueError):
-        budget = math.nan
-    if not (math.isfinite(budget) and budget > 0):
-        raise InputError(f"budget={checks.show(cfg.budget)}, expected a positive flight time in s")
-    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
-        raise InputError(f"seed={checks.show(cfg.seed)}, expected a non-negative integer")
-    n_jobs = cfg.get("n_jobs", 1)
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
-        raise InputError(f"n_jobs={checks.show(n_jobs)}, expected a positive number of worker processes "
-                         "(-1: all CPUs)")
-    library = cfg.library
-    checks.positive("library.spacing", library.spacing, "m")
-    checks.positive("library.yaw_spacing", library.yaw_spacing, "m")
-    checks.count("library.n_yaws", library.n_yaws)
-    band = list(library.band)
-    if len(band) != 2 or not 0 <= checks.real("library.band", band[0]) < checks.real("library.band", band[1]):
-        raise InputError(f"library.band={checks.show(band)}, expected [near, far] in m with 0 <= near < far")
-
-
-def _check_trajectory(cfg: DictConfig) -> None:
-    from ipp.trajectory import Limits, Trajectory
-
-    t = cfg.trajectory
-    limits = Limits(v_max=t.v_max, a_max=t.a_max,
-                    yaw_rate_max=math.radians(checks.positive("trajectory.yaw_rate_max_deg", t.yaw_rate_max_deg,
-                                                              "°/s")))
-    if not isinstance(t.enforce_limits, bool):
-        raise InputError(f"trajectory.enforce_limits={checks.show(t.enforce_limits)}, expected true or false")
-    Trajectory.through(np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]), limits, coefficients=t.coefficients,
-                       derivative=t.derivative, rule=t.time_rule, enforce_limits=t.enforce_limits)
-
-
-class _SceneTouched(BaseException):  # not an Exception: no `except Exception` in a prior can swallow it
-    pass
-
-
-class _ProbeScene:
-    """Stands in for the scene while a prior checks its settings: the first use of the scene (where the
-    expensive part, geodesics and the PSD repair, would begin) stops the call."""
-
-    def __getattr__(self, name):
-        raise _SceneTouched
-
-
-def _check_prior(cfg: DictConfig) -> None:
-    """The prior's target and settings: it is called on a stand-in scene, which stops it as soon as it
-    would start computing, so the settings it validates up front (variance, lengthscale, trace) are checked
-    without the cost. Anything it checks later is checked when a trial builds it."""
-    build = instantiate(cfg.prior, _partial_=True)
-    streams = {key: None for key in ("seed", "rng") if key in cfg.prior}
-    inspect.signature(build).bind(scene=None, cache=cfg.cache_dir, **streams)
-    try:
-        build(scene=_ProbeScene(), cache=cfg.cache_dir, **streams)
-    except _SceneTouched:
-        pass
-
-
-def _check_job(cfg: DictConfig, built: dict) -> None:
-    """Build the cheap parts of one job's configuration; ``built`` memoises scenes, fields and folders."""
-    label = "?"
-
-    def step(name, make):
-        nonlocal label
-        label = name
-        return make()
-
-    for group in ("scene", "field", "prior", "sensor", "planner"):
-        for key in cfg[group]:
-            if OmegaConf.is_missing(cfg[group], key):
-                raise InputError(_unset(f"{group}.{key}"))
-    try:
-        step("settings", lambda: _check_settings(cfg))
-        step("sensor", lambda: instantiate(cfg.sensor))
-        step("trajectory", lambda: _check_trajectory(cfg))
-        step("planner", lambda: instantiate(cfg.planner))
-        for name, folder in (("results_dir", cfg.results_dir), ("cache_dir", cache_dir(cfg.cache_dir))):
-            if ("folder", name, str(folder)) not in built:
-                built[("folder", name, str(folder))] = step(name, lambda n=name, f=folder: _check_writable(n, f))
-        scene_key = OmegaConf.to_yaml(cfg.scene)
-        if ("scene", scene_key) not in built:
-            built[("scene", scene_key)] = step("scene", lambda: instantiate(cfg.scene))
-        scene = built[("scene", scene_key)]
-        step("prior", lambda: _check_prior(cfg))
-        field_key = ("field", scene_key, OmegaConf.to_yaml(cfg.field))
-        if field_key not in built:
-            stream = trial_streams(cfg.seed, 0)["field"]
-            built[field_key] = step("field", lambda: _call(cfg.field, stream, scene=scene))
-    except InputError:
-        raise
-    except (ValueError, TypeError, HydraException, OmegaConfBaseException) as error:
-        raise InputError(_describe(error, label)) from error
-
-
-def preflight(config: DictConfig) -> int:
-    """Check every distinct combination of a sweep before any job runs; returns the number of jobs.
-
-    ``config`` is the sweep's master configuration (as the multirun callbacks get it). Each distinct job
-    configuration (trial aside) is composed as the sweeper will compose it, so an unknown ``planner=foo`` in
-    a sweep list is caught here too, then :func:`_check_job` builds its cheap parts. Raises
-    :class:`InputError` on the first bad input. Warnings raised meanwhile (a mesh that is not watertight) are
-    printed as ``warning: ...`` lines when everything checks out.
-    """
-    from hydra.core.global_hydra import GlobalHydra
-
-    if isinstance(config.trials, bool) or not isinstance(config.trials, int) or config.trials < 1:
-        raise InputError(f"trials={checks.show(config.trials)}, expected a positive number of trials per combination")
-    loader = GlobalHydra.instance().config_loader() if GlobalHydra.instance().is_initialized() else None
-    try:
-        jobs = _job_overrides(config, loader)
-    except (HydraException, OmegaConfBaseException) as error:
-        raise InputError(_describe(error)) from error
-    distinct = {tuple(o for o in job if not o.startswith("trial=")): job for job in jobs}
-    given = set(config.hydra.overrides.task)
-    built: dict = {}
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        for plain, job in distinct.items():
-            if loader is None or given.issuperset(plain):  # no sweep but the trials: the master config it is
-                cfg = config
-            else:
-                try:
-                    cfg = loader.load_sweep_config(config, list(job))
-                except (HydraException, OmegaConfBaseException) as error:
-                    raise InputError(_describe(error)) from error
-            _check_job(cfg, built)
-    shown = set()
-    for warning in caught:
-        if issubclass(warning.category, UserWarning) and str(warning.message) not in shown:
-            shown.add(str(warning.message))
-            print(f"warning: {_one_line(warning.message)}", file=sys.stderr, flush=True)
-    return len(jobs)
-
-
-# -- progress and summary ---------------------------------------------------------------------------------
 
 def _workers(config: DictConfig) -> str:
     """How the jobs run, for the first line: joblib's worker count, else the launcher's name."""
@@ -488,7 +263,7 @@ def _checked(config: DictConfig) -> int:
     try:
         total = preflight(config)
     except InputError as error:
-        _abort(error)
+        abort(error)
     except Exception:
         traceback.print_exc()
         print("[ipp] internal error in the pre-flight check (above); nothing ran", file=sys.stderr, flush=True)
@@ -563,7 +338,7 @@ def main() -> None:
             except (HydraException, OmegaConfBaseException) as error:
                 if _PREFLIGHT_PASSED:
                     raise
-                _abort(error)
+                abort(error)
         return report(guarded)
 
     with mock.patch.object(hydra_utils, "run_and_report", run_and_report):
