@@ -6,7 +6,8 @@ import tempfile
 import numpy as np
 import pytest
 
-from ipp import bench
+from ipp.bench import cli, workload
+from ipp.bench import scale as scale_curve
 from ipp.geodesic import facet_distances
 from ipp.scenes import cylinder_tank
 
@@ -26,7 +27,7 @@ def tank300_world(tank300, tmp_path_factory):
 
 
 def test_stand_in_is_a_symmetric_upper_bound_close_to_the_geodesics(tank300, tmp_path):
-    stand_in = bench.stand_in_distances(tank300)
+    stand_in = scale_curve.stand_in_distances(tank300)
     exact = facet_distances(tank300, cache=tmp_path)
     off = ~np.eye(tank300.n_facets, dtype=bool)
     euclidean = np.linalg.norm(tank300.centers[:, None] - tank300.centers[None], axis=2)
@@ -40,10 +41,10 @@ def test_stand_in_is_a_symmetric_upper_bound_close_to_the_geodesics(tank300, tmp
 def test_stand_in_goes_under_the_exact_key_of_a_temporary_cache_only(tank300, tmp_path, monkeypatch):
     monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "user"))
     with pytest.raises(ValueError, match="never the user's cache"):
-        bench.write_stand_in(tank300, None)
+        scale_curve.write_stand_in(tank300, None)
     with pytest.raises(ValueError, match="never the user's cache"):
-        bench.write_stand_in(tank300, tmp_path / "user")
-    stored = bench.write_stand_in(tank300, tmp_path / "temporary")
+        scale_curve.write_stand_in(tank300, tmp_path / "user")
+    stored = scale_curve.write_stand_in(tank300, tmp_path / "temporary")
     # facet_distances reads it back instead of running MMP (which would give different numbers)
     assert np.array_equal(facet_distances(tank300, cache=tmp_path / "temporary"), stored)
     assert not (tmp_path / "user").exists()
@@ -66,15 +67,15 @@ def test_both_sequential_references_equal_the_fast_gain_on_cma_candidates(tank30
     world, prior = tank300_world
     gmap = GaussianMap.from_prior(prior, world.scene.mapped)
     objective = Objective(world, gmap, 0.0, 120.0, 100.0)
-    paths = bench.candidate_trajectories(world, gmap, world.scene.start, 8)
+    paths = workload.candidate_trajectories(world, gmap, world.scene.start, 8)
     assert len(paths) == 8
     gains = []
     for path in paths:
         views = world.camera.views(world.scene, objective.images(path))
         noise = world.camera.noise_var(views.distances)
         gains.append(objective.gain(views.facets, noise))
-        assert bench._eq4_gain(gmap, views, noise) == pytest.approx(gains[-1], rel=1e-9, abs=1e-12)
-        assert bench._fused_gain(gmap, views, noise) == pytest.approx(gains[-1], rel=1e-9, abs=1e-12)
+        assert workload.eq4_gain(gmap, views, noise) == pytest.approx(gains[-1], rel=1e-9, abs=1e-12)
+        assert workload.fused_gain(gmap, views, noise) == pytest.approx(gains[-1], rel=1e-9, abs=1e-12)
     assert sum(gain > 0 for gain in gains) >= 4  # most candidates see something
 
 
@@ -83,13 +84,13 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     temporaries.mkdir()
     monkeypatch.setenv("IPP_CACHE_DIR", str(user_cache))  # the children inherit it
     monkeypatch.setattr(tempfile, "tempdir", str(temporaries))  # where the per-size caches go
-    monkeypatch.setattr(bench, "sensing", lambda repeats: {})
-    monkeypatch.setattr(bench, "planning", _fake_planning)
+    monkeypatch.setattr(cli, "sensing", lambda repeats: {})
+    monkeypatch.setattr(cli, "planning", _fake_planning)
     out = tmp_path / "out"
     ballast = np.ones(100_000_000)  # 800 MB in this process: no child may report it as its own peak
-    assert bench.main(["--full", "--out", str(out), "--facets", "300", "--repeats", "1", "--sizes", "300", "500",
+    assert cli.main(["--full", "--out", str(out), "--facets", "300", "--repeats", "1", "--sizes", "300", "500",
                        "--trial-budget", "10", "--exact-limit", "400"]) == 0
-    parent_peak = bench._peak_mb()
+    parent_peak = scale_curve._peak_mb()
     del ballast
     results = json.loads((out / "bench.json").read_text())
     printed = capsys.readouterr().out
@@ -100,7 +101,7 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     assert scale["sizes"] == [300, 500] and [row["size"] for row in scale["rows"]] == [300, 500]
     assert scale["failures"] == []
     for row in scale["rows"]:
-        assert set(row["stages"]) == set(bench.SCALE_STAGES)
+        assert set(row["stages"]) == set(scale_curve.SCALE_STAGES)
         for stage, entry in row["stages"].items():
             assert entry["status"] == "ok", (row["size"], stage, entry)
             assert entry["time_s"] > 0 and 0 < entry["peak_mb"] < parent_peak - 400, (row["size"], stage, entry)
@@ -113,11 +114,11 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     assert stand_in["geodesic_stand_in"] is True and stand_in["geodesic_extrapolated_s"] > 0
     assert stand_in["geodesic_s"] is None
     assert {"prior", "trial", "geodesics (extrapolated)", "prior peak MB"} <= set(scale["slopes"])
-    assert scale["memory_fit"]["largest_stage"] in bench.SCALE_STAGES
+    assert scale["memory_fit"]["largest_stage"] in scale_curve.SCALE_STAGES
     assert "stand-in" in printed and "largest tank in 24 GB" in printed
 
     for size in (300, 500):  # the stand-in (and everything else) stayed in the removed temporary caches
-        key = bench._geodesic_key(cylinder_tank(facets=size))
+        key = scale_curve._geodesic_key(cylinder_tank(facets=size))
         assert not (user_cache / "geodesic" / f"{key}.npz").exists()
     assert list(temporaries.iterdir()) == []
 
@@ -125,12 +126,12 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
 def test_a_child_that_dies_is_reported_and_its_dependents_skipped(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "user-cache"))
     monkeypatch.setenv("IPP_TEST_KILL", "cache:esdf/*")  # SIGKILL the ESDF child as it stores its result
-    options = bench._parser().parse_args(["--sizes", "300", "--trial-budget", "5", "--repeats", "1"])
-    result = bench.scale(options)
-    bench.report_scale(result)
+    options = cli._parser().parse_args(["--sizes", "300", "--trial-budget", "5", "--repeats", "1"])
+    result = scale_curve.scale(options)
+    scale_curve.report_scale(result)
     stages = result["rows"][0]["stages"]
     assert stages["geodesics"]["status"] == stages["prior"]["status"] == "ok"
     assert stages["esdf"]["status"] == "killed" and "signal 9" in stages["esdf"]["error"]
-    assert all(stages[name]["status"] == "skipped" for name in bench.SCALE_STAGES[3:])
+    assert all(stages[name]["status"] == "skipped" for name in scale_curve.SCALE_STAGES[3:])
     assert [(f["stage"], f["status"]) for f in result["failures"]][0] == ("esdf", "killed")
     assert "KILLED" in capsys.readouterr().out

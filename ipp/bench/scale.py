@@ -1,277 +1,19 @@
-"""Benchmarks: ``python -m ipp.bench --out DIR`` prints timings side by side and writes ``DIR/bench.json``.
-
-Timings are medians over repeats (machines here are noisy); cold precomputations run once into a fresh
-temporary cache. Nothing here is a test: the numbers are for the closing notes and the README.
-
-``--full`` adds the scale curve (key ``scale``): on tanks of ``--sizes`` facets, the wall time and peak RSS of
-every stage of a trial (geodesics, mGP prior, ESDF, library, yaw table, objective, replan, trial, a profile
-of the trial), each stage in a fresh child process (``--stage``, internal) sharing the size's temporary
-cache; the log-log growth of each cost with F, and a fit of peak memory as a + b·F². Exact geodesics above
-``--exact-limit`` facets would take hours (~F^2.6): they are timed on 24 sources and extrapolated, and the
-later stages run on a graph stand-in (:func:`stand_in_distances`) stored in the temporary cache only.
-"""
+"""Scale curve of ``python -m ipp.bench --full``: every stage of a trial on tanks of growing size, each stage
+in its own process (wall time and peak RSS), the growth of each cost with F and a memory projection."""
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
 import sys
 import tempfile
-import time
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-
-def median_time(function, repeats: int) -> float:
-    """Median wall time in seconds of ``repeats`` calls of ``function()``."""
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - started)
-    return float(np.median(times))
-
-
-def interleaved_times(functions: dict, rounds: int) -> dict[str, np.ndarray]:
-    """Wall times (rounds,) of each of ``functions`` (name → callable), all called in turn in every round:
-    a slow spell of a noisy machine then hits every side alike, and per-round ratios cancel it."""
-    times = {name: [] for name in functions}
-    for _ in range(rounds):
-        for name, function in functions.items():
-            started = time.perf_counter()
-            function()
-            times[name].append(time.perf_counter() - started)
-    return {name: np.array(values) for name, values in times.items()}
-
-
-def once(function) -> tuple[float, object]:
-    started = time.perf_counter()
-    result = function()
-    return time.perf_counter() - started, result
-
-
-def foundation(facets: int, repeats: int) -> dict:
-    """Tank geodesics + mGP prior cold and from cache; one 300-facet fusion into the tank map."""
-    from ipp.geodesic import facet_distances
-    from ipp.mapping import GaussianMap
-    from ipp.priors import mgp
-    from ipp.scenes import cylinder_tank
-
-    scene = cylinder_tank(facets=facets)
-    with tempfile.TemporaryDirectory() as cache:
-        geodesic_cold, _ = once(lambda: facet_distances(scene, cache=cache))
-        prior_cold, prior = once(lambda: mgp(scene, cache=cache))
-        geodesic_cached = median_time(lambda: facet_distances(scene, cache=cache), repeats)
-        prior_cached = median_time(lambda: mgp(scene, cache=cache), repeats)
-    rng = np.random.default_rng(0)
-    base = GaussianMap.from_prior(prior, scene.mapped)
-    facets_seen = rng.choice(scene.n_facets, 300, replace=False)
-    values, noise = rng.uniform(0, 1, 300), rng.uniform(0.0165, 0.04, 300)
-    maps = [base.copy() for _ in range(repeats)]
-    fuse = median_time(lambda: maps.pop().fuse(facets_seen, values, noise), repeats)
-    return {
-        "facets": scene.n_facets,
-        "geodesic_cold_s": geodesic_cold,
-        "geodesic_cached_s": geodesic_cached,
-        "mgp_cold_s": prior_cold,
-        "mgp_cached_s": prior_cached,
-        "fuse_300_s": fuse,
-        "mgp_min_eigenvalue": prior.min_eigenvalue,
-        "mgp_correction": prior.correction,
-    }
-
-
-def _random_poses(scene, rng, count: int) -> np.ndarray:
-    """(count, 4) poses 3–7 m off the surface, looking roughly at it (as planning evaluates)."""
-    from ipp.viewpoints import build_library
-
-    library = build_library(scene)
-    base = library.poses[rng.integers(0, len(library), count)]
-    jitter = np.column_stack([rng.normal(0, 1.0, (count, 3)), rng.normal(0, 0.3, count)])
-    return base + jitter
-
-
-def sensing(repeats: int) -> dict:
-    """Visibility of 1 and 1000 poses (occlusion on / off), ESDF build and library build, cold and cached."""
-    from ipp.geometry import ESDF
-    from ipp.scenes import airliner, cylinder_tank
-    from ipp.sensors import Camera
-    from ipp.viewpoints import build_library
-
-    rows = {}
-    for make in (cylinder_tank, airliner):
-        scene = make()
-        row = {"facets": scene.n_facets}
-        with tempfile.TemporaryDirectory() as cache:
-            build_esdf = partial(ESDF.build, scene, directory=cache)
-            row["esdf_cold_s"], esdf = once(build_esdf)
-            row["esdf_cached_s"] = median_time(build_esdf, repeats)
-            build = partial(build_library, scene, esdf=esdf, directory=cache)
-            row["library_cold_s"], library = once(build)
-            row["library_cached_s"] = median_time(build, repeats)
-            row["library_poses"] = len(library)
-        poses = _random_poses(scene, np.random.default_rng(0), 1000)
-        scene.mesh.ray.intersects_any(np.zeros((1, 3)), np.ones((1, 3)))  # build the ray engine once
-        for occlusion in (True, False):
-            camera = Camera(occlusion=occlusion)
-            tag = "occluded" if occlusion else "unoccluded"
-            row[f"visible_1_{tag}_s"] = median_time(partial(camera.visible, scene, poses[0]), 20 * repeats)
-            row[f"visible_1000_{tag}_s"] = median_time(partial(camera.views, scene, poses), repeats)
-        rows[scene.name] = row
-    return rows
-
-
-def _routes(world, rng: np.random.Generator, count: int) -> list[np.ndarray]:
-    """``count`` waypoint arrays (4, 4): the scene's start, then 3 distinct random library poses."""
-    library = world.library.poses
-    return [np.vstack([world.scene.start, library[rng.choice(len(library), 3, replace=False)]])
-            for _ in range(count)]
-
-
-def _eq4_gain(gmap, views, noise) -> float:
-    """The authors' method written as the paper's Eq. 4: on a copy of P, one full covariance update
-    ``P ← P − P Hᵀ (H P Hᵀ + R)⁻¹ H P`` per image with dense products; the drop of Tr over mapped facets.
-    ``views`` (CSR, one row per image) and ``noise`` (variances) are precomputed, as for the fast gain."""
-    import scipy.linalg as sla
-
-    cov = gmap.cov.copy()
-    for image in range(len(views.indptr) - 1):
-        span = slice(views.indptr[image], views.indptr[image + 1])
-        facets = views.facets[span]
-        if len(facets):
-            innovation = cov[np.ix_(facets, facets)] + np.diag(noise[span])
-            cov -= cov[:, facets] @ sla.solve(innovation, cov[facets], assume_a="pos")
-    return float(np.diagonal(gmap.cov)[gmap.mapped].sum() - np.diagonal(cov)[gmap.mapped].sum())
-
-
-def candidate_trajectories(world, gmap, start, count: int) -> list:
-    """``count`` of the trajectories CMA-ES scores in one real replan from ``start`` (every k-th of its 450):
-    the objective's workload as planning meets it."""
-    from ipp.planners import InformativePlanner, Objective
-
-    seen = []
-    score = Objective.evaluate_many
-
-    def recording(self, trajectories):
-        seen.extend(trajectories)
-        return score(self, trajectories)
-
-    Objective.evaluate_many = recording
-    try:
-        InformativePlanner().plan(world, gmap, start, 0.0, 120.0, np.random.default_rng(1))
-    finally:
-        Objective.evaluate_many = score
-    return seen[:: max(1, len(seen) // count)][:count]
-
-
-def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
-    """Objective: the fast gain vs the sequential references on the same CMA-ES candidate trajectories
-    (visibility computed once for both); greedy, replan and one trial per planner."""
-    from ipp.fields import heat
-    from ipp.mapping import GaussianMap
-    from ipp.mission import run_mission
-    from ipp.planners import PLANNERS, InformativePlanner, Objective, World
-    from ipp.priors import mgp
-    from ipp.scenes import cylinder_tank
-
-    scene = cylinder_tank(facets=facets)
-    world, prior = World.build(scene), mgp(scene)
-    gmap = GaussianMap.from_prior(prior, scene.mapped)
-    setup_s, objective = once(lambda: Objective(world, gmap, 0.0, 120.0, 100.0))  # forms P W P
-    paths = candidate_trajectories(world, gmap, scene.start, trajectories)
-    views, noise = _visibility(world, objective, paths)
-
-    def fast():
-        return [objective.gain(v.facets, r) for v, r in zip(views, noise, strict=True)]
-
-    def reference(gain):
-        return [gain(gmap, v, r) for v, r in zip(views, noise, strict=True)]
-
-    gains, eq4, fused = fast(), reference(_eq4_gain), reference(_fused_gain)
-    times = interleaved_times({"fast": fast, "eq4": partial(reference, _eq4_gain),
-                               "fuse": partial(reference, _fused_gain)}, repeats)
-    with_views_s = median_time(lambda: [objective.information(objective.images(path)) for path in paths],
-                               repeats) / len(paths)
-    max_rel = max(abs(a - b) / abs(b) for reference in (eq4, fused) for a, b in zip(gains, reference, strict=True)
-                  if b)
-    planner = InformativePlanner()
-    greedy_s = median_time(lambda: planner.greedy(world, objective, scene.start), repeats)
-    replan_s = median_time(lambda: planner.plan(world, gmap, scene.start, 0.0, 120.0, np.random.default_rng(1)),
-                           max(1, repeats // 2))
-    truth = heat(scene, 0)
-    trial_s = {name: once(lambda make=make: run_mission(world, make(), prior, truth, 120.0, np.random.default_rng(1),
-                                                       np.random.default_rng(2)))[0]
-               for name, make in PLANNERS.items()}
-    fast_s, eq4_s, fuse_s = (float(np.median(times[name])) / len(paths) for name in ("fast", "eq4", "fuse"))
-    return {"facets": scene.n_facets, "trajectories": len(paths),
-            "images_per_trajectory": float(np.mean([len(v.indptr) - 1 for v in views])),
-            "facets_per_trajectory": float(np.median([len(np.unique(v.facets)) for v in views])),
-            "setup_s": setup_s, "fast_s": fast_s, "reference_s": eq4_s, "fuse_reference_s": fuse_s,
-            "speedup": float(np.median(times["eq4"] / times["fast"])),
-            "speedup_vs_fuse": float(np.median(times["fuse"] / times["fast"])),
-            "speedup_with_setup": eq4_s / (fast_s + setup_s / 450), "with_views_s": with_views_s,
-            "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
-
-
-def _visibility(world, objective, paths) -> tuple[list, list]:
-    """Views (CSR, one row per image) and noise variances of each trajectory's images: computed once, so the
-    fast gain and the sequential references are timed on the algebra alone."""
-    views = [world.camera.views(world.scene, objective.images(path)) for path in paths]
-    return views, [world.camera.noise_var(v.distances) for v in views]
-
-
-def _fused_gain(gmap, views, noise) -> float:
-    """The same sequential method with this package's own update (``GaussianMap.fuse_covariance``: syrk on
-    one triangle, mirrored) on a copy of the mean and covariance only."""
-    from ipp.mapping import GaussianMap
-
-    posterior = GaussianMap(gmap.mean, gmap.cov, gmap.mapped)
-    for image in range(len(views.indptr) - 1):
-        span = slice(views.indptr[image], views.indptr[image + 1])
-        posterior.fuse_covariance(views.facets[span], noise[span])
-    return gmap.trace() - posterior.trace()
-
-
-def report(results: dict) -> None:
-    f = results["foundation"]
-    print(f"tank, {f['facets']} facets")
-    print(f"  geodesics   cold {f['geodesic_cold_s']:8.2f} s   cached {f['geodesic_cached_s'] * 1e3:8.1f} ms   "
-          f"ratio {f['geodesic_cold_s'] / f['geodesic_cached_s']:8.0f}x")
-    print(f"  mGP prior   cold {f['mgp_cold_s']:8.2f} s   cached {f['mgp_cached_s'] * 1e3:8.1f} ms   "
-          f"ratio {f['mgp_cold_s'] / f['mgp_cached_s']:8.0f}x   (after the geodesics)")
-    print(f"  fuse 300 facets into the map: {f['fuse_300_s'] * 1e3:.1f} ms (median)")
-    print(f"  mGP min eigenvalue before repair {f['mgp_min_eigenvalue']:.3e}, correction {f['mgp_correction']:.3e}")
-    print(f"{'scene':<10}{'ESDF cold':>11}{'cached':>9}{'library cold':>14}{'cached':>9}{'poses':>7}"
-          f"{'1 pose occl':>13}{'no occl':>9}{'1000 occl':>11}{'no occl':>9}")
-    for name, r in results["sensing"].items():
-        print(f"{name:<10}{r['esdf_cold_s']:>10.2f}s{r['esdf_cached_s'] * 1e3:>7.1f}ms"
-              f"{r['library_cold_s']:>13.2f}s{r['library_cached_s'] * 1e3:>7.1f}ms{r['library_poses']:>7d}"
-              f"{r['visible_1_occluded_s'] * 1e3:>11.2f}ms{r['visible_1_unoccluded_s'] * 1e3:>7.2f}ms"
-              f"{r['visible_1000_occluded_s'] * 1e3:>9.1f}ms{r['visible_1000_unoccluded_s'] * 1e3:>7.1f}ms")
-    for name, r in results["sensing"].items():
-        occlusion = r["visible_1000_occluded_s"] / r["visible_1000_unoccluded_s"]
-        batch = r["visible_1000_occluded_s"] / r["visible_1_occluded_s"]
-        print(f"  {name}: occlusion costs {occlusion:.2f}x for 1000 poses; 1000 poses batched cost {batch:.0f}x one")
-    o = results["objective"]
-    print(f"objective on the tank ({o['facets']} facets; {o['trajectories']} of the trajectories CMA-ES scores in a "
-          f"replan, {o['images_per_trajectory']:.1f} images, {o['facets_per_trajectory']:.0f} facets each; "
-          "visibility computed once for all):")
-    print(f"  fast gain {o['fast_s'] * 1e3:.2f} ms   Eq. 4 per image (dense, on a copy) {o['reference_s'] * 1e3:.1f} ms"
-          f"   speedup {o['speedup']:.0f}x   |   this package's syrk update per image {o['fuse_reference_s'] * 1e3:.1f}"
-          f" ms   speedup {o['speedup_vs_fuse']:.0f}x   |   max relative difference {o['max_rel_diff']:.1e}")
-    print(f"  with P W P ({o['setup_s']:.2f} s) amortised over 450 evaluations: {o['speedup_with_setup']:.0f}x;"
-          f" fast gain including its visibility query {o['with_views_s'] * 1e3:.2f} ms")
-    print(f"  greedy search {o['greedy_s']:.2f} s   full replan (greedy + CMA-ES 45 it.) {o['replan_s']:.2f} s")
-    print("  one 120 s trial: " + "   ".join(f"{name} {seconds:.1f} s" for name, seconds in o["trial_s"].items()))
-
-
-# ----------------------------------------------------------------------------------------------------
-# Scale curve (--full): every stage of a trial on tanks of growing size, each stage in its own process
-# ----------------------------------------------------------------------------------------------------
+from ipp.bench import interleaved_times, median_time, once, write_json
+from ipp.bench.workload import fused_gain, routes, visibility
 
 SCALE_STAGES = ("geodesics", "prior", "esdf", "library", "yaw_table", "objective", "replan", "trial", "profile")
 _WORLD = ("prior", "library", "yaw_table")
@@ -474,14 +216,14 @@ def _world_and_map(scene, options):
 
 def stage_objective(scene, options) -> dict:
     """``Objective`` setup (forms P W P), the fast gain per evaluation on 20 random trajectories, and the
-    sequential reference (this package's update per image, :func:`_fused_gain`) on 3 of them, visibility
+    sequential reference (this package's update per image, :func:`fused_gain`) on 3 of them, visibility
     computed once for both: speedup on those 3, max rel. diff."""
     from ipp.planners import Objective
 
     world, gmap = _world_and_map(scene, options)
-    paths = [world.trajectory(route) for route in _routes(world, np.random.default_rng(0), OBJECTIVE_TRAJECTORIES)]
+    paths = [world.trajectory(route) for route in routes(world, np.random.default_rng(0), OBJECTIVE_TRAJECTORIES)]
     setup_s, objective = once(lambda: Objective(world, gmap, 0.0, options.trial_budget, 100.0))
-    views, noise = _visibility(world, objective, paths)
+    views, noise = visibility(world, objective, paths)
 
     def fast(count):
         return [objective.gain(v.facets, r) for v, r in zip(views[:count], noise[:count], strict=True)]
@@ -491,7 +233,7 @@ def stage_objective(scene, options) -> dict:
     pairs = list(zip(views, noise, strict=True))[:checked]
 
     def sequential():
-        return [_fused_gain(gmap, v, r) for v, r in pairs]
+        return [fused_gain(gmap, v, r) for v, r in pairs]
 
     reference = sequential()
     times = interleaved_times({"fast": partial(fast, checked), "reference": sequential}, options.repeats)
@@ -577,7 +319,7 @@ STAGE_FUNCTIONS = {"geodesics": stage_geodesics, "prior": stage_prior, "esdf": s
                    "replan": stage_replan, "trial": stage_trial, "profile": stage_profile}
 
 
-def _stage_main(args) -> int:
+def stage_main(args) -> int:
     """Child process: run one stage on ``cylinder_tank(facets=args.facets)``, write its metrics and this
     process's peak RSS (imports + scene + stage) to ``args.result`` as JSON; 1 if the stage raised."""
     from ipp.scenes import cylinder_tank
@@ -589,7 +331,7 @@ def _stage_main(args) -> int:
         except Exception as error:  # MemoryError included: report it, and the parent goes on
             out = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
     out.update(peak_mb=_peak_mb(), baseline_mb=baseline)
-    _write_json(args.result, out)
+    write_json(args.result, out)
     return 0 if out["status"] == "ok" else 1
 
 
@@ -598,7 +340,7 @@ def _child_env() -> dict:
     import os
 
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])  # the checkout holding ipp/
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
     return env
 
@@ -807,61 +549,3 @@ def _report_details(rows: list[dict], head: list, lead: list) -> None:
     _table("where a trial's time goes (cProfile shares of run_mission)", head + [(g, 13) for g in groups],
            [lead[i] + [stage(row, "profile", "shares", lambda shares, g=g: f"{shares[g]:.0%}") for g in groups]
             for i, row in enumerate(rows)])
-
-
-def _write_json(path: Path, data: dict) -> None:
-    """Write ``data`` to ``path`` atomically (a temporary beside it, then a rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(json.dumps(data, indent=2))
-    temporary.replace(path)
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m ipp.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("results/bench"), help="folder for bench.json")
-    parser.add_argument("--facets", type=int, default=2190, help="tank facet count")
-    parser.add_argument("--repeats", type=int, default=5, help="repeats per timed step (median)")
-    parser.add_argument("--full", action="store_true", help="also the scale curve over --sizes (hours at 16k)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 2000, 4000, 8000, 16000],
-                        help="--full: tank facet counts")
-    parser.add_argument("--trial-budget", type=float, default=120.0, help="--full: flight budget (s) of a trial")
-    parser.add_argument("--exact-limit", type=int, default=2500,
-                        help="--full: exact geodesics in full up to this size, above it sampled + a stand-in")
-    parser.add_argument("--memory-gb", type=float, default=24.0, help="--full: memory of the projection (GB)")
-    parser.add_argument("--stage", choices=SCALE_STAGES, help=argparse.SUPPRESS)  # internal: one stage child
-    parser.add_argument("--cache", help=argparse.SUPPRESS)
-    parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    if args.stage:
-        return _stage_main(args)
-    path = args.out / "bench.json"
-    with threadpool_limits(limits=1):  # as in the sweep's workers; oversubscribed BLAS threads spin
-        results = _run(args)
-    report(results)
-    _write_json(path, results)
-    if args.full:
-        results["scale"] = scale(args, on_row=lambda partial: _write_json(path, {**results, "scale": partial}))
-        report_scale(results["scale"])
-        _write_json(path, results)
-    print(f"wrote {path}")
-    return 0
-
-
-def _run(args) -> dict:
-    return {
-        "machine": {"python": platform.python_version(), "processor": platform.machine(),
-                    "numpy": np.__version__},
-        "foundation": foundation(args.facets, args.repeats),
-        "sensing": sensing(args.repeats),
-        "objective": planning(args.facets, args.repeats),
-    }
-
-
-if __name__ == "__main__":
-    sys.exit(main())

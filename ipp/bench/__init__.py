@@ -1,0 +1,62 @@
+"""Benchmarks: ``python -m ipp.bench --out DIR`` prints timings side by side and writes ``DIR/bench.json``.
+
+Timings are medians over repeats (machines here are noisy); cold precomputations run once into a fresh
+temporary cache. Nothing here is a test: the numbers are for the closing notes and the README.
+
+``--full`` adds the scale curve (key ``scale``): on tanks of ``--sizes`` facets, the wall time and peak RSS of
+every stage of a trial (geodesics, mGP prior, ESDF, library, yaw table, objective, replan, trial, a profile
+of the trial), each stage in a fresh child process (``--stage``, internal) sharing the size's temporary
+cache; the log-log growth of each cost with F, and a fit of peak memory as a + b·F². Exact geodesics above
+``--exact-limit`` facets would take hours (~F^2.6): they are timed on 24 sources and extrapolated, and the
+later stages run on a graph stand-in (:func:`ipp.bench.scale.stand_in_distances`) stored in the temporary
+cache only.
+
+Modules: :mod:`ipp.bench.quick` (the default run), :mod:`ipp.bench.scale` (``--full``),
+:mod:`ipp.bench.workload` (the trajectories and the sequential references both time the fast gain on),
+:mod:`ipp.bench.cli` (the command); here, the timing helpers they share.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def median_time(function, repeats: int) -> float:
+    """Median wall time in seconds of ``repeats`` calls of ``function()``."""
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - started)
+    return float(np.median(times))
+
+
+def interleaved_times(functions: dict, rounds: int) -> dict[str, np.ndarray]:
+    """Wall times (rounds,) of each of ``functions`` (name → callable), all called in turn in every round:
+    a slow spell of a noisy machine then hits every side alike, and per-round ratios cancel it."""
+    times = {name: [] for name in functions}
+    for _ in range(rounds):
+        for name, function in functions.items():
+            started = time.perf_counter()
+            function()
+            times[name].append(time.perf_counter() - started)
+    return {name: np.array(values) for name, values in times.items()}
+
+
+def once(function) -> tuple[float, object]:
+    started = time.perf_counter()
+    result = function()
+    return time.perf_counter() - started, result
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary beside it, then a rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(json.dumps(data, indent=2))
+    temporary.replace(path)

@@ -1,0 +1,64 @@
+"""``python -m ipp.bench``: the quick benchmarks, ``--full`` adds the scale curve; writes ``DIR/bench.json``."""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ipp.bench import write_json
+from ipp.bench.quick import foundation, planning, report, sensing
+from ipp.bench.scale import SCALE_STAGES, report_scale, scale, stage_main
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m ipp.bench", description=__doc__.splitlines()[0].split(": ", 1)[1])
+    parser.add_argument("--out", type=Path, default=Path("results/bench"), help="folder for bench.json")
+    parser.add_argument("--facets", type=int, default=2190, help="tank facet count")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats per timed step (median)")
+    parser.add_argument("--full", action="store_true", help="also the scale curve over --sizes (hours at 16k)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 2000, 4000, 8000, 16000],
+                        help="--full: tank facet counts")
+    parser.add_argument("--trial-budget", type=float, default=120.0, help="--full: flight budget (s) of a trial")
+    parser.add_argument("--exact-limit", type=int, default=2500,
+                        help="--full: exact geodesics in full up to this size, above it sampled + a stand-in")
+    parser.add_argument("--memory-gb", type=float, default=24.0, help="--full: memory of the projection (GB)")
+    parser.add_argument("--stage", choices=SCALE_STAGES, help=argparse.SUPPRESS)  # internal: one stage child
+    parser.add_argument("--cache", help=argparse.SUPPRESS)
+    parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.stage:
+        return stage_main(args)
+    path = args.out / "bench.json"
+    with threadpool_limits(limits=1):  # as in the sweep's workers; oversubscribed BLAS threads spin
+        results = _run(args)
+    report(results)
+    write_json(path, results)
+    if args.full:
+        results["scale"] = scale(args, on_row=lambda partial: write_json(path, {**results, "scale": partial}))
+        report_scale(results["scale"])
+        write_json(path, results)
+    print(f"wrote {path}")
+    return 0
+
+
+def _run(args) -> dict:
+    return {
+        "machine": {"python": platform.python_version(), "processor": platform.machine(),
+                    "numpy": np.__version__},
+        "foundation": foundation(args.facets, args.repeats),
+        "sensing": sensing(args.repeats),
+        "objective": planning(args.facets, args.repeats),
+    }
+
+
+if __name__ == "__main__":
+    sys.exit(main())
