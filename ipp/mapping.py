@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.linalg as sla
 from scipy.linalg.blas import dsyr2k, dsyrk
-from scipy.linalg.lapack import dpotrf, dpotri
+from scipy.linalg.lapack import dpftrf, dpftri
 
 if TYPE_CHECKING:
     from ipp.priors import Prior
@@ -194,6 +194,34 @@ def merge_repeats(facets, noise_var) -> tuple[np.ndarray, np.ndarray]:
     return unique, 1.0 / precision
 
 
+def rfp_layout(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which element of a symmetric n×n matrix A each entry of its rectangular full packed (RFP) form holds,
+    in LAPACK's layout for ``TRANSR='N', UPLO='L'`` (``dtrttf``; Gustavson et al., LAWN 199).
+
+    RFP stores the lower triangle in n(n+1)/2 numbers as a column-major array on which ``dpftrf`` /
+    ``dpftri`` run blocked BLAS-3 code. With k = n/2 (n even) it is (n+1)×k: entry (r, j) holds A[r−1, j]
+    for r > j, else A[k+j, k+r]; with k = (n+1)/2 (n odd) it is n×k: A[r, j] for r ≥ j, else A[k+j−1, k+r].
+    Returns ``(rows, cols)``, each (n(n+1)/2,) in the array's storage order, with rows ≥ cols.
+    """
+    k, depth = (n // 2, n + 1) if n % 2 == 0 else ((n + 1) // 2, n)
+    r, j = np.arange(depth), np.arange(k)[:, None]  # (k, depth) in C order = the array's column-major order
+    shift = 1 if n % 2 == 0 else 0
+    lower = r >= j + shift
+    rows = np.where(lower, r - shift, k + j - 1 + shift)
+    cols = np.where(lower, j, k + np.minimum(r, n - k - 1))  # the clip only touches entries `lower` keeps
+    return rows.ravel(), cols.ravel()
+
+
+def rfp_diagonal(n: int) -> np.ndarray:
+    """Positions (n,) of A[0, 0], …, A[n−1, n−1] in the RFP form of :func:`rfp_layout`."""
+    i = np.arange(n)
+    if n % 2 == 0:
+        k = n // 2
+        return np.where(i < k, i * (n + 2) + 1, (i - k) * (n + 2))
+    k = (n + 1) // 2
+    return np.where(i < k, i * (n + 1), (i - k) * (n + 1) + n)
+
+
 class InformationGain:
     """Fast information gain ``I = Tr(P⁻) − Tr(P⁺)`` over mapped facets (paper Eq. 5) on a fixed map.
 
@@ -202,26 +230,33 @@ class InformationGain:
     diagonal mask of mapped facets. ``P W P`` (F, F) is the map's own :attr:`GaussianMap.cov_squared`, kept
     current by fusion; each candidate then costs one |V|×|V| Cholesky and inverse instead of a full
     O(F²·|V|) update per reading.
+
+    Both V×V blocks are gathered straight into LAPACK's rectangular full packed form (:func:`rfp_layout`):
+    half the scattered reads of the full blocks, and ``dpftrf`` + ``dpftri`` are faster than ``dpotrf`` +
+    ``dpotri`` at these sizes (≈ 290 vs 390 µs at |V| = 170, one thread).
     """
 
     def __init__(self, gmap: GaussianMap):
         self.cov = gmap.cov  # read only
         self.cov_squared = gmap.cov_squared  # read only
-        # Gather buffers reused across candidates: a fresh |V|×|V| result per call costs more than the gather
-        # itself (page faults on new memory), and a CMA-ES replan scores hundreds of candidates.
+        # Gather buffers reused across candidates: a fresh result per call costs more than the gather itself
+        # (page faults on new memory), and a CMA-ES replan scores hundreds of candidates.
         self._work = (np.empty(0), np.empty(0))
 
-    def _blocks(self, facets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """P_VV and Q_VV (|V|, |V|) for sorted unique ``facets``, in the reused buffers (valid until the next call)."""
-        size, n = len(facets), len(self.cov)
+    def _packed_blocks(self, facets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """P_VV and Q_VV in RFP form, each (|V|(|V|+1)/2,), for sorted unique ``facets``, in the reused
+        buffers (valid until the next call)."""
+        n, size = len(self.cov), len(facets)
         if facets[0] < 0 or facets[-1] >= n:
             raise IndexError(f"information gain: facet index {facets[0] if facets[0] < 0 else facets[-1]} "
                              f"out of range, expected 0..{n - 1}")
-        if len(self._work[0]) < size * size:
-            self._work = (np.empty(size * size), np.empty(size * size))
-        block = facets[:, None] * n + facets  # flat indices of the V×V block: one index for both gathers
+        rows, cols = rfp_layout(size)
+        flat = facets[rows] * n + facets[cols]  # one index for both gathers
+        packed = len(flat)
+        if len(self._work[0]) < packed:
+            self._work = (np.empty(packed), np.empty(packed))
         # mode="clip" skips numpy's per-element bounds error path; the range is checked above.
-        return tuple(matrix.take(block, out=work[: size * size].reshape(size, size), mode="clip")
+        return tuple(matrix.take(flat, out=work[:packed], mode="clip")
                      for matrix, work in zip((self.cov, self.cov_squared), self._work, strict=True))
 
     def __call__(self, facets, noise_var) -> float:
@@ -232,17 +267,13 @@ class InformationGain:
         size = len(facets)
         if size == 0:
             return 0.0
-        innovation, squared = self._blocks(facets)
-        innovation.flat[:: size + 1] += noise_var
-        diagonal = np.diagonal(squared)
-        # LAPACK below leaves S's strict upper triangle in place; its share of Σ S∘Q, taken out again at the end
-        upper = 0.5 * (np.vdot(innovation, squared) - np.dot(np.diagonal(innovation), diagonal))
-        # S is symmetric, so its C-order buffer is S in Fortran order too: LAPACK works on it in place.
-        factor, info = dpotrf(innovation.T, lower=1, clean=0, overwrite_a=1)
+        innovation, squared = self._packed_blocks(facets)
+        diagonal = rfp_diagonal(size)
+        innovation[diagonal] += noise_var
+        factor, info = dpftrf(size, innovation, transr="N", uplo="L", overwrite_a=1)
         if info == 0:
-            inverse, info = dpotri(factor, lower=1, overwrite_c=1)  # S⁻¹ on and below the diagonal
+            inverse, info = dpftri(size, factor, transr="N", uplo="L", overwrite_a=1)  # S⁻¹, packed in place
         if info != 0:
             raise np.linalg.LinAlgError(f"information gain: S = P_VV + R is not positive definite (LAPACK info {info})")
         # Tr(S⁻¹ Q_VV) = Σ_ij S⁻¹_ij Q_ij = 2 Σ_{i≥j} S⁻¹_ij Q_ij − Σ_i S⁻¹_ii Q_ii (both symmetric)
-        lower = np.vdot(inverse.T, squared) - upper
-        return float(2.0 * lower - np.dot(np.diagonal(inverse), diagonal))
+        return float(2.0 * np.dot(inverse, squared) - np.dot(inverse[diagonal], squared[diagonal]))

@@ -1,6 +1,9 @@
 """``python -m ipp.bench --full``: the scale curve on tiny tanks, and the graph stand-in for geodesics."""
 
 import json
+import os
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -135,3 +138,20 @@ def test_a_child_that_dies_is_reported_and_its_dependents_skipped(tmp_path, monk
     assert all(stages[name]["status"] == "skipped" for name in scale_curve.SCALE_STAGES[3:])
     assert [(f["stage"], f["status"]) for f in result["failures"]][0] == ("esdf", "killed")
     assert "KILLED" in capsys.readouterr().out
+
+
+def test_benchmarks_run_every_blas_on_one_thread():
+    """In a fresh interpreter (numpy loaded, scipy not yet, as when ``python -m ipp.bench`` starts), the
+    bench's limit reaches scipy's own OpenBLAS too, which threadpoolctl alone would miss."""
+    script = ("import json\n"
+              "from threadpoolctl import threadpool_info\n"
+              "from ipp.bench import one_blas_thread\n"
+              "with one_blas_thread():\n"
+              "    import ipp.mapping\n"
+              "    print(json.dumps([i['num_threads'] for i in threadpool_info()\n"
+              "                      if i['internal_api'] == 'openblas']))\n")
+    env = {key: value for key, value in os.environ.items() if not key.endswith("_NUM_THREADS")}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, env=env)
+    threads = json.loads(done.stdout)
+    assert len(threads) >= 2  # numpy's OpenBLAS and scipy's
+    assert threads == [1] * len(threads)

@@ -184,6 +184,21 @@ def test_information_gain_reuses_its_buffers_without_mixing_candidates():
     assert [shared(f, r) for f, r in candidates] == [InformationGain(gmap)(f, r) for f, r in candidates]
 
 
+def test_rfp_layout_is_lapacks():
+    """The packed layout the gain gathers into, against LAPACK's own conversion (dtrttf) of a matrix whose
+    entries are their flat positions, for even and odd sizes; and where the diagonal lands."""
+    from scipy.linalg.lapack import dtrttf
+
+    from ipp.mapping import rfp_diagonal, rfp_layout
+
+    for n in range(1, 42):
+        positions = np.arange(n * n, dtype=np.float64).reshape(n, n)
+        want = dtrttf(np.asfortranarray(positions), transr="N", uplo="L")[0].astype(np.int64)
+        rows, cols = rfp_layout(n)
+        np.testing.assert_array_equal(rows * n + cols, want)
+        np.testing.assert_array_equal(want[rfp_diagonal(n)], np.arange(n) * (n + 1))
+
+
 @pytest.mark.parametrize("facet", [-1, 3])
 def test_information_gain_rejects_a_facet_outside_the_map(facet):
     from ipp.mapping import InformationGain

@@ -23,6 +23,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
+
+
+def one_blas_thread() -> threadpool_limits:
+    """A context with every BLAS at one thread, as in the sweep's workers. threadpoolctl limits only the
+    libraries already loaded, and scipy brings its own OpenBLAS (apart from numpy's) with ``scipy.linalg``:
+    imported later, scipy's LAPACK would run on every core and the fast gain would be timed on two."""
+    import scipy.linalg  # noqa: F401
+
+    return threadpool_limits(limits=1)
 
 
 def median_time(function, repeats: int) -> float:

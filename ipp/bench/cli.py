@@ -8,9 +8,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
-from ipp.bench import write_json
+from ipp.bench import one_blas_thread, write_json
 from ipp.bench.quick import foundation, planning, report, sensing
 from ipp.bench.scale import SCALE_STAGES, report_scale, scale, stage_main
 
@@ -38,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stage:
         return stage_main(args)
     path = args.out / "bench.json"
-    with threadpool_limits(limits=1):  # as in the sweep's workers; oversubscribed BLAS threads spin
+    with one_blas_thread():
         results = _run(args)
     report(results)
     write_json(path, results)

@@ -10,9 +10,8 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
-from ipp.bench import interleaved_times, median_time, once, write_json
+from ipp.bench import interleaved_times, median_time, once, one_blas_thread, write_json
 from ipp.bench.workload import fused_gain, routes, visibility
 
 SCALE_STAGES = ("geodesics", "prior", "esdf", "library", "yaw_table", "objective", "replan", "trial", "profile")
@@ -325,7 +324,7 @@ def stage_main(args) -> int:
     from ipp.scenes import cylinder_tank
 
     baseline = _peak_mb()
-    with threadpool_limits(limits=1):
+    with one_blas_thread():
         try:
             out = {"status": "ok", **STAGE_FUNCTIONS[args.stage](cylinder_tank(facets=args.facets), args)}
         except Exception as error:  # MemoryError included: report it, and the parent goes on
