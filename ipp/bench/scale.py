@@ -139,7 +139,8 @@ def _require_distances(scene, cache) -> None:
 
 def stage_geodesics(scene, options) -> dict:
     """Exact MMP from a fixed sample of 24 facets (per-source time, extrapolated × F); the full exact
-    ``facet_distances`` up to ``exact_limit`` facets, above it a graph stand-in stored for later stages."""
+    ``facet_distances`` up to ``exact_limit`` facets, above it a graph stand-in stored for later stages.
+    All on one core (a cold cache in a sweep spreads the sources over every core instead)."""
     from ipp.geodesic import distances_from, facet_distances
 
     sources = np.random.default_rng(0).choice(scene.n_facets, GEODESIC_SAMPLE, replace=False)
@@ -147,7 +148,8 @@ def stage_geodesics(scene, options) -> dict:
     per_source = sample_s / GEODESIC_SAMPLE
     out = {"per_source_s": per_source, "extrapolated_s": per_source * scene.n_facets, "sample": GEODESIC_SAMPLE}
     if options.facets <= options.exact_limit:
-        out["measured_s"] = once(lambda: facet_distances(scene, cache=options.cache))[0]
+        # one process, like the sample and every other stage: the extrapolation is checked like for like
+        out["measured_s"] = once(lambda: facet_distances(scene, cache=options.cache, n_jobs=1))[0]
         out.update(time_s=out["measured_s"], stand_in=False, extrapolated=False)
     else:
         out["stand_in_s"] = once(lambda: write_stand_in(scene, options.cache))[0]
