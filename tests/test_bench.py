@@ -82,6 +82,41 @@ def test_both_sequential_references_equal_the_fast_gain_on_cma_candidates(tank30
     assert sum(gain > 0 for gain in gains) >= 4  # most candidates see something
 
 
+def test_quick_objective_compares_the_same_candidates_on_every_side(capsys):
+    """The quick mode's planning section, for real on a 300-facet tank (6 candidates, 2 rounds): the fast
+    gain equals both sequential references to 1e-9, and each speed-up is the median of per-round ratios."""
+    from ipp.bench import quick
+
+    result = quick.planning(300, 2, trajectories=6)
+    assert result["trajectories"] == 6 and result["images_per_trajectory"] > 1
+    assert result["max_rel_diff"] <= 1e-9
+    for key in ("fast_s", "reference_s", "fuse_reference_s", "greedy_s", "replan_s", "with_views_s"):
+        assert 0 < result[key] < 60, key
+    assert set(result["trial_s"]) == {"ipp", "coverage", "random"}
+    # the median of per-round ratios and the ratio of medians differ only by the rounds' spread
+    assert 1 / 3 < result["speedup"] / (result["reference_s"] / result["fast_s"]) < 3
+    assert 1 / 3 < result["speedup_vs_fuse"] / (result["fuse_reference_s"] / result["fast_s"]) < 3
+
+
+def test_interleaved_times_call_every_side_once_per_round():
+    from ipp.bench import interleaved_times
+
+    calls = []
+    times = interleaved_times({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, 3)
+    assert calls == ["a", "b"] * 3
+    assert set(times) == {"a", "b"} and all(len(t) == 3 and np.all(t >= 0) for t in times.values())
+
+
+def test_max_relative_difference_does_not_hide_a_value_against_zero():
+    from ipp.bench import max_relative_difference
+
+    assert max_relative_difference([1.0, 2.0 + 2e-9], [1.0, 2.0]) == pytest.approx(1e-9)
+    assert max_relative_difference([0.0], [0.0]) == 0.0
+    assert max_relative_difference([1e-12], [0.0]) > 1e9
+    with pytest.raises(ValueError):
+        max_relative_difference([1.0], [1.0, 2.0])  # lengths must match
+
+
 def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     user_cache, temporaries = tmp_path / "user-cache", tmp_path / "tmp"
     temporaries.mkdir()
@@ -99,7 +134,6 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     printed = capsys.readouterr().out
 
     assert {"machine", "foundation", "objective", "scale"} <= set(results)
-    assert {"speedup", "max_rel_diff"} <= set(results["objective"])
     scale = results["scale"]
     assert scale["sizes"] == [300, 500] and [row["size"] for row in scale["rows"]] == [300, 500]
     assert scale["failures"] == []
@@ -111,7 +145,7 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
         assert row["stages"]["trial"]["images"] >= 1 and row["stages"]["replan"]["evaluations"] > 0
         shares = row["stages"]["profile"]["shares"]
         assert all(value >= 0 for value in shares.values()) and sum(shares.values()) == pytest.approx(1.0)
-        assert row["stages"]["objective"]["max_rel_diff"] < 1e-6
+        assert row["stages"]["objective"]["max_rel_diff"] <= 1e-9
     exact, stand_in = scale["rows"]
     assert exact["geodesic_stand_in"] is False and exact["geodesic_s"] > 0 and exact["geodesic_extrapolated_s"] > 0
     assert stand_in["geodesic_stand_in"] is True and stand_in["geodesic_extrapolated_s"] > 0

@@ -57,6 +57,13 @@ def interleaved_times(functions: dict, rounds: int) -> dict[str, np.ndarray]:
     return {name: np.array(values) for name, values in times.items()}
 
 
+def max_relative_difference(values, references) -> float:
+    """Largest ``|value − reference| / |reference|`` over pairs (a zero reference divides by the smallest
+    normal float instead, so a non-zero value against it is not hidden)."""
+    tiny = np.finfo(float).tiny
+    return max((abs(a - b) / max(abs(b), tiny) for a, b in zip(values, references, strict=True)), default=0.0)
+
+
 def once(function) -> tuple[float, object]:
     started = time.perf_counter()
     result = function()

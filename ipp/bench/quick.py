@@ -9,7 +9,7 @@ from functools import partial
 
 import numpy as np
 
-from ipp.bench import interleaved_times, median_time, once
+from ipp.bench import interleaved_times, max_relative_difference, median_time, once
 from ipp.bench.workload import candidate_trajectories, eq4_gain, fused_gain, visibility
 
 
@@ -112,8 +112,7 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
                                "fuse": partial(reference, fused_gain)}, repeats)
     with_views_s = median_time(lambda: [objective.information(objective.images(path)) for path in paths],
                                repeats) / len(paths)
-    max_rel = max(abs(a - b) / abs(b) for reference in (eq4, fused) for a, b in zip(gains, reference, strict=True)
-                  if b)
+    max_rel = max(max_relative_difference(gains, eq4), max_relative_difference(gains, fused))
     planner = InformativePlanner()
     greedy_s = median_time(lambda: planner.greedy(world, objective, scene.start), repeats)
     replan_s = median_time(lambda: planner.plan(world, gmap, scene.start, 0.0, 120.0, np.random.default_rng(1)),

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ipp.bench import interleaved_times, median_time, once, one_blas_thread, write_json
+from ipp.bench import interleaved_times, max_relative_difference, median_time, once, one_blas_thread, write_json
 from ipp.bench.workload import fused_gain, routes, visibility
 
 SCALE_STAGES = ("geodesics", "prior", "esdf", "library", "yaw_table", "objective", "replan", "trial", "profile")
@@ -238,7 +238,7 @@ def stage_objective(scene, options) -> dict:
 
     reference = sequential()
     times = interleaved_times({"fast": partial(fast, checked), "reference": sequential}, options.repeats)
-    max_rel = max(abs(a - b) / max(abs(b), 1e-12) for a, b in zip(gains, reference, strict=False))
+    max_rel = max_relative_difference(gains[:checked], reference)
     return {"time_s": setup_s, "setup_s": setup_s, "fast_s": fast_s / len(views),
             "reference_s": float(np.median(times["reference"])) / checked,
             "speedup": float(np.median(times["reference"] / times["fast"])), "max_rel_diff": max_rel,

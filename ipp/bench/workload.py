@@ -54,7 +54,7 @@ def eq4_gain(gmap, views, noise) -> float:
         if len(facets):
             innovation = cov[np.ix_(facets, facets)] + np.diag(noise[span])
             cov -= cov[:, facets] @ sla.solve(innovation, cov[facets], assume_a="pos")
-    return float(np.diagonal(gmap.cov)[gmap.mapped].sum() - np.diagonal(cov)[gmap.mapped].sum())
+    return gmap.trace() - float(np.diagonal(cov)[gmap.mapped].sum())
 
 
 def fused_gain(gmap, views, noise) -> float:
