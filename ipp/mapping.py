@@ -31,12 +31,22 @@ class GaussianMap:
     """
 
     def __init__(self, mean: np.ndarray, cov: np.ndarray, mapped: np.ndarray | None = None):
-        self.mean = np.array(mean, dtype=np.float64)
-        self.cov = np.array(cov, dtype=np.float64)
+        """Own C-contiguous float64 copies of ``mean`` (F,) and ``cov`` (F, F), whatever their layout or dtype.
+
+        Fusion rewrites ``cov`` in place through BLAS (:func:`_gram`, :func:`_subtract_symmetric_product`),
+        which needs exactly this layout; a Fortran-ordered or strided view (``K.T``, a LAPACK output, a slice
+        of a bigger array), float32 or integer input is copied into it here, so it gives the same map as a
+        C-ordered float64 copy. ``cov`` must be finite and symmetric (BLAS reads one triangle).
+        """
+        self.mean = _real_array("mean", mean, ndim=1)
         n = len(self.mean)
+        self.cov = _real_array("cov", cov, ndim=2)
         if self.cov.shape != (n, n):
             raise ValueError(f"GaussianMap: cov has shape {self.cov.shape}, expected ({n}, {n}) for {n} facets")
-        self.mapped = np.ones(n, dtype=bool) if mapped is None else np.asarray(mapped, dtype=bool)
+        _check_symmetric(self.cov)
+        self.mapped = np.ones(n, dtype=bool) if mapped is None else np.array(mapped, dtype=bool).ravel()
+        if self.mapped.shape != (n,):
+            raise ValueError(f"GaussianMap: mapped has {self.mapped.size} entries, expected one per facet ({n})")
         self._cov_squared: np.ndarray | None = None  # P W P, formed on first use, then kept current by fusion
 
     @classmethod
@@ -44,9 +54,10 @@ class GaussianMap:
         return cls(prior.mean, prior.cov, mapped)
 
     def copy(self) -> GaussianMap:
-        twin = GaussianMap(self.mean, self.cov, self.mapped)
-        if self._cov_squared is not None:
-            twin._cov_squared = self._cov_squared.copy()
+        """An independent twin (no re-validation: this map's arrays are already checked and C float64)."""
+        twin = object.__new__(GaussianMap)
+        twin.mean, twin.cov, twin.mapped = self.mean.copy(), self.cov.copy(), self.mapped.copy()
+        twin._cov_squared = None if self._cov_squared is None else self._cov_squared.copy()
         return twin
 
     @property
@@ -57,8 +68,9 @@ class GaussianMap:
         rank-2m update, O(F² m), instead of the F³ of forming it again at every replan. Read only.
         """
         if self._cov_squared is None:
-            self._cov_squared = np.empty_like(self.cov)
-            _gram(self.cov[:, self.mapped], out=self._cov_squared)
+            squared = np.empty_like(self.cov, order="C")
+            _gram(self.cov[:, self.mapped], out=squared)
+            self._cov_squared = squared
         return self._cov_squared
 
     # -- fusion ---------------------------------------------------------------------------------------
@@ -106,7 +118,9 @@ class GaussianMap:
             correction = rows - 0.5 * (inner @ whitened)  # E (m, F)
             _subtract_symmetric_product(squared, whitened, correction)
             _mirror_upper(squared)
-        dsyrk(-1.0, whitened.T, beta=1.0, c=self.cov.T, trans=0, lower=1, overwrite_c=1)
+        _require_in_place_target(self.cov, "GaussianMap.cov")
+        written = dsyrk(-1.0, whitened.T, beta=1.0, c=self.cov.T, trans=0, lower=1, overwrite_c=1)
+        _check_wrote_in_place(written, self.cov, "dsyrk")
         _mirror_upper(self.cov)
 
     def _check(self, facets, values, noise_var):
@@ -147,10 +161,65 @@ class GaussianMap:
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
 
 
+def _real_array(name: str, value, ndim: int) -> np.ndarray:
+    """A C-contiguous float64 copy of the finite real ``value`` with ``ndim`` dimensions, or a one-line
+    ValueError. Finiteness is read from max and min (NaN and inf propagate), so no F×F temporary is made."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"GaussianMap: {name} has dtype {array.dtype}, expected real numbers (float or int)")
+    if array.ndim != ndim:
+        raise ValueError(f"GaussianMap: {name} has shape {array.shape}, expected {ndim} dimension(s)")
+    array = np.array(array, dtype=np.float64, order="C")  # always a copy: the map owns and mutates it
+    if array.size and not (np.isfinite(array.max()) and np.isfinite(array.min())):
+        raise ValueError(f"GaussianMap: {name} has NaN/inf entries, expected finite numbers")
+    return array
+
+
+SYMMETRY_TOLERANCE = 1e-10
+"""Largest ``|P − Pᵀ|`` accepted, relative to ``max |P|``: BLAS reads only one triangle of P, so a matrix
+further from symmetric would silently become another one."""
+
+
+def _check_symmetric(matrix: np.ndarray) -> None:
+    """Raise unless the finite square ``matrix`` is symmetric within :data:`SYMMETRY_TOLERANCE`, comparing
+    tile (i, j) with tile (j, i)ᵀ over the upper triangle of tiles: both fit in cache, and the temporaries
+    stay small at 20k facets (≈ 0.3 s at 8k facets, like one copy of the matrix)."""
+    if matrix.size == 0:
+        return
+    scale = max(float(matrix.max()), -float(matrix.min()))
+    worst, n, step = 0.0, len(matrix), _MIRROR_BLOCK
+    for i in range(0, n, step):
+        for j in range(i, n, step):
+            worst = max(worst, float(np.abs(matrix[i:i + step, j:j + step] - matrix[j:j + step, i:i + step].T).max()))
+    if worst > SYMMETRY_TOLERANCE * scale:
+        raise ValueError(f"GaussianMap: cov is not symmetric (max |P - P^T| = {worst:.3g}, max |P| = {scale:.3g}), "
+                         "expected a symmetric covariance")
+
+
+def _require_in_place_target(matrix: np.ndarray, name: str) -> None:
+    """Raise unless ``matrix`` is what BLAS rank-k updates with ``overwrite_c`` write into directly: a square,
+    writeable, C-contiguous float64 array (its transpose is then the Fortran array BLAS expects). Any other
+    layout makes scipy's wrapper work on a copy, and the update would be lost."""
+    if not (isinstance(matrix, np.ndarray) and matrix.dtype == np.float64 and matrix.ndim == 2
+            and matrix.shape[0] == matrix.shape[1] and matrix.flags.c_contiguous and matrix.flags.writeable):
+        layout = (f"dtype {matrix.dtype}, shape {matrix.shape}, C-contiguous {matrix.flags.c_contiguous}, "
+                  f"writeable {matrix.flags.writeable}") if isinstance(matrix, np.ndarray) else type(matrix).__name__
+        raise ValueError(f"{name}: {layout}; expected a square, writeable, C-contiguous float64 matrix "
+                         "(BLAS would update a copy)")
+
+
+def _check_wrote_in_place(written: np.ndarray, matrix: np.ndarray, routine: str) -> None:
+    """Raise if the BLAS ``routine`` returned its result somewhere other than ``matrix``'s own memory."""
+    if written.ctypes.data != matrix.ctypes.data or written.shape != matrix.T.shape:
+        raise RuntimeError(f"{routine} wrote its result to a copy, not in place: the update would be lost")
+
+
 def _gram(columns: np.ndarray, out: np.ndarray) -> None:
     """Write ``A Aᵀ`` (F, F) for ``A = columns`` (F, m) into the C-contiguous ``out`` by BLAS syrk (beta = 0:
     ``out``'s prior contents are never read, so it may come from ``np.empty``)."""
-    dsyrk(1.0, columns.T, beta=0.0, c=out.T, trans=1, lower=1, overwrite_c=1)  # out's upper triangle
+    _require_in_place_target(out, "_gram: out")
+    written = dsyrk(1.0, columns.T, beta=0.0, c=out.T, trans=1, lower=1, overwrite_c=1)  # out's upper triangle
+    _check_wrote_in_place(written, out, "dsyrk")
     _mirror_upper(out)
 
 
@@ -163,9 +232,11 @@ def _subtract_symmetric_product(matrix: np.ndarray, a: np.ndarray, b: np.ndarray
     """``matrix −= aᵀb + bᵀa`` on the upper triangle of the C-contiguous symmetric ``matrix`` (F, F), in place,
     for ``a``, ``b`` (m, F): BLAS syr2k over blocks of :data:`SYR2K_ROWS` rows (a C-order symmetric matrix is
     its own Fortran-order transpose, so BLAS writes into it directly)."""
+    _require_in_place_target(matrix, "_subtract_symmetric_product: matrix")
     for start in range(0, len(a), SYR2K_ROWS):
         rows = slice(start, start + SYR2K_ROWS)
-        dsyr2k(-1.0, a[rows].T, b[rows].T, beta=1.0, c=matrix.T, trans=0, lower=1, overwrite_c=1)
+        written = dsyr2k(-1.0, a[rows].T, b[rows].T, beta=1.0, c=matrix.T, trans=0, lower=1, overwrite_c=1)
+        _check_wrote_in_place(written, matrix, "dsyr2k")
 
 
 _MIRROR_BLOCK = 256  # rows per block: two blocks of a 20k-facet matrix fit in cache

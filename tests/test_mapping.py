@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
-from ipp.mapping import GaussianMap
+from ipp.mapping import GaussianMap, InformationGain
 from ipp.priors import matern32, nearest_psd
 
 
@@ -282,3 +283,138 @@ def test_large_rank_update_does_not_crash_blas():
         _subtract_symmetric_product(matrix, a, b)
     want = -(a[:, 0] @ b + b[:, 0] @ a)  # row 0 lies wholly in the upper triangle the update writes
     np.testing.assert_allclose(matrix[0], want, rtol=0, atol=1e-9 * np.abs(want).max())
+
+
+# -- any covariance layout or dtype gives the map of a C-ordered float64 copy (issue 12, item 2) ----------
+
+def _layouts(cov: np.ndarray) -> dict[str, np.ndarray]:
+    """The same symmetric matrix (n, n) in the layouts and dtypes an API user may hand over."""
+    n = len(cov)
+    bigger = np.zeros((n + 7, n + 5))
+    bigger[3:3 + n, 2:2 + n] = cov
+    strided = np.zeros((2 * n, 3 * n))
+    strided[::2, ::3] = cov
+    lapack = np.asfortranarray(cov)
+    return {
+        "fortran": np.asfortranarray(cov),
+        "transposed": np.ascontiguousarray(cov).T,  # K.T of a C array: Fortran-ordered
+        "slice of a bigger array": bigger[3:3 + n, 2:2 + n],  # neither C- nor F-contiguous
+        "strided view": strided[::2, ::3],
+        "reversed view": cov[::-1, ::-1],  # negative strides: another (permuted) symmetric matrix
+        "float32": cov.astype(np.float32),
+        "int": np.rint(cov * 1000).astype(np.int64),  # still SPD: rounding moves eigenvalues by <= n/2 < 2000
+        "read-only": np.frombuffer(cov.tobytes(), dtype=np.float64).reshape(n, n),
+        "LAPACK output": sla.cho_solve(sla.cho_factor(lapack), lapack @ lapack),  # = P, Fortran-ordered
+    }
+
+
+def _map_results(mean, cov, mapped, measurements, candidate):
+    """Everything fusion touches: mean, P and P W P after fuse and fuse_covariance, and the fast gain."""
+    gmap = GaussianMap(mean, cov, mapped)
+    squared_before = gmap.cov_squared.copy()
+    gain_before = InformationGain(gmap)(*candidate)
+    facets, values, noise = measurements
+    gmap.fuse(facets, values, noise)
+    covariance_only = GaussianMap(mean, cov, mapped)
+    covariance_only.cov_squared  # noqa: B018  (carried through the update)
+    covariance_only.fuse_covariance(facets, noise)
+    return {"mean": gmap.mean, "cov": gmap.cov, "cov_squared before": squared_before,
+            "cov_squared after": gmap.cov_squared, "gain before": gain_before,
+            "gain after": InformationGain(gmap)(*candidate), "fuse_covariance cov": covariance_only.cov,
+            "fuse_covariance cov_squared": covariance_only.cov_squared}
+
+
+@pytest.mark.parametrize("layout", list(_layouts(np.eye(2))))
+@pytest.mark.parametrize("n", [40, 300])  # 300: BLAS and the mirror cross 256-row blocks
+def test_any_covariance_layout_gives_the_map_of_a_c_ordered_float64_copy(layout, n):
+    rng = np.random.default_rng(n)
+    mean, _ = random_prior(rng, n=n)
+    factor = rng.standard_normal((n, n))
+    base = factor @ factor.T / n + 2.0 * np.eye(n)
+    base = 0.5 * (base + base.T)  # exactly symmetric, as every prior is
+    given = _layouts(base)[layout]
+    reference_cov = np.array(given, dtype=np.float64, order="C")  # what the map must behave like
+    assert not np.shares_memory(reference_cov, given)
+    mapped = rng.uniform(size=n) < 0.8
+    measurements = random_measurements(rng, n, m=30)
+    candidate = random_measurements(rng, n, m=20)[::2]
+    untouched = np.array(given, copy=True)
+    got = _map_results(mean[::-1][::-1], given, mapped, measurements, candidate)  # mean a view too
+    want = _map_results(np.ascontiguousarray(mean), reference_cov, mapped, measurements, candidate)
+    for name, value in want.items():
+        np.testing.assert_allclose(got[name], value, rtol=1e-12, atol=1e-12 * np.abs(value).max(),
+                                   err_msg=f"{layout}: {name}")
+    np.testing.assert_array_equal(given, untouched)  # the caller's array is never written
+    # and the map is right, not merely equal to itself: the batch GP posterior (Eq. 2) of the same input
+    want_mean, want_cov = gp_regression(mean, reference_cov, *measurements)
+    np.testing.assert_allclose(got["mean"], want_mean, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(got["cov"], want_cov, rtol=0, atol=1e-8)
+    assert got["fuse_covariance cov"].flags.c_contiguous
+
+
+def test_fusion_through_a_fortran_covariance_changes_the_map():
+    """The issue's reproduction: a Fortran-ordered P used to leave cov unchanged and cov_squared garbage."""
+    rng = np.random.default_rng(0)
+    mean, cov = random_prior(rng)
+    gmap = GaussianMap(mean, np.asfortranarray(cov))
+    gmap.fuse_covariance([0, 1, 2], [0.01, 0.01, 0.01])
+    assert gmap.cov[0, 0] < 0.5 * cov[0, 0]
+    want = gmap.cov @ gmap.cov  # every facet mapped: W = I
+    np.testing.assert_allclose(gmap.cov_squared, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+@pytest.mark.parametrize(("mean", "cov", "message"), [
+    (np.zeros(2), np.eye(2) * (1 + 0j), r"cov has dtype complex128, expected real numbers"),
+    (np.zeros(2), np.array([["1", "0"], ["0", "1"]]), r"cov has dtype <U1, expected real numbers"),
+    (np.zeros(2), np.eye(2, dtype=bool), r"cov has dtype bool, expected real numbers"),
+    (np.zeros(2), np.ones(4), r"cov has shape \(4,\), expected 2 dimension"),
+    (np.zeros(3), np.eye(2), r"cov has shape \(2, 2\), expected \(3, 3\) for 3 facets"),
+    (np.zeros(2), np.array([[1.0, np.nan], [np.nan, 1.0]]), r"cov has NaN/inf entries"),
+    (np.array([0.0, np.inf]), np.eye(2), r"mean has NaN/inf entries"),
+    (np.zeros((2, 1)), np.eye(2), r"mean has shape \(2, 1\), expected 1 dimension"),
+    (np.zeros(2), np.array([[1.0, 0.5], [0.0, 1.0]]), r"cov is not symmetric \(max \|P - P\^T\| = 0.5"),
+])
+def test_bad_map_input_is_named(mean, cov, message):
+    with pytest.raises(ValueError, match=message):
+        GaussianMap(mean, cov)
+
+
+def test_mapped_mask_must_have_one_entry_per_facet():
+    with pytest.raises(ValueError, match=r"mapped has 2 entries, expected one per facet \(3\)"):
+        GaussianMap(np.zeros(3), np.eye(3), mapped=[True, False])
+
+
+@pytest.mark.parametrize("bad", ["fortran", "float32", "read-only", "strided"])
+def test_blas_helpers_refuse_a_target_they_would_update_a_copy_of(bad):
+    """The rank-k helpers write into the matrix only if BLAS can: any other target is an error, never a
+    silently lost update (also for a caller that swaps ``GaussianMap.cov`` after construction)."""
+    from ipp.mapping import _gram, _subtract_symmetric_product
+
+    rng = np.random.default_rng(1)
+    good = np.eye(6)
+    target = {"fortran": np.asfortranarray(good), "float32": good.astype(np.float32),
+              "read-only": np.frombuffer(good.tobytes()).reshape(6, 6),
+              "strided": np.zeros((12, 6))[::2]}[bad]
+    a, b = rng.standard_normal((3, 6)), rng.standard_normal((3, 6))
+    with pytest.raises(ValueError, match=r"expected a square, writeable, C-contiguous float64 matrix"):
+        _subtract_symmetric_product(target, a, b)
+    with pytest.raises(ValueError, match=r"expected a square, writeable, C-contiguous float64 matrix"):
+        _gram(a.T, out=target)
+    gmap = GaussianMap(np.zeros(6), good)
+    gmap.cov = target
+    with pytest.raises(ValueError, match=r"GaussianMap.cov: .*BLAS would update a copy"):
+        gmap.fuse_covariance([0], [0.1])
+
+
+def test_blas_helpers_check_that_blas_really_wrote_in_place(monkeypatch):
+    """Should scipy's wrapper ever hand back a copy for a target it accepted, the helpers say so."""
+    import ipp.mapping as mapping
+
+    real = mapping.dsyr2k
+    monkeypatch.setattr(mapping, "dsyr2k", lambda *args, **kwargs: real(*args, **kwargs).copy(order="F"))
+    with pytest.raises(RuntimeError, match=r"dsyr2k wrote its result to a copy"):
+        mapping._subtract_symmetric_product(np.eye(4), np.ones((2, 4)), np.ones((2, 4)))
+    real_syrk = mapping.dsyrk
+    monkeypatch.setattr(mapping, "dsyrk", lambda *args, **kwargs: real_syrk(*args, **kwargs).copy(order="F"))
+    with pytest.raises(RuntimeError, match=r"dsyrk wrote its result to a copy"):
+        GaussianMap(np.zeros(4), np.eye(4)).fuse_covariance([0], [0.1])
