@@ -3,9 +3,11 @@
 - :func:`heat`: steady-state heat conduction on the surface shell with seeded heat sources and convective
   loss to ambient, solved with the cotangent (FEM) Laplacian — a physically plausible stand-in for the
   paper's thermal simulation.
+- :func:`thermal`: the same shell in the sun on cool ground (sun-facing side warm, cold base, a few
+  sources): broad gradients like a real thermal study of a tank or an aircraft.
 - :func:`from_csv`: a thermal FEA export (``x,y,z,value`` point cloud) mapped onto the facets.
 
-Both are min-max normalised to [0, 1] as the paper does (unless asked not to).
+All are min-max normalised to [0, 1] as the paper does (unless asked not to).
 """
 
 from __future__ import annotations
@@ -31,10 +33,49 @@ class FieldError(ValueError):
     """A field input that cannot be used; the message names the value and what was expected."""
 
 
+CONSTANT_RTOL = 1e-9
+"""A field whose range is at most this fraction of its magnitude is constant (up to solver rounding)."""
+
+
 def normalize(values: np.ndarray) -> np.ndarray:
-    """Min-max normalise to [0, 1]; a constant field becomes all zeros."""
+    """Min-max normalise to [0, 1]; a constant field (within ``CONSTANT_RTOL``) becomes all zeros, rather
+    than its rounding noise stretched to [0, 1]."""
     low, high = float(values.min()), float(values.max())
-    return np.zeros_like(values) if high - low <= 0 else (values - low) / (high - low)
+    if high - low <= CONSTANT_RTOL * max(abs(low), abs(high)):
+        return np.zeros_like(values)
+    return (values - low) / (high - low)
+
+
+def _shell_temperature(scene: Scene, flux: np.ndarray, conductivity: float,
+                       convection: float | np.ndarray) -> np.ndarray:
+    """Steady temperature of the surface shell: solve ``(k L + M H) T = M q`` and average to facets.
+
+    ``L`` and ``M`` are the cotangent Laplacian and lumped mass of robust-laplacian on the vertices, ``q`` the
+    (V,) heat flux per unit area, ``H`` the convective loss to ambient 0 (a number or a (V,) array).
+
+    Returns:
+        (F,) temperature per facet: the mean of its three vertices.
+    """
+    stiffness, mass = robust_laplacian.mesh_laplacian(scene.vertices, scene.faces)
+    loss = convection * mass if np.isscalar(convection) else sp.diags(convection * mass.diagonal())
+    system = sp.csc_matrix(conductivity * stiffness + loss)
+    return spla.spsolve(system, mass @ flux)[scene.faces].mean(axis=1)
+
+
+def _spots(scene: Scene, rng: np.random.Generator, sources: int, width: float, strength: float = 1.0):
+    """(V,) flux of ``sources`` Gaussian spots of ``width`` m at seeded mapped facet centres, strengths
+    uniform in [0.5, 1] × ``strength``, and the (sources, 3) spot centres."""
+    candidates = np.flatnonzero(scene.mapped)
+    spots = scene.centers[rng.choice(candidates, size=min(sources, len(candidates)), replace=False)]
+    strengths = strength * rng.uniform(0.5, 1.0, size=len(spots))
+    squared = ((scene.vertices[:, None, :] - spots[None, :, :]) ** 2).sum(axis=2)  # (V, sources)
+    return np.exp(-squared / (2 * width**2)) @ strengths, spots
+
+
+def _check_positive(name: str, **values) -> None:
+    for label, value in values.items():
+        if not value > 0:
+            raise FieldError(f"{name}: {label}={value!r}, expected a positive number")
 
 
 def heat(scene: Scene, seed: int | np.random.Generator, sources: int = 3, source_width: float = 2.0,
@@ -46,25 +87,70 @@ def heat(scene: Scene, seed: int | np.random.Generator, sources: int = 3, source
     the mean of its three vertices. The heat decays over a length ``sqrt(k / h)`` (≈ 4.5 m by default, near
     the prior's length scale).
     Sources sit at the centres of mapped facets chosen by ``seed``, strengths uniform in [0.5, 1].
+    Mostly cool with hot spots: normalised mean ≈ 0.2 on the tank (see :func:`thermal` for broad gradients).
 
     Returns:
         (F,) temperature per facet, min-max normalised to [0, 1] unless ``normalized=False``.
     """
     if sources < 1:
         raise FieldError(f"heat: sources={sources!r}, expected at least 1")
-    for label, value in (("source_width", source_width), ("conductivity", conductivity),
-                         ("convection", convection)):
-        if not value > 0:
-            raise FieldError(f"heat: {label}={value!r}, expected a positive number")
+    _check_positive("heat", source_width=source_width, conductivity=conductivity, convection=convection)
+    flux, _ = _spots(scene, np.random.default_rng(seed), sources, source_width)
+    temperature = _shell_temperature(scene, flux, conductivity, convection)
+    return normalize(temperature) if normalized else temperature
+
+
+def sun_direction(elevation_deg: float, azimuth_deg: float) -> np.ndarray:
+    """(3,) unit vector towards the sun, azimuth counter-clockwise from +x, elevation above the horizon."""
+    elevation, azimuth = np.radians(elevation_deg), np.radians(azimuth_deg)
+    return np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+
+
+def thermal(scene: Scene, seed: int | np.random.Generator, sun: float = 1.0, sun_elevation_min: float = 20.0,
+            sun_elevation_max: float = 70.0, diffuse: float = 0.5, ground_cooling: float = 1.0,
+            base_height: float = 1.0, sources: int = 3, source_strength: float = 1.0, source_width: float = 2.0,
+            conductivity: float = 1.0, convection: float = 0.08, normalized: bool = True) -> np.ndarray:
+    """Steady temperature of a shell in the sun on cool ground: broad gradients like a real thermal study.
+
+    The same FEM shell solve as :func:`heat`, ``(k L + M H) T = M q`` (ambient 0), with
+    - absorbed flux ``q = sun · max(0, n·s) + diffuse + spots``: direct sun on facets facing the seeded sun
+      direction ``s`` (azimuth uniform in [0°, 360°), elevation uniform in [``sun_elevation_min``,
+      ``sun_elevation_max``]°; no cast shadows), diffuse sky flux everywhere, and ``sources`` Gaussian
+      spots as in :func:`heat` (strengths uniform in [0.5, 1] × ``source_strength``);
+    - convective loss ``h(z) = convection + ground_cooling · exp(-(z - z_min) / base_height)``: the
+      ground draws heat from the lowest ``base_height`` metres, so temperature rises smoothly with height.
+    Facet flux is spread to vertices area-weighted (``M q`` is then the exact FEM load of a per-facet flux).
+    ``seed`` draws the elevation, then the azimuth, then the sources (as :func:`heat` does).
+    With the defaults on the tank (30 seeds, mapped facets): mean 0.56, sd 0.24, the lowest tenth of heights ≈ 0.15,
+    the highest ≈ 0.84 — near the authors' SolidWorks tank (0.53, 0.22); :func:`heat` gives 0.23, 0.22.
+
+    Returns:
+        (F,) temperature per facet, min-max normalised to [0, 1] unless ``normalized=False``.
+    """
+    if sources < 0:
+        raise FieldError(f"thermal: sources={sources!r}, expected a count >= 0")
+    _check_positive("thermal", source_width=source_width, conductivity=conductivity, convection=convection,
+                    base_height=base_height)
+    for label, value in (("sun", sun), ("diffuse", diffuse), ("ground_cooling", ground_cooling),
+                         ("source_strength", source_strength)):
+        if not value >= 0:
+            raise FieldError(f"thermal: {label}={value!r}, expected a number >= 0")
+    if not 0 <= sun_elevation_min <= sun_elevation_max <= 90:
+        raise FieldError(f"thermal: sun_elevation_min={sun_elevation_min!r}, sun_elevation_max="
+                         f"{sun_elevation_max!r}, expected 0 <= min <= max <= 90 degrees")
     rng = np.random.default_rng(seed)
-    candidates = np.flatnonzero(scene.mapped)
-    spots = scene.centers[rng.choice(candidates, size=min(sources, len(candidates)), replace=False)]
-    strengths = rng.uniform(0.5, 1.0, size=len(spots))
-    stiffness, mass = robust_laplacian.mesh_laplacian(scene.vertices, scene.faces)
-    squared = ((scene.vertices[:, None, :] - spots[None, :, :]) ** 2).sum(axis=2)  # (V, sources)
-    flux = np.exp(-squared / (2 * source_width**2)) @ strengths
-    system = sp.csc_matrix(conductivity * stiffness + convection * mass)
-    temperature = spla.spsolve(system, mass @ flux)[scene.faces].mean(axis=1)
+    towards_sun = sun_direction(rng.uniform(sun_elevation_min, sun_elevation_max), rng.uniform(0.0, 360.0))
+    facet_flux = sun * np.maximum(0.0, scene.normals @ towards_sun) + diffuse  # (F,)
+    weight = np.zeros(len(scene.vertices))
+    np.add.at(weight, scene.faces.ravel(), np.repeat(scene.areas, 3))
+    vertex_flux = np.zeros(len(scene.vertices))
+    np.add.at(vertex_flux, scene.faces.ravel(), np.repeat(scene.areas * facet_flux, 3))
+    flux = vertex_flux / weight
+    if sources:
+        flux = flux + _spots(scene, rng, sources, source_width, source_strength)[0]
+    height = scene.vertices[:, 2] - scene.vertices[:, 2].min()
+    loss = convection + ground_cooling * np.exp(-height / base_height)
+    temperature = _shell_temperature(scene, flux, conductivity, loss)
     return normalize(temperature) if normalized else temperature
 
 
@@ -114,6 +200,8 @@ def from_csv(scene: Scene, path: str | Path, scale: float = 1.0, normalized: boo
     path = Path(path)
     if not (np.isfinite(scale) and scale > 0):
         raise FieldError(f"from_csv: scale={scale!r}, expected a positive factor to metres")
+    if max_distance is not None and not (np.isfinite(max_distance) and max_distance > 0):
+        raise FieldError(f"from_csv: max_distance={max_distance!r}, expected a positive distance in m or null")
     table = _read_points(path)
     points = table[["x", "y", "z"]].to_numpy() * scale
     distances, nearest = cKDTree(points).query(scene.centers)

@@ -1,11 +1,11 @@
-"""Ground-truth fields: the heat solve and the CSV loader."""
+"""Ground-truth fields: the heat and thermal solves and the CSV loader."""
 
 import numpy as np
 import pandas as pd
 import pytest
 import robust_laplacian
 
-from ipp.fields import FieldError, from_csv, heat
+from ipp.fields import FieldError, from_csv, heat, normalize, thermal
 
 
 def test_heat_is_deterministic_per_seed_and_normalised(tank):
@@ -59,6 +59,142 @@ def test_heat_hot_spots_are_near_the_sources(tank):
 def test_heat_bad_arguments(tank, kwargs, message):
     with pytest.raises(FieldError, match=message):
         heat(tank, 0, **kwargs)
+
+
+# -- thermal ------------------------------------------------------------------------------------------
+
+def towards_sun(rng):
+    """The sun direction ``thermal`` draws first from its seed (default elevations 20-70°), written out."""
+    elevation, azimuth = np.radians(rng.uniform(20.0, 70.0)), np.radians(rng.uniform(0.0, 360.0))
+    return np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+
+
+def band(scene, low, high):
+    """Mapped facets whose centre height is between the ``low`` and ``high`` quantiles of mapped heights."""
+    z = scene.centers[:, 2]
+    lo, hi = np.quantile(z[scene.mapped], [low, high])
+    return scene.mapped & (z >= lo) & (z <= hi)
+
+
+def test_thermal_is_deterministic_per_seed_and_normalised(tank):
+    first, again, other = thermal(tank, 4), thermal(tank, 4), thermal(tank, 5)
+    np.testing.assert_array_equal(first, again)
+    assert np.abs(first - other).max() > 0.1
+    np.testing.assert_array_equal(thermal(tank, np.random.default_rng(4)), first)
+    assert first.shape == (tank.n_facets,)
+    assert first.min() == 0.0 and first.max() == 1.0
+
+
+def test_thermal_solves_the_documented_model(small_tank):
+    """An independent dense solve of (k L + M diag(h(z))) T = M q, with q = sun max(0, n·s) + diffuse + spots."""
+    scene, seed = small_tank, 7
+    kwargs = {"sun": 1.3, "diffuse": 0.2, "ground_cooling": 0.7, "base_height": 1.5, "sources": 2,
+              "source_strength": 2.0, "source_width": 1.5, "conductivity": 0.8, "convection": 0.1}
+    raw = thermal(scene, seed, normalized=False, **kwargs)
+    rng = np.random.default_rng(seed)
+    s = towards_sun(rng)
+    spots = scene.centers[rng.choice(np.flatnonzero(scene.mapped), size=2, replace=False)]
+    strengths = 2.0 * rng.uniform(0.5, 1.0, size=2)
+    facet_flux = 1.3 * np.clip(scene.normals @ s, 0, None) + 0.2
+    # Load of a per-facet flux on linear hat functions: each vertex gets a third of each adjacent facet's.
+    load = np.zeros(len(scene.vertices))
+    for face, area, q in zip(scene.faces, scene.areas, facet_flux, strict=True):
+        load[face] += area * q / 3
+    stiffness, mass = robust_laplacian.mesh_laplacian(scene.vertices, scene.faces)
+    spot_flux = sum(w * np.exp(-((scene.vertices - p) ** 2).sum(1) / (2 * 1.5**2)) for p, w in zip(spots, strengths,
+                                                                                                    strict=True))
+    load += mass @ spot_flux
+    height = scene.vertices[:, 2] - scene.vertices[:, 2].min()
+    loss = np.diag((0.1 + 0.7 * np.exp(-height / 1.5)) * mass.diagonal())
+    vertex_temperature = np.linalg.solve(0.8 * stiffness.toarray() + loss, load)
+    np.testing.assert_allclose(raw, vertex_temperature[scene.faces].mean(axis=1), rtol=1e-8)
+    np.testing.assert_allclose(thermal(scene, seed, **kwargs), normalize(raw), atol=1e-15)
+
+
+def test_thermal_diffuse_only_without_ground_is_the_closed_form_constant(tank):
+    """No sun, sources or ground: T = diffuse / convection everywhere (the Laplacian of a constant is 0)."""
+    kwargs = {"sun": 0.0, "sources": 0, "ground_cooling": 0.0, "diffuse": 0.4, "convection": 0.1}
+    np.testing.assert_allclose(thermal(tank, 0, normalized=False, **kwargs), 4.0, rtol=1e-9)
+    np.testing.assert_array_equal(thermal(tank, 0, **kwargs), 0.0)  # constant: zeros, not stretched rounding
+
+
+def test_thermal_ground_cooling_makes_temperature_rise_with_height(tank):
+    """Diffuse heat and ground cooling only: on the axisymmetric tank T is (nearly) a monotone function of z."""
+    field = thermal(tank, 0, sun=0.0, sources=0)
+    z = tank.centers[:, 2]
+    order = np.argsort(z[tank.mapped])
+    ranks = np.empty_like(order)
+    ranks[np.argsort(field[tank.mapped][order], kind="stable")] = np.arange(len(order))
+    assert np.corrcoef(ranks, np.arange(len(order)))[0, 1] > 0.99  # Spearman rank correlation with height
+    assert field[band(tank, 0, 0.1)].mean() < 0.3 < 0.8 < field[band(tank, 0.9, 1)].mean()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_thermal_sun_facing_side_is_warmer_than_the_shadow_side(tank, seed):
+    """Sun only: at mid height the side facing the seeded sun is warm, the far side cool, and the warm side
+    points along the sun's azimuth."""
+    field = thermal(tank, seed, diffuse=0.0, sources=0, ground_cooling=0.0)
+    s = towards_sun(np.random.default_rng(seed))
+    middle = band(tank, 0.3, 0.7) & (np.abs(tank.normals[:, 2]) < 0.1)  # the side wall
+    facing = tank.normals @ s
+    lit, shadow = field[middle & (facing > 0.3)], field[middle & (facing < -0.3)]
+    print(f"seed {seed}: lit {lit.mean():.3f} shadow {shadow.mean():.3f}")
+    assert lit.mean() > shadow.mean() + 0.2
+    assert lit.min() > shadow.max()
+    warm = ((field[middle] - field[middle].mean())[:, None] * tank.normals[middle, :2]).sum(axis=0)
+    cosine = warm @ s[:2] / (np.linalg.norm(warm) * np.linalg.norm(s[:2]))
+    assert cosine > np.cos(np.radians(10))
+
+
+def test_thermal_is_smooth_compared_with_a_shuffled_field(tank):
+    """Neighbouring facets differ far less than random pairs of the same values (a shuffled field)."""
+    adjacent = tank.mesh.face_adjacency
+    rng = np.random.default_rng(0)
+    for seed in range(3):
+        field = thermal(tank, seed)
+        jump = np.abs(field[adjacent[:, 0]] - field[adjacent[:, 1]]).mean()
+        shuffled = rng.permutation(field)
+        shuffled_jump = np.abs(shuffled[adjacent[:, 0]] - shuffled[adjacent[:, 1]]).mean()
+        print(f"seed {seed}: neighbour jump {jump:.4f}, shuffled {shuffled_jump:.3f}, sd {field.std():.3f}")
+        assert jump < shuffled_jump / 10
+        assert jump < field.std() / 10
+
+
+def test_thermal_statistics_on_the_tank_are_like_a_thermal_study(tank):
+    """Broad, like the authors' SolidWorks tank field (mean 0.53, sd 0.22) — unlike heat (mean ≈ 0.24)."""
+    means, sds, bases, tops = [], [], [], []
+    for seed in range(5):
+        field = thermal(tank, seed)
+        means.append(field[tank.mapped].mean())
+        sds.append(field[tank.mapped].std())
+        bases.append(field[band(tank, 0, 0.1)].mean())
+        tops.append(field[band(tank, 0.9, 1)].mean())
+    print(f"mean {np.mean(means):.3f} sd {np.mean(sds):.3f} base {np.mean(bases):.2f} top {np.mean(tops):.2f}")
+    assert 0.45 <= np.mean(means) <= 0.6
+    assert all(0.18 <= sd <= 0.26 for sd in sds)
+    assert max(bases) < 0.25 and min(tops) > 0.7
+    heat_means = [heat(tank, seed)[tank.mapped].mean() for seed in range(5)]
+    assert np.mean(heat_means) < np.mean(means) - 0.2
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"sources": -1}, "sources=-1, expected a count >= 0"),
+    ({"convection": 0.0}, "convection=0.0, expected a positive number"),
+    ({"base_height": -2.0}, "base_height=-2.0, expected a positive number"),
+    ({"diffuse": -0.1}, "diffuse=-0.1, expected a number >= 0"),
+    ({"sun": float("nan")}, "sun=nan, expected a number >= 0"),
+    ({"sun_elevation_min": 50.0, "sun_elevation_max": 30.0}, r"sun_elevation_min=50.0, sun_elevation_max=30.0, "
+                                                             r"expected 0 <= min <= max <= 90 degrees"),
+    ({"sun_elevation_max": 120.0}, "sun_elevation_max=120.0"),
+])
+def test_thermal_bad_arguments(small_tank, kwargs, message):
+    with pytest.raises(FieldError, match=message):
+        thermal(small_tank, 0, **kwargs)
+
+
+def test_normalize_treats_a_field_constant_to_rounding_as_constant():
+    np.testing.assert_array_equal(normalize(np.array([6.25, 6.25 * (1 + 1e-15), 6.25])), 0.0)
+    np.testing.assert_allclose(normalize(np.array([1.0, 2.0, 3.0])), [0.0, 0.5, 1.0])
 
 
 # -- from_csv -----------------------------------------------------------------------------------------
