@@ -59,6 +59,16 @@ def fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
+def available_cpus() -> int:
+    """CPUs this process may run on: its affinity mask where the OS has one (a 1-CPU SLURM task or
+    ``taskset`` sees 1, not the node's cores), else ``os.cpu_count()``. Sizes every process pool of the
+    scene precomputations."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # no sched_getaffinity (macOS, Windows)
+        return os.cpu_count() or 1
+
+
 def cache_dir(path: str | os.PathLike | None = None) -> Path:
     """The cache folder: ``path`` if given, else ``$IPP_CACHE_DIR``, else ``~/.cache/ipp``."""
     chosen = path or os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "ipp"

@@ -12,9 +12,10 @@ faceting, ~0.1 % on the default tank (tests/test_geodesic.py checks <= 0.5 %).
 
 Cost: one MMP propagation per facet, ~65 ms each for the default 2224-facet tank (≈ 2.4 min on one core;
 it grows as ~F^2.6, so a 16k-facet mesh takes ~7 hours). The propagations are independent, so meshes of
-more than :data:`PARALLEL_MIN_FACETS` facets spread them over all cores (joblib worker processes; the
-rows are bit-identical to a single process). Results are cached on disk under the scene's content hash,
-so this is paid once per mesh.
+more than :data:`PARALLEL_MIN_FACETS` facets spread them over the CPUs this process may use (joblib worker
+processes, :func:`ipp.cache.available_cpus`; the rows are bit-identical to a single process). Results are
+cached on disk under the hash of the scene's geometry alone (:func:`geodesic_key`: which facets are mapped
+does not matter), so this is paid once per mesh.
 
 Disconnected meshes: facets in different connected components (sharing no vertex path) are at infinite
 geodesic distance, stored as ``np.inf``; the Matérn kernel of ``inf`` is 0, i.e. uncorrelated, which is the
@@ -32,7 +33,7 @@ import pygeodesic.geodesic as pygeodesic
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from ipp.cache import cached, content_hash
+from ipp.cache import available_cpus, cached, content_hash
 from ipp.scenes import Scene
 
 log = logging.getLogger(__name__)
@@ -48,23 +49,28 @@ class GeodesicError(RuntimeError):
     """The exact geodesic solver failed on this mesh (e.g. degenerate or non-manifold faces)."""
 
 
+def geodesic_key(scene: Scene) -> str:
+    """Cache key of the scene's geodesic distances: its geometry (``Scene.geometry_key``) and :data:`ALGORITHM`."""
+    return content_hash(scene.geometry_key, ALGORITHM)
+
+
 def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs: int | None = None) -> np.ndarray:
     """Geodesic distance d_g between facet centres (paper Eq. 1), computed once per mesh and cached.
 
     Args:
-        scene: the surface; only ``vertices`` and ``faces`` matter (the cache key is ``scene.key``).
+        scene: the surface; only ``vertices`` and ``faces`` matter (the cache key is :func:`geodesic_key`).
         cache: cache folder (default ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``, see :func:`ipp.cache.cache_dir`).
-        n_jobs: processes for a cold computation (default: every core if the mesh has more than
-            :data:`PARALLEL_MIN_FACETS` facets, else 1).
+        n_jobs: processes for a cold computation (default: :func:`ipp.cache.available_cpus` if the mesh has
+            more than :data:`PARALLEL_MIN_FACETS` facets, else 1).
 
     Returns:
         (F, F) float64, metres: symmetric, zero diagonal, non-negative; ``np.inf`` between facets in
         different connected components.
     """
-    key = content_hash(scene.key, ALGORITHM)
     if n_jobs is None:
-        n_jobs = (os.cpu_count() or 1) if scene.n_facets > PARALLEL_MIN_FACETS else 1
-    arrays = cached("geodesic", key, lambda: _compute(scene, n_jobs), directory=cache, keys=("distances",))
+        n_jobs = available_cpus() if scene.n_facets > PARALLEL_MIN_FACETS else 1
+    arrays = cached("geodesic", geodesic_key(scene), lambda: _compute(scene, n_jobs), directory=cache,
+                    keys=("distances",))
     return arrays["distances"]
 
 

@@ -103,7 +103,7 @@ class ESDF:
                                                                          "a finite height in m")
         box = np.asarray(scene.box, dtype=np.float64)
         origin, shape = _grid(box, np.asarray(scene.mesh.bounds), resolution)
-        key = content_hash("esdf", scene.key, box, resolution, ground, ESDF_VERSION)
+        key = content_hash("esdf", scene.geometry_key, box, resolution, ground, ESDF_VERSION)  # not the mapped mask
 
         def compute() -> dict[str, np.ndarray]:
             return {"values": _mesh_sdf(scene, origin, shape, resolution)}

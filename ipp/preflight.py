@@ -193,9 +193,9 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         for name, folder in (("results_dir", cfg.results_dir), ("cache_dir", cache_dir(cfg.cache_dir))):
             if ("folder", name, str(folder)) not in built:
                 built[("folder", name, str(folder))] = step(name, lambda n=name, f=folder: _check_writable(n, f))
-        scene_key = OmegaConf.to_yaml(cfg.scene)
+        scene_key = OmegaConf.to_yaml(cfg.scene) + f"margin: {cfg.sensor.max_range}"  # the box grows by the range
         if ("scene", scene_key) not in built:
-            built[("scene", scene_key)] = step("scene", lambda: instantiate(cfg.scene))
+            built[("scene", scene_key)] = step("scene", lambda: instantiate(cfg.scene, margin=cfg.sensor.max_range))
         scene = built[("scene", scene_key)]
         step("prior", lambda: _check_prior(cfg))
         field_key = ("field", scene_key, OmegaConf.to_yaml(cfg.field))

@@ -21,7 +21,10 @@ MAX_FACETS = 20_000
 """Largest mesh accepted: the map's covariance is a dense F×F float64 matrix (20k facets = 3.2 GB, and
 planning holds a few of them at once on a 24 GB machine)."""
 
-CAMERA_MAX_RANGE = 8.0  # m, paper §V: a file scene's flight box grows the mesh bounds by this much
+CAMERA_MAX_RANGE = 8.0
+"""m, the default camera's maximal range (``ipp.sensors.Camera.max_range``, paper §V): the default ``margin``
+by which a flight box grows beyond the mesh; the sweep passes its camera's ``sensor.max_range`` instead."""
+DOME_HEADROOM = 0.8  # m above ``margin`` over the tank's dome: the paper's box top, 30 m = 21.2 + 8 + 0.8
 FLOOR_CLEARANCE = 2.0  # m above the lowest mesh point: the flight box floor of a file scene (tank: z >= 2)
 DEGENERATE_AREA = 1e-12  # m², faces below this area count as degenerate
 
@@ -78,8 +81,17 @@ class Scene:
         return len(self.faces)
 
     @cached_property
+    def geometry_key(self) -> str:
+        """Content hash of the surface alone (vertices and faces): the cache key of what depends only on
+        the geometry (geodesics, priors from them, the ESDF with its box), so that changing which facets
+        are mapped (e.g. ``unmapped_below``) or the flight box reuses them."""
+        return content_hash(self.vertices, self.faces)
+
+    @cached_property
     def key(self) -> str:
-        """Content hash of the geometry: the cache key of everything derived from this scene."""
+        """Content hash of the geometry and the mapped mask: the key of what also depends on which facets
+        are mapped (the viewpoint library and best-yaw table count mapped facets); it names the scene in
+        records. Caches add the flight box where it matters."""
         return content_hash(self.vertices, self.faces, self.mapped)
 
 
@@ -194,13 +206,25 @@ def _tank_mesh(radius: float, height: float, dome_height: float, edge: float) ->
     return mesh
 
 
+def _check_margin(name: str, margin: float) -> float:
+    try:
+        value = float(margin)
+    except (TypeError, ValueError):
+        value = np.nan
+    if isinstance(margin, bool) or not (np.isfinite(value) and value > 0):
+        raise SceneError(f"{name}: margin={margin!r}, expected the camera's maximal range, a positive length in m")
+    return value
+
+
 def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float = 1.2,
-                  facets: int = 2190) -> Scene:
+                  facets: int = 2190, margin: float = CAMERA_MAX_RANGE) -> Scene:
     """The paper's cylinder storage tank (§V): a closed cylinder standing on z = 0 with a spherical-cap
     dome, meshed into about ``facets`` near-equilateral triangles. Its bottom is unmapped.
 
-    Flight box x, y ∈ [−14, 14], z ∈ [2, 30] for the default size (the paper's), else scaled with it.
+    Flight box: ``margin`` (the camera's maximal range, m) beyond the wall, ``margin`` + 0.8 m above the
+    dome, floor 2 m up: x, y ∈ [−14, 14], z ∈ [2, 30] for the default size and 8 m range (the paper's).
     """
+    margin = _check_margin("cylinder_tank", margin)
     for label, value in (("radius", radius), ("height", height), ("dome_height", dome_height)):
         if not value > 0:
             raise SceneError(f"cylinder_tank: {label}={value!r}, expected a positive length in metres")
@@ -216,9 +240,9 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
     mesh = _tank_mesh(radius, height, dome_height, best[1])
     mapped = ~((mesh.face_normals[:, 2] < -0.99) & (mesh.triangles_center[:, 2] < 1e-9))
     # The paper's box for the default tank (x, y in [-14, 14], z in [2, 30]): 8 m (the camera's range)
-    # beyond the wall, 8.8 m above the dome, a 2 m floor; other sizes keep those margins.
-    half = radius + CAMERA_MAX_RANGE
-    box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + 8.8]]
+    # beyond the wall, 8.8 m above the dome, a 2 m floor; other sizes and ranges keep those margins.
+    half = radius + margin
+    box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + margin + DOME_HEADROOM]]
     # The authors' start: 4 m off the wall at azimuth 225°, 4 m up, facing the axis (45°).
     start = [-(radius + 4) * np.sqrt(0.5), -(radius + 4) * np.sqrt(0.5), 4.0, np.pi / 4]
     # The authors' coverage sweep: 8 azimuths 4 m off the wall at heights 6/12/18/24 m (scaled with height).
@@ -232,17 +256,20 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
 # Airliner
 # ----------------------------------------------------------------------------------------------------
 
-def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, facets: int = 3616) -> Scene:
+def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, facets: int = 3616,
+             margin: float = CAMERA_MAX_RANGE) -> Scene:
     """A coarse Boeing-747-like airliner (paper §V-C, Fig. 7): fuselage with nose and tail cones, swept
     wings, tailplane and fin, unioned into one watertight mesh; the underside facing the ground is unmapped.
 
-    The belly is 1.5 m above the ground (z = 0). Flight box: the bounds grown by the camera's 8 m range,
-    floor 2 m above the ground. The mission starts 5 m ahead of the nose, facing it (paper §V-C).
+    The belly is 1.5 m above the ground (z = 0). Flight box: the bounds grown by ``margin`` (the camera's
+    maximal range, 8 m by default), floor 2 m above the ground. The mission starts 5 m ahead of the nose,
+    facing it (paper §V-C).
     """
     from ipp._airliner import airliner_mesh  # the geometry recipe lives beside, this is the scene
 
+    margin = _check_margin("airliner", margin)
     mesh, mapped = airliner_mesh(length=length, span=span, height=height, facets=facets)
-    box = _grown_box(mesh.bounds)
+    box = _grown_box(mesh.bounds, margin)
     box[0, 2] = FLOOR_CLEARANCE  # the aircraft stands on its gear: the ground is z = 0, not its belly
     # The paper's UAV "starts from the head of the airplane": 5 m ahead of the nose tip, facing it.
     nose = mesh.vertices[np.argmax(mesh.vertices[:, 0])]
@@ -254,10 +281,11 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
 # User meshes
 # ----------------------------------------------------------------------------------------------------
 
-def _grown_box(bounds: np.ndarray) -> np.ndarray:
-    """Mesh bounds grown by the camera's maximal range; the floor 2 m above the lowest mesh point."""
+def _grown_box(bounds: np.ndarray, margin: float) -> np.ndarray:
+    """Mesh bounds (2, 3) grown by ``margin`` (the camera's maximal range, m); the floor 2 m above the
+    lowest mesh point."""
     low, high = np.asarray(bounds, dtype=np.float64)
-    return np.array([[*(low[:2] - CAMERA_MAX_RANGE), low[2] + FLOOR_CLEARANCE], high + CAMERA_MAX_RANGE])
+    return np.array([[*(low[:2] - margin), low[2] + FLOOR_CLEARANCE], high + margin])
 
 
 def _read_mesh(path: Path) -> trimesh.Trimesh:
@@ -274,7 +302,7 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
 
 
 def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None = None,
-              box=None, name: str | None = None) -> Scene:
+              box=None, name: str | None = None, margin: float = CAMERA_MAX_RANGE) -> Scene:
     """A scene from a user's STL / OBJ / PLY mesh.
 
     Args:
@@ -282,9 +310,9 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
         scale: factor to metres (e.g. 0.001 for a CAD export in millimetres).
         unmapped_below: facets whose centre lies below this height (m, after scaling) are not mapped,
             e.g. a base resting on the ground. ``None`` maps every facet.
-        box: flight box (2, 3); default the mesh bounds grown by the camera's 8 m range, floor 2 m above
-            the lowest point.
+        box: flight box (2, 3); default the mesh bounds grown by ``margin``, floor 2 m above the lowest point.
         name: scene name in records; default the file's stem.
+        margin: the camera's maximal range (m), by which the default box grows the bounds (unused with ``box``).
 
     Duplicate vertices are merged, degenerate faces dropped and winding made consistent and outward. A
     mesh that is not watertight is accepted with a warning: the ESDF's inside/outside sign and the
@@ -293,6 +321,15 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
     path = Path(path)
     if not (np.isfinite(scale) and scale > 0):
         raise SceneError(f"from_file: scale={scale!r}, expected a positive factor to metres")
+    margin = _check_margin("from_file", margin)
+    if box is not None:
+        try:
+            corners = np.asarray(box, dtype=np.float64)
+        except (TypeError, ValueError):
+            corners = np.full(1, np.nan)
+        if corners.shape != (2, 3) or not np.isfinite(corners).all() or not (corners[0] < corners[1]).all():
+            raise SceneError(f"from_file: box={box!r}, expected [[xmin, ymin, zmin], [xmax, ymax, zmax]] in m, "
+                             "min < max")
     mesh = _read_mesh(path)
     if not np.isfinite(mesh.vertices).all():
         bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
@@ -315,5 +352,5 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
     mapped = np.ones(len(mesh.faces), dtype=bool)
     if unmapped_below is not None:
         mapped = mesh.triangles_center[:, 2] >= unmapped_below
-    box = _grown_box(mesh.bounds) if box is None else box
+    box = _grown_box(mesh.bounds, margin) if box is None else box
     return _scene(name or path.stem, mesh, mapped, box, path=str(path), scale=scale)

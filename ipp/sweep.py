@@ -187,7 +187,7 @@ def run_trial(cfg: DictConfig) -> str:
     started = time.perf_counter()
     streams = trial_streams(cfg.seed, cfg.trial)
     try:
-        scene = instantiate(cfg.scene)
+        scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
         truth = _call(cfg.field, streams["field"], scene=scene)
         prior = _call(cfg.prior, streams["prior"], scene=scene, cache=cfg.cache_dir)
         world = build_world(cfg, scene)

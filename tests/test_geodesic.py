@@ -53,7 +53,9 @@ def small_distances(small_tank, tmp_path_factory):
 
 
 def entry_path(scene, cache: Path) -> Path:
-    return Path(cache) / "geodesic" / f"{content_hash(scene.key, geodesic.ALGORITHM)}.npz"
+    """Where the entry must be: keyed on the geometry (vertices, faces) and the algorithm, nothing else."""
+    key = content_hash(content_hash(scene.vertices, scene.faces), geodesic.ALGORITHM)
+    return Path(cache) / "geodesic" / f"{key}.npz"
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -241,3 +243,59 @@ def test_rows_from_worker_processes_equal_one_process():
     scene = cylinder_tank(facets=300)
     sources = np.arange(0, scene.n_facets, 25)
     np.testing.assert_array_equal(distances_from(scene, sources, n_jobs=2), distances_from(scene, sources))
+
+
+def test_changing_unmapped_below_reuses_the_geodesics(tmp_path, monkeypatch):
+    """Geodesics depend on the surface only: a scene that maps other facets (``unmapped_below``) is a cache hit."""
+    from ipp.scenes import from_file
+
+    path = tmp_path / "tank.ply"
+    cylinder_tank(facets=300).mesh.export(path)
+    everything = from_file(path)
+    first = geodesic.facet_distances(everything, cache=tmp_path / "cache")
+    above_one_metre = from_file(path, unmapped_below=1.0)
+    assert 0 < above_one_metre.mapped.sum() < everything.mapped.sum()
+    assert above_one_metre.key != everything.key  # a different scene for the records ...
+    assert above_one_metre.geometry_key == everything.geometry_key  # ... on the same surface
+
+    def fail(*_arguments, **_keywords):
+        raise AssertionError("geodesics recomputed although only the mapped facets changed")
+
+    monkeypatch.setattr(geodesic, "_compute", fail)
+    monkeypatch.setattr(geodesic, "_distances_from", fail)
+    np.testing.assert_array_equal(geodesic.facet_distances(above_one_metre, cache=tmp_path / "cache"), first)
+
+
+def test_available_cpus_reads_the_affinity_mask(monkeypatch):
+    """A 1-CPU SLURM task (affinity {3}) on a 64-core node gets 1 worker, not 64; without an affinity call
+    (macOS), os.cpu_count()."""
+    import os
+
+    from ipp.cache import available_cpus
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3}, raising=False)
+    assert available_cpus() == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 5, 7}, raising=False)
+    assert available_cpus() == 3
+    monkeypatch.delattr(os, "sched_getaffinity", raising=False)
+    assert available_cpus() == 64
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    assert available_cpus() == 1
+
+
+def test_the_geodesic_pool_is_sized_by_the_affinity_mask(tmp_path, monkeypatch):
+    import os
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {2, 3}, raising=False)
+    scene = cylinder_tank(facets=geodesic.PARALLEL_MIN_FACETS + 200)  # large enough to go parallel
+    seen = []
+
+    def record(scene, n_jobs=1):
+        seen.append(n_jobs)
+        return {"distances": np.zeros((scene.n_facets, scene.n_facets))}
+
+    monkeypatch.setattr(geodesic, "_compute", record)
+    geodesic.facet_distances(scene, cache=tmp_path)
+    assert seen == [2]

@@ -57,6 +57,65 @@ def test_scene_key_is_content_hash():
     assert cylinder_tank(facets=400).key != cylinder_tank(facets=500).key
 
 
+def test_geometry_key_ignores_the_mapped_mask_and_the_box():
+    from dataclasses import replace
+
+    from ipp.cache import content_hash
+
+    tank = cylinder_tank(facets=400)
+    other = replace(tank, mapped=~tank.mapped, box=tank.box + 1.0)
+    assert other.geometry_key == tank.geometry_key == content_hash(tank.vertices, tank.faces)
+    assert other.key != tank.key  # what also depends on the mapped facets (library, yaw table) sees the change
+    assert cylinder_tank(facets=500).geometry_key != tank.geometry_key
+
+
+def test_flight_box_margin_is_the_cameras_range():
+    """The box grows by ``margin`` (the sweep passes ``sensor.max_range``): the tank's walls sit ``margin``
+    inside the box, its top ``margin`` + 0.8 m above the dome (the paper's 30 m at 8 m)."""
+    tank = cylinder_tank(facets=400, margin=5.0)
+    np.testing.assert_allclose(tank.box, [[-11, -11, 2], [11, 11, 21.2 + 5.8]], atol=1e-12)
+    np.testing.assert_allclose(cylinder_tank(facets=400).box, [[-14, -14, 2], [14, 14, 30]], atol=1e-12)
+
+
+def test_file_scene_box_grows_by_the_margin(tmp_path):
+    path = tmp_path / "box.stl"
+    trimesh.creation.box(extents=[2.0, 4.0, 6.0]).apply_translation([0, 0, 3.0]).export(path)
+    for margin in (8.0, 3.5):
+        scene = from_file(path, margin=margin)
+        np.testing.assert_allclose(scene.box, [[-1 - margin, -2 - margin, 2.0], [1 + margin, 2 + margin, 6 + margin]],
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize("margin", [0.0, -1.0, float("nan"), float("inf"), "far", True])
+def test_bad_margin_is_named(margin, tmp_path):
+    with pytest.raises(SceneError, match=r"cylinder_tank: margin=.*expected the camera's maximal range"):
+        cylinder_tank(facets=400, margin=margin)
+
+
+def test_the_sweep_builds_the_scene_with_the_cameras_range(tmp_path, monkeypatch):
+    """``sensor.max_range=6`` gives a flight box 6 m beyond the tank, in a real trial of the sweep."""
+    from hydra import compose, initialize_config_module
+
+    import ipp.scenes as scenes
+    from ipp import sweep
+
+    built = []
+    real = scenes.cylinder_tank
+
+    def spy(**kwargs):
+        built.append(real(**kwargs))
+        raise RuntimeError("stop after the scene: this test is about its box")
+
+    monkeypatch.setattr(scenes, "cylinder_tank", spy)
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["scene.facets=400", "sensor.max_range=6.0",
+                                                       f"results_dir={tmp_path}", f"cache_dir={tmp_path / 'cache'}"])
+    outcome = sweep.run_trial(cfg)
+    assert getattr(outcome, "status", outcome) == "failed"  # the spy stopped it, as intended
+    assert len(built) == 1
+    np.testing.assert_allclose(built[0].box[1, :2], [6.0 + 6.0, 6.0 + 6.0], atol=1e-12)
+
+
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"radius": 0}, "radius=0, expected a positive length"),
     ({"dome_height": 7}, "dome_height=7, expected less than radius"),

@@ -108,10 +108,9 @@ def _symmetrize_min(matrix: np.ndarray, block: int = 512) -> float:
 
 
 def _geodesic_key(scene) -> str:
-    from ipp.cache import content_hash
-    from ipp.geodesic import ALGORITHM
+    from ipp.geodesic import geodesic_key
 
-    return content_hash(scene.key, ALGORITHM)  # as ipp.geodesic.facet_distances keys its entry
+    return geodesic_key(scene)  # the key ipp.geodesic.facet_distances stores its entry under
 
 
 def write_stand_in(scene, cache) -> np.ndarray:
