@@ -4,7 +4,8 @@
   in general (Feragen et al., CVPR 2015), so the matrix is repaired to the nearest PSD matrix (Frobenius
   norm: negative eigenvalues clipped to zero, Higham 1988) and the repair is reported.
 - :func:`identity` and :func:`spd`: the paper's uncorrelated and randomly correlated baselines, scaled to
-  exactly the trace of the scene's mGP prior.
+  exactly the trace of the scene's mGP prior with the same hyperparameters (read from a small cache entry
+  beside the mGP prior's, so a baseline after an mGP run repeats neither the geodesics nor the repair).
 - :func:`lbmatern`: a Matérn GP on the manifold from Laplace–Beltrami eigenpairs (Borovitskiy et al.,
   NeurIPS 2020), positive semi-definite by construction.
 """
@@ -19,26 +20,29 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from ipp.cache import cached, content_hash
-from ipp.geodesic import facet_distances
+from ipp.geodesic import facet_distances, geodesic_key
 from ipp.scenes import Scene
 
-VARIANCE = float(np.exp(0.3) ** 2)  # σ_f² ≈ 1.82, the authors' log-hyperparameter 0.3
-LENGTHSCALE = float(np.exp(1.3))  # l ≈ 3.67 m, the authors' log-hyperparameter 1.3
+# The one definition of each default; conf/prior/*.yaml carries the same decimals (tests/test_defaults.py).
+VARIANCE = float(np.exp(0.3) ** 2)  # σ_f² = 1.822118800390509, the authors' log-hyperparameter 0.3
+LENGTHSCALE = float(np.exp(1.3))  # l = 3.6692966676192444 m, the authors' log-hyperparameter 1.3
 MEAN = 0.5  # constant prior mean of a field normalised to [0, 1]
+MGP_VERSION = "mgp-v2"  # part of the mGP cache keys: bump when the kernel or the repair changes
 
 
 @dataclass(frozen=True, eq=False)
 class Prior:
     """A prior of the map: ``mean`` (F,), ``cov`` (F, F) PSD, and how far it was from PSD.
 
-    ``min_eigenvalue`` is the smallest eigenvalue before repair and ``correction`` the Frobenius norm of
-    the repair (0 when none was needed); both go into the run metadata.
+    ``min_eigenvalue`` is the smallest eigenvalue before repair (None where it is not computed: a random
+    SPD draw, whose eigendecomposition would cost more than the draw) and ``correction`` the Frobenius
+    norm of the repair (0 when none was needed); both go into the run metadata.
     """
 
     name: str
     mean: np.ndarray
     cov: np.ndarray
-    min_eigenvalue: float
+    min_eigenvalue: float | None
     correction: float
 
     @property
@@ -79,57 +83,91 @@ def _constant_mean(scene: Scene, mean: float) -> np.ndarray:
     return np.full(scene.n_facets, float(mean))
 
 
+def _mgp_key(scene: Scene, variance: float, lengthscale: float) -> str:
+    """Key of the mGP entries: what they depend on, the geometry (through the geodesics' key) and the
+    hyperparameters, not the mapped mask nor a hash of the F×F distances."""
+    return content_hash(MGP_VERSION, geodesic_key(scene), float(variance), float(lengthscale))
+
+
+def _mgp_entry(scene: Scene, variance: float, lengthscale: float, key: str, cache) -> dict[str, np.ndarray]:
+    """The cached repaired mGP covariance (the geodesics and the eigendecomposition run only on a miss)."""
+    def compute():
+        distances = facet_distances(scene, cache=cache)
+        repaired, min_eig, correction = nearest_psd(matern32(distances, variance, lengthscale))
+        return {"cov": repaired, "min_eigenvalue": min_eig, "correction": correction}
+
+    return cached("prior", key, compute, directory=cache, keys=("cov", "min_eigenvalue", "correction"))
+
+
+def _trace_entry(key: str, trace, cache) -> float:
+    """The mGP trace under ``key``: a scalar entry of its own, so reading it loads no F×F matrix; ``trace``
+    () -> float computes it on a miss."""
+    return float(cached("prior-trace", key, lambda: {"trace": np.float64(trace())}, directory=cache,
+                        keys=("trace",))["trace"])
+
+
 def mgp(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN,
         cache=None) -> Prior:
     """Geodesic Matérn 3/2 prior (paper Eq. 1) on facet-centre geodesic distances, repaired to PSD.
 
-    The repaired matrix is cached on disk (its eigendecomposition is the costly part).
+    The repaired matrix is cached on disk (its eigendecomposition is the costly part), and its trace beside
+    it for :func:`identity` and :func:`spd`.
     """
     _check_hyper("mgp", variance, lengthscale)
-    distances = facet_distances(scene, cache=cache)
-
-    def compute():
-        repaired, min_eig, correction = nearest_psd(matern32(distances, variance, lengthscale))
-        return {"cov": repaired, "min_eigenvalue": min_eig, "correction": correction}
-
-    key = content_hash("mgp-v1", distances, variance, lengthscale)
-    entry = cached("prior", key, compute, directory=cache, keys=("cov", "min_eigenvalue", "correction"))
-    return Prior("mgp", _constant_mean(scene, mean), entry["cov"], float(entry["min_eigenvalue"]),
-                 float(entry["correction"]))
+    key = _mgp_key(scene, variance, lengthscale)
+    entry = _mgp_entry(scene, variance, lengthscale, key, cache)
+    prior = Prior("mgp", _constant_mean(scene, mean), entry["cov"], float(entry["min_eigenvalue"]),
+                  float(entry["correction"]))
+    _trace_entry(key, lambda: prior.trace, cache)
+    return prior
 
 
-def _target_trace(scene: Scene, trace: float | None, cache) -> float:
-    """The trace to match: given, or that of the scene's default mGP prior (§V-B)."""
+def mgp_trace(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, cache=None) -> float:
+    """Tr of the scene's mGP prior with these hyperparameters (§V-B), from its scalar cache entry; on a miss
+    from the cached mGP covariance, built (geodesics, PSD repair) only if that is missing too."""
+    _check_hyper("mgp", variance, lengthscale)
+    key = _mgp_key(scene, variance, lengthscale)
+    return _trace_entry(key, lambda: np.trace(_mgp_entry(scene, variance, lengthscale, key, cache)["cov"]), cache)
+
+
+def _target_trace(name: str, scene: Scene, trace: float | None, variance: float, lengthscale: float,
+                  cache) -> float:
+    """The trace to match: given, or that of the scene's mGP prior with ``variance`` and ``lengthscale``."""
+    _check_hyper(name, variance, lengthscale)  # also when a trace is given: a bad setting is never silent
     if trace is None:
-        return mgp(scene, cache=cache).trace
-    if not (np.isfinite(trace) and trace > 0):
-        raise ValueError(f"trace={trace!r}, expected a positive number")
+        return mgp_trace(scene, variance, lengthscale, cache=cache)
+    if isinstance(trace, bool) or not (np.isfinite(trace) and trace > 0):
+        raise ValueError(f"{name}: trace={trace!r}, expected a positive number")
     return float(trace)
 
 
-def identity(scene: Scene, trace: float | None = None, mean: float = MEAN, cache=None) -> Prior:
-    """Uncorrelated prior ``(Tr / F) I`` with the trace of the mGP prior (paper §V-B, "identity")."""
-    level = _target_trace(scene, trace, cache) / scene.n_facets
+def identity(scene: Scene, trace: float | None = None, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE,
+             mean: float = MEAN, cache=None) -> Prior:
+    """Uncorrelated prior ``(Tr / F) I`` (paper §V-B, "identity"), ``Tr`` = ``trace`` or by default that of
+    the mGP prior with ``variance`` and ``lengthscale`` (:func:`mgp_trace`)."""
+    level = _target_trace("identity", scene, trace, variance, lengthscale, cache) / scene.n_facets
     return Prior("identity", _constant_mean(scene, mean), np.eye(scene.n_facets) * level, level, 0.0)
 
 
 def spd(scene: Scene, rng: np.random.Generator, trace: float | None = None, dof: int | None = None,
-        mean: float = MEAN, cache=None) -> Prior:
-    """Random SPD prior with the trace of the mGP prior (paper §V-B, "random SPD").
+        variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN, cache=None) -> Prior:
+    """Random SPD prior (paper §V-B, "random SPD") with the trace ``trace``, by default that of the mGP
+    prior with ``variance`` and ``lengthscale`` (:func:`mgp_trace`).
 
     A Wishart draw ``G Gᵀ`` with ``G`` (F, dof) standard normal from ``rng`` (default dof = F): random
-    correlations of typical size 1/√dof between all facet pairs, unrelated to the geometry.
+    correlations of typical size 1/√dof between all facet pairs, unrelated to the geometry. Positive
+    definite almost surely for dof >= F (rank dof below), so no eigenvalue is computed: ``min_eigenvalue``
+    is None.
     """
-    target = _target_trace(scene, trace, cache)
-    dof = scene.n_facets if dof is None else int(dof)
-    if dof < 1:
+    if dof is not None and (isinstance(dof, bool) or not dof >= 1):  # before the trace, which may cost an mGP
         raise ValueError(f"spd: dof={dof!r}, expected a positive integer")
+    target = _target_trace("spd", scene, trace, variance, lengthscale, cache)
+    dof = scene.n_facets if dof is None else int(dof)
     factor = rng.standard_normal((scene.n_facets, dof))
     cov = factor @ factor.T
     cov = 0.5 * (cov + cov.T)
     cov *= target / np.trace(cov)
-    min_eig = float(sla.eigh(cov, eigvals_only=True, subset_by_index=[0, 0], check_finite=False)[0])
-    return Prior("spd", _constant_mean(scene, mean), cov, min_eig, 0.0)
+    return Prior("spd", _constant_mean(scene, mean), cov, None, 0.0)
 
 
 def laplace_beltrami(scene: Scene, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +196,8 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
     _check_hyper("lbmatern", variance, lengthscale)
     if not nu > 0:
         raise ValueError(f"lbmatern: nu={nu!r}, expected a positive smoothness")
+    if isinstance(eigenpairs, bool) or not isinstance(eigenpairs, (int, np.integer)) or eigenpairs < 1:
+        raise ValueError(f"lbmatern: eigenpairs={eigenpairs!r}, expected a positive integer")
 
     def compute():
         eigenvalues, functions = laplace_beltrami(scene, eigenpairs)
@@ -166,6 +206,6 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
         cov *= variance * scene.n_facets / np.trace(cov)
         return {"cov": 0.5 * (cov + cov.T)}
 
-    key = content_hash("lbmatern-v1", scene.key, variance, lengthscale, nu, eigenpairs)
+    key = content_hash("lbmatern-v2", scene.geometry_key, variance, lengthscale, nu, eigenpairs)  # geometry only
     entry = cached("prior", key, compute, directory=cache, keys=("cov",))
     return Prior("lbmatern", _constant_mean(scene, mean), entry["cov"], 0.0, 0.0)

@@ -62,6 +62,11 @@ MAGIC_FABIAN_CONSTANT = 6.5
 MIN_SEGMENT_TIME = 0.1
 """Default floor (s) on a segment's duration, for zero-length segments without yaw change."""
 
+ENFORCE_LIMITS = True
+"""Default of ``enforce_limits`` (:meth:`Trajectory.through`, ``World``, ``trajectory.enforce_limits`` in
+conf/config.yaml): stretch segment times so sampled speed and acceleration respect the limits. Not in the
+paper or the authors' code (``False`` reproduces them), but a flown trajectory should be flyable."""
+
 _MAX_COEFFICIENTS = 20  # beyond this the solve loses more than ~1e-8 (relative) in knot continuity
 
 
@@ -427,7 +432,7 @@ class Trajectory:
         rule: str = "authors",
         *,
         min_segment_time: float = MIN_SEGMENT_TIME,
-        enforce_limits: bool = False,
+        enforce_limits: bool = ENFORCE_LIMITS,
     ) -> Trajectory:
         """The minimum-``derivative`` trajectory through ``waypoints`` (N, 4) [x, y, z, yaw], at rest at
         both ends, with segment times from ``rule`` (see :func:`segment_times`) and the yaw-rate limit
@@ -436,9 +441,10 @@ class Trajectory:
 
         Neither time rule guarantees ‖v‖ ≤ v_max or ‖a‖ ≤ a_max for the polynomial (min-snap profiles peak
         well above the mean speed, and the authors' rule is linear in d for short hops, so accelerations
-        grow as 1/d). ``enforce_limits=True`` (not in the paper or the authors' code) stretches all times
-        by the smallest common factor that brings the peaks, found on a grid of 8k points per segment, to
-        the limits to within ~0.2 % (like mav_trajectory_generation's ``scaleSegmentTimesToMeetConstraints``).
+        grow as 1/d). ``enforce_limits=True`` (the default, :data:`ENFORCE_LIMITS`; not in the paper or the
+        authors' code, which ``False`` reproduces) stretches all times by the smallest common factor that
+        brings the peaks, found on a grid of 8k points per segment, to the limits to within ~0.2 % (like
+        mav_trajectory_generation's ``scaleSegmentTimesToMeetConstraints``).
         """
         limits = Limits() if limits is None else limits
         if not isinstance(limits, Limits):

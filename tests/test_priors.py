@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from ipp.geodesic import facet_distances
-from ipp.priors import LENGTHSCALE, VARIANCE, identity, lbmatern, matern32, mgp, nearest_psd, spd
+from ipp.priors import LENGTHSCALE, VARIANCE, identity, lbmatern, matern32, mgp, mgp_trace, nearest_psd, spd
 
 
 def test_default_hyperparameters_are_the_authors():
-    assert VARIANCE == pytest.approx(1.8221, abs=1e-4)
-    assert LENGTHSCALE == pytest.approx(3.6693, abs=1e-4)
+    assert VARIANCE == np.exp(0.3) ** 2 and VARIANCE == pytest.approx(1.8221, abs=1e-4)
+    assert LENGTHSCALE == np.exp(1.3) and LENGTHSCALE == pytest.approx(3.6693, abs=1e-4)
 
 
 def test_matern32_closed_form_values():
@@ -81,7 +81,8 @@ def test_spd_is_symmetric_positive_definite_with_real_correlations(small_tank):
     prior = spd(small_tank, np.random.default_rng(4), trace=100.0)
     eigenvalues = np.linalg.eigvalsh(prior.cov)
     assert np.array_equal(prior.cov, prior.cov.T)
-    assert eigenvalues[0] > 0 and prior.min_eigenvalue == pytest.approx(eigenvalues[0], rel=1e-6)
+    assert eigenvalues[0] > 0  # a Wishart draw with dof = F: positive definite almost surely
+    assert prior.min_eigenvalue is None  # not computed: the eigendecomposition would cost more than the draw
     std = np.sqrt(np.diag(prior.cov))
     correlation = prior.cov / np.outer(std, std)
     off_diagonal = correlation[~np.eye(len(std), dtype=bool)]
@@ -137,3 +138,98 @@ def test_laplace_beltrami_eigenvalues_of_a_sphere():
 def test_bad_prior_arguments(small_tank, call, message):
     with pytest.raises(ValueError, match=message):
         call(small_tank)
+
+
+# -- identity / spd reuse the mGP prior's trace; cache keys on what an entry depends on (issue 12) ----------
+
+def forbid(monkeypatch, *names):
+    """Make each ``module.attribute`` raise when called: proof that a call path does not reach it."""
+    import importlib
+
+    for name in names:
+        module, attribute = name.rsplit(".", 1)
+
+        def fail(*args, _name=name, **kwargs):
+            raise AssertionError(f"{_name} was called")
+
+        monkeypatch.setattr(importlib.import_module(module), attribute, fail)
+
+
+EXPENSIVE = ("ipp.priors.nearest_psd", "scipy.linalg.eigh", "numpy.linalg.eigh", "numpy.linalg.eigvalsh",
+             "ipp.priors.facet_distances", "ipp.priors._mgp_entry")
+"""No eigendecomposition, no geodesics, and not even a load of the F×F mGP entry."""
+
+
+def test_identity_and_spd_after_an_mgp_prior_do_no_eigendecomposition(small_tank, tmp_path, monkeypatch):
+    reference = mgp(small_tank, cache=tmp_path).trace
+    forbid(monkeypatch, *EXPENSIVE)
+    eye = identity(small_tank, cache=tmp_path)
+    random = spd(small_tank, np.random.default_rng(0), cache=tmp_path)
+    assert eye.trace == pytest.approx(reference, rel=1e-12)
+    assert random.trace == pytest.approx(reference, rel=1e-12)
+    assert random.min_eigenvalue is None
+
+
+def test_a_trace_entry_lost_is_read_from_the_mgp_entry_without_a_repair(small_tank, tmp_path, monkeypatch):
+    reference = mgp(small_tank, cache=tmp_path).trace
+    for entry in (tmp_path / "prior-trace").glob("*.npz"):
+        entry.unlink()
+    forbid(monkeypatch, "ipp.priors.nearest_psd", "ipp.priors.facet_distances")
+    assert mgp_trace(small_tank, cache=tmp_path) == reference
+    assert list((tmp_path / "prior-trace").glob("*.npz"))  # stored again
+
+
+def test_identity_and_spd_match_the_mgp_prior_of_their_own_hyperparameters(small_tank, tmp_path):
+    variance, lengthscale = 2.5, 2.0
+    reference = mgp(small_tank, variance, lengthscale, cache=tmp_path).trace
+    default = mgp(small_tank, cache=tmp_path).trace
+    assert abs(reference - default) > 0.1 * default  # another prior: the test below can tell them apart
+    assert identity(small_tank, variance=variance, lengthscale=lengthscale, cache=tmp_path).trace == pytest.approx(
+        reference, rel=1e-12)
+    random = spd(small_tank, np.random.default_rng(1), variance=variance, lengthscale=lengthscale, cache=tmp_path)
+    assert random.trace == pytest.approx(reference, rel=1e-12)
+
+
+def test_the_sweep_hands_identity_the_configured_hyperparameters(small_tank, tmp_path):
+    """``prior=identity prior.variance=...`` (as in a priors sweep): the configured mGP, not the default."""
+    from hydra import compose, initialize_config_module
+
+    from ipp.sweep import _call, trial_streams
+
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["prior=identity", "prior.variance=2.5",
+                                                       "prior.lengthscale=2.0"])
+    built = _call(cfg.prior, trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+    assert built.trace == pytest.approx(mgp(small_tank, 2.5, 2.0, cache=tmp_path).trace, rel=1e-12)
+
+
+def test_mgp_is_keyed_on_geometry_not_on_the_mapped_mask(small_tank, tmp_path, monkeypatch):
+    """Changing which facets are mapped reuses the prior (and the geodesics): no repair, no distances read."""
+    from dataclasses import replace
+
+    first = mgp(small_tank, cache=tmp_path)
+    remapped = replace(small_tank, mapped=np.zeros(small_tank.n_facets, dtype=bool))
+    assert remapped.key != small_tank.key and remapped.geometry_key == small_tank.geometry_key
+    forbid(monkeypatch, "ipp.priors.nearest_psd", "ipp.priors.facet_distances")
+    np.testing.assert_array_equal(mgp(remapped, cache=tmp_path).cov, first.cov)
+    assert identity(remapped, cache=tmp_path).trace == pytest.approx(first.trace, rel=1e-12)
+
+
+def test_another_hyperparameter_is_another_entry(small_tank, tmp_path, monkeypatch):
+    mgp(small_tank, cache=tmp_path)
+    forbid(monkeypatch, "ipp.priors.nearest_psd")
+    mgp(small_tank, cache=tmp_path)  # a hit
+    with pytest.raises(AssertionError, match="nearest_psd was called"):
+        mgp(small_tank, lengthscale=LENGTHSCALE * (1 + 1e-12), cache=tmp_path)
+
+
+@pytest.mark.parametrize(("call", "message"), [
+    (lambda s: identity(s, variance=0.0), r"identity: variance=0.0, expected a positive number"),
+    (lambda s: spd(s, np.random.default_rng(0), lengthscale=-1.0), r"spd: lengthscale=-1.0, expected a positive"),
+    (lambda s: spd(s, np.random.default_rng(0), trace=1.0, variance=float("nan")), r"spd: variance=nan"),
+    (lambda s: identity(s, trace=True), r"identity: trace=True, expected a positive number"),
+])
+def test_bad_baseline_hyperparameters(small_tank, call, message):
+    with pytest.raises(ValueError, match=message):
+        call(small_tank)
+

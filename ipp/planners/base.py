@@ -17,7 +17,7 @@ from ipp.geometry import ESDF, UAV_RADIUS, line_of_sight_many
 from ipp.mapping import GaussianMap, InformationGain
 from ipp.scenes import Scene
 from ipp.sensors import Camera
-from ipp.trajectory import Limits, Trajectory, segment_times, wrap_angle
+from ipp.trajectory import ENFORCE_LIMITS, Limits, Trajectory, segment_times, wrap_angle
 from ipp.viewpoints import YAW_SPACING, Library, YawTable, build_library, build_yaw_table
 
 COLLISION_SPACING = 0.25  # m between trajectory samples checked against the ESDF (half a voxel)
@@ -37,7 +37,7 @@ class World:
     coefficients: int = 12
     derivative: int = 4
     time_rule: str = "authors"
-    enforce_limits: bool = True
+    enforce_limits: bool = ENFORCE_LIMITS
     radius: float = UAV_RADIUS
 
     @classmethod

@@ -1,4 +1,6 @@
 # Uncorrelated prior with the mGP prior's trace (§V-B).
 _target_: ipp.priors.identity
-trace: null             # null = the scene's mGP trace
+trace: null             # null = the trace of the scene's mGP prior with the hyperparameters below
+variance: 1.822118800390509   # of that mGP prior (as conf/prior/mgp.yaml): set both to compare like with like
+lengthscale: 3.6692966676192444
 mean: 0.5

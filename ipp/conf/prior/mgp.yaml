@@ -1,5 +1,6 @@
-# Geodesic Matérn 3/2 (Eq. 1), the authors' hyperparameters exp(0.3)², exp(1.3).
+# Geodesic Matérn 3/2 (Eq. 1), the authors' hyperparameters exp(0.3)², exp(1.3): the exact decimals of
+# ipp.priors.VARIANCE / LENGTHSCALE (they are part of the prior's cache key; tests/test_defaults.py checks).
 _target_: ipp.priors.mgp
-variance: 1.8221188
-lengthscale: 3.6692967
+variance: 1.822118800390509
+lengthscale: 3.6692966676192444
 mean: 0.5

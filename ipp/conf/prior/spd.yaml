@@ -1,6 +1,8 @@
 # Random SPD prior with the mGP prior's trace (§V-B), drawn per trial.
 _target_: ipp.priors.spd
 rng: null               # filled with the trial's prior stream
-trace: null
-dof: null
+trace: null             # null = the trace of the scene's mGP prior with the hyperparameters below
+dof: null               # Wishart degrees of freedom; null = the number of facets
+variance: 1.822118800390509   # of that mGP prior (as conf/prior/mgp.yaml): set both to compare like with like
+lengthscale: 3.6692966676192444
 mean: 0.5
