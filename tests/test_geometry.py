@@ -4,7 +4,6 @@ ground and flight-box obstacles, line of sight (scalar and vectorised), caching 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -116,10 +115,8 @@ def test_line_of_sight_many_equals_scalar(esdf):
     np.testing.assert_array_equal(line_of_sight_many(esdf, start, ends, radius=2.0, step=0.1),
                                   [line_of_sight(esdf, start, e, radius=2.0, step=0.1) for e in ends])
     assert line_of_sight_many(esdf, start, np.empty((0, 3))).shape == (0,)
-
-    t0 = time.perf_counter()
-    line_of_sight_many(esdf, start, ends[:50], radius=UAV_RADIUS)
-    print(f"line_of_sight_many, 50 ends: {1e3 * (time.perf_counter() - t0):.2f} ms")
+    np.testing.assert_array_equal(line_of_sight_many(esdf, start, ends[:50], radius=UAV_RADIUS),
+                                  [line_of_sight(esdf, start, e, radius=UAV_RADIUS) for e in ends[:50]])
 
 
 def test_open_mesh_is_unsigned(small_tank, tmp_path):
@@ -137,17 +134,23 @@ def test_open_mesh_is_unsigned(small_tank, tmp_path):
     assert np.abs(field.mesh_distance(points) - exact).max() <= VOXEL_DIAGONAL
 
 
-def test_cache_and_key(small_tank, tmp_path):
-    t0 = time.perf_counter()
+def test_cache_and_key(small_tank, tmp_path, monkeypatch):
+    import ipp.geometry as geometry
+
     first = ESDF.build(small_tank, directory=tmp_path)
-    cold = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    second = ESDF.build(small_tank, directory=tmp_path)
-    warm = time.perf_counter() - t0
-    print(f"ESDF small tank: build {cold:.2f} s, from cache {1e3 * warm:.1f} ms")
+
+    def recompute(*args, **kwargs):
+        raise AssertionError("the ESDF was recomputed instead of read from the cache")
+
+    with monkeypatch.context() as patch:  # a cache hit (cold / cached times: `python -m ipp.bench`)
+        patch.setattr(geometry, "_mesh_sdf", recompute)
+        second = ESDF.build(small_tank, directory=tmp_path)
+        # the field depends on the geometry and the box, not on which facets are mapped
+        unmapped = _scene("tank", small_tank.mesh, np.zeros(small_tank.n_facets, bool), small_tank.box)
+        third = ESDF.build(unmapped, directory=tmp_path)
     np.testing.assert_array_equal(first.values, second.values)
-    assert first.key == second.key
-    assert warm < 0.5
+    np.testing.assert_array_equal(first.values, third.values)
+    assert first.key == second.key == third.key
     coarse = ESDF.build(small_tank, resolution=1.0, directory=tmp_path)
     assert coarse.key != first.key
     assert coarse.values.shape[0] < first.values.shape[0]

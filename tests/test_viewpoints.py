@@ -5,7 +5,6 @@ bad input."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -66,17 +65,13 @@ def test_yaw_is_the_argmax_over_the_grid(tank, library):
     assert best_yaw(tank, camera, position, n_yaws=12)[0] == pytest.approx(yaw)
 
 
-def test_best_yaw_matches_library_and_is_fast(tank, library):
+def test_best_yaw_matches_library(tank, library):
+    """The batched search of all positions at once equals the library's and a search of a subset (its
+    speed is printed by ``python -m ipp.bench``)."""
     camera = Camera()
     np.testing.assert_allclose(best_yaw(tank, camera, library.positions), library.yaws)
-    positions = library.positions[:10]
-    best_yaw(tank, camera, positions)  # warm the facet-centre KD-tree
-    t0 = time.perf_counter()
-    yaws = best_yaw(tank, camera, positions)
-    elapsed = time.perf_counter() - t0
-    print(f"best_yaw, 10 positions × 36 yaws: {1e3 * elapsed:.1f} ms")
-    assert yaws.shape == (10,)
-    assert elapsed < 1.0
+    yaws = best_yaw(tank, camera, library.positions[:10])
+    np.testing.assert_array_equal(yaws, library.yaws[:10])
     assert best_yaw(tank, camera, np.empty((0, 3))).shape == (0,)
     # Inside the tank nothing is seen: the first yaw of the grid.
     assert best_yaw(tank, camera, [0.0, 0.0, 10.0])[0] == -math.pi
@@ -119,15 +114,17 @@ def test_shell_is_deterministic_and_drops_blocked_candidates(tank, esdf):
     np.testing.assert_array_equal(library.source, [1, 4])
 
 
-def test_cached_build_equals_first_and_is_fast(small_tank, tmp_path):
-    t0 = time.perf_counter()
+def test_cached_build_equals_first_and_is_read_not_recomputed(small_tank, tmp_path, monkeypatch):
+    import ipp.viewpoints as viewpoints
+
     first = build_library(small_tank, directory=tmp_path)  # also builds the ESDF
-    cold = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    second = build_library(small_tank, directory=tmp_path)
-    warm = time.perf_counter() - t0
-    print(f"library small tank: cold {cold:.2f} s (with ESDF), from cache {1e3 * warm:.1f} ms")
-    assert warm < 0.5
+
+    def recompute(*args, **kwargs):
+        raise AssertionError("the library was recomputed instead of read from the cache")
+
+    with monkeypatch.context() as patch:  # a cache hit (cold / cached times: `python -m ipp.bench`)
+        patch.setattr(viewpoints, "_library_arrays", recompute)
+        second = build_library(small_tank, directory=tmp_path)
     for name in ("poses", "seen", "source"):
         np.testing.assert_array_equal(getattr(first, name), getattr(second, name))
     for name in ("indptr", "facets", "distances"):

@@ -55,11 +55,13 @@ def _random_poses(scene, rng, count: int) -> np.ndarray:
 
 
 def sensing(repeats: int) -> dict:
-    """Visibility of 1 and 1000 poses (occlusion on / off), ESDF build and library build, cold and cached."""
-    from ipp.geometry import ESDF
+    """Visibility of 1 and 1000 poses (occlusion on / off), ESDF build and library build, cold and cached;
+    best yaw of 10 positions, line of sight to 50 ends, and one 4-waypoint trajectory build."""
+    from ipp.geometry import ESDF, UAV_RADIUS, line_of_sight_many
     from ipp.scenes import airliner, cylinder_tank
     from ipp.sensors import Camera
-    from ipp.viewpoints import build_library
+    from ipp.trajectory import Trajectory
+    from ipp.viewpoints import best_yaw, build_library
 
     rows = {}
     for make in (cylinder_tank, airliner):
@@ -73,6 +75,12 @@ def sensing(repeats: int) -> dict:
             row["library_cold_s"], library = once(build)
             row["library_cached_s"] = median_time(build, repeats)
             row["library_poses"] = len(library)
+            camera, start = Camera(), library.positions[0]
+            best_yaw(scene, camera, library.positions[:10])  # warm the facet-centre KD-tree
+            row["best_yaw_10_s"] = median_time(partial(best_yaw, scene, camera, library.positions[:10]), repeats)
+            ends = np.random.default_rng(3).uniform(scene.box[0], scene.box[1], size=(50, 3))
+            row["line_of_sight_50_s"] = median_time(partial(line_of_sight_many, esdf, start, ends,
+                                                            radius=UAV_RADIUS), 5 * repeats)
         poses = _random_poses(scene, np.random.default_rng(0), 1000)
         scene.mesh.ray.intersects_any(np.zeros((1, 3)), np.ones((1, 3)))  # build the ray engine once
         for occlusion in (True, False):
@@ -81,6 +89,8 @@ def sensing(repeats: int) -> dict:
             row[f"visible_1_{tag}_s"] = median_time(partial(camera.visible, scene, poses[0]), 20 * repeats)
             row[f"visible_1000_{tag}_s"] = median_time(partial(camera.views, scene, poses), repeats)
         rows[scene.name] = row
+    waypoints = np.array([[-7.07, -7.07, 4, np.pi / 4], [0, -10, 8, 1.0], [8, -3, 12, 2.5], [10, 5, 6, -2.5]])
+    rows["cylinder"]["trajectory_build_s"] = median_time(partial(Trajectory.through, waypoints), 100 * repeats)
     return rows
 
 
@@ -151,7 +161,12 @@ def report(results: dict) -> None:
     for name, r in results["sensing"].items():
         occlusion = r["visible_1000_occluded_s"] / r["visible_1000_unoccluded_s"]
         batch = r["visible_1000_occluded_s"] / r["visible_1_occluded_s"]
-        print(f"  {name}: occlusion costs {occlusion:.2f}x for 1000 poses; 1000 poses batched cost {batch:.0f}x one")
+        print(f"  {name}: occlusion costs {occlusion:.2f}x for 1000 poses; 1000 poses batched cost {batch:.0f}x one;"
+              f" best yaw of 10 positions x 36 yaws {r['best_yaw_10_s'] * 1e3:.1f} ms; line of sight to 50 ends"
+              f" {r['line_of_sight_50_s'] * 1e3:.2f} ms")
+    if "trajectory_build_s" in results["sensing"].get("cylinder", {}):
+        print(f"  trajectory through 4 waypoints (min snap, limits enforced): "
+              f"{results['sensing']['cylinder']['trajectory_build_s'] * 1e6:.0f} µs (median)")
     o = results["objective"]
     print(f"objective on the tank ({o['facets']} facets; {o['trajectories']} of the trajectories CMA-ES scores in a "
           f"replan, {o['images_per_trajectory']:.1f} images, {o['facets_per_trajectory']:.0f} facets each; "
