@@ -190,17 +190,27 @@ def test_identity_and_spd_match_the_mgp_prior_of_their_own_hyperparameters(small
     assert random.trace == pytest.approx(reference, rel=1e-12)
 
 
-def test_the_sweep_hands_identity_the_configured_hyperparameters(small_tank, tmp_path):
-    """``prior=identity prior.variance=...`` (as in a priors sweep): the configured mGP, not the default."""
+@pytest.mark.parametrize("overrides", [[], ["prior.variance=2.5", "prior.lengthscale=2.0"]],
+                         ids=["conf defaults", "configured"])
+def test_an_identity_or_spd_trial_after_an_mgp_trial_reuses_its_trace(small_tank, tmp_path, monkeypatch, overrides):
+    """As a priors sweep runs them (``prior=mgp,identity,spd`` with the same ``prior.*`` overrides): the
+    baselines get the trace of the mGP prior the mGP arm built, with no eigendecomposition, no geodesics."""
     from hydra import compose, initialize_config_module
 
     from ipp.sweep import _call, trial_streams
 
-    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["prior=identity", "prior.variance=2.5",
-                                                       "prior.lengthscale=2.0"])
-    built = _call(cfg.prior, trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
-    assert built.trace == pytest.approx(mgp(small_tank, 2.5, 2.0, cache=tmp_path).trace, rel=1e-12)
+    def build(option):
+        with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+            cfg = compose(config_name="config", overrides=[f"prior={option}", *overrides])
+        return _call(cfg.prior, trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+
+    reference = build("mgp").trace
+    forbid(monkeypatch, *EXPENSIVE)
+    assert build("identity").trace == pytest.approx(reference, rel=1e-12)
+    assert build("spd").trace == pytest.approx(reference, rel=1e-12)
+    monkeypatch.undo()
+    variance, lengthscale = (2.5, 2.0) if overrides else (VARIANCE, LENGTHSCALE)
+    assert reference == mgp(small_tank, variance, lengthscale, cache=tmp_path).trace
 
 
 def test_mgp_is_keyed_on_geometry_not_on_the_mapped_mask(small_tank, tmp_path, monkeypatch):
