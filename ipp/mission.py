@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ipp.mapping import GaussianMap
-from ipp.planners.base import COLLISION_SPACING, Planner, World, next_measurement_offset
+from ipp.planners.base import Planner, World, next_measurement_offset
 from ipp.priors import Prior
 from ipp.trajectory import Trajectory
 
@@ -21,13 +21,22 @@ PATH_STEP = 0.5  # s between samples of the flown path kept for the figures
 class MissionResult:
     """One mission: ``records`` (one dict per image, see :func:`run_mission`), map ``snapshots`` after the
     first image, the image nearest mid-budget and the last (label → (t, mean (F,), variance (F,))), the
-    flown ``path`` (K, 5) ``[t, x, y, z, yaw]`` every 0.5 s, and the final map."""
+    flown ``path`` (K, 5) ``[t, x, y, z, yaw]`` every 0.5 s, and the final map.
+
+    ``planner_notes`` has one line per fallback of the mission ("replan k: ..."; a collision repair or
+    replacement, CMA-ES abandoned for the greedy plan) and ``fallbacks`` counts them."""
 
     records: list[dict]
     snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]]
     path: np.ndarray
     final_map: GaussianMap
     planner_notes: list[str] = field(default_factory=list)
+    fallbacks: int = 0
+
+    def __post_init__(self):
+        if self.fallbacks != len(self.planner_notes):
+            raise ValueError(f"MissionResult: fallbacks={self.fallbacks!r}, expected one per planner note "
+                             f"({len(self.planner_notes)})")
 
 
 def default_start(world: World) -> np.ndarray:
@@ -44,12 +53,6 @@ def _arc_lengths(trajectory: Trajectory, times: np.ndarray, until: float) -> np.
     grid = np.linspace(0.0, until, max(2, int(np.ceil(until / 0.05)) + 1))
     steps = np.linalg.norm(np.diff(trajectory.sample(grid).position, axis=0), axis=1)
     return np.interp(times, grid, np.concatenate([[0.0], np.cumsum(steps)]))
-
-
-def _clearance(world: World, trajectory: Trajectory, until: float) -> float:
-    """Smallest ESDF value along the part of ``trajectory`` flown, i.e. up to ``until`` s."""
-    count = max(2, int(np.ceil(trajectory.path_length() / COLLISION_SPACING)) + 1)
-    return float(world.esdf(trajectory.sample(np.linspace(0.0, until, count)).position).min())
 
 
 def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray, budget: float,
@@ -87,10 +90,13 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         replan += 1
         started = time.perf_counter()
         trajectory = planner.plan(world, gmap, pose, elapsed, budget - elapsed, planner_rng)
+        notes.extend(f"replan {replan}: {note}" for note in getattr(planner, "notes", ()))
+        # The mission's own flight check: a planner's colliding trajectory is repaired or replaced (a
+        # fallback), and if neither is collision-free World.ensure_safe raises rather than fly it.
+        trajectory, note = world.ensure_safe(trajectory)
+        if note:
+            notes.append(f"replan {replan}: mission: {note}")
         plan_s = time.perf_counter() - started
-        fallback = getattr(getattr(planner, "report", None), "fallback", "")
-        if fallback:
-            notes.append(f"replan {replan}: {fallback}")
         until = min(trajectory.duration, budget - elapsed)  # the last trajectory is cut at B
         if until <= MIN_PROGRESS:
             break
@@ -98,7 +104,7 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         keep = times <= until + 1e-9
         times, poses = times[keep], poses[keep]
         *lengths, flown_here = _arc_lengths(trajectory, np.append(times, until), until)  # one sampling pass
-        clearance = _clearance(world, trajectory, until)
+        clearance = world.clearance(trajectory, until)  # the flight check's samples of the part flown
         for t, at, length in zip(times, poses, lengths, strict=True):
             image(elapsed + t, at, flown + length, clearance, plan_s, replan)
         sampled = trajectory.sample(np.arange(0.0, until, PATH_STEP))
@@ -110,4 +116,4 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
     path.append(np.array([[elapsed, *pose]]))
     snapshots.setdefault("middle", snapshots["start"])
     snapshots["end"] = (records[-1]["t"], gmap.mean.copy(), gmap.variance)
-    return MissionResult(records, snapshots, np.vstack(path), gmap, notes)
+    return MissionResult(records, snapshots, np.vstack(path), gmap, notes, len(notes))

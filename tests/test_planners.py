@@ -1,5 +1,6 @@
 """Planners (paper §IV-D, §V-A) and the receding-horizon mission (§IV-A)."""
 
+import itertools
 import os
 
 import numpy as np
@@ -16,6 +17,7 @@ from ipp.priors import Prior, identity, mgp
 from ipp.scenes import _grown_box, _scene
 
 FAST_IPP = {"iterations": 4}  # CMA-ES is the slow part; its full 45 iterations run in the claim sweep
+CMAES_ITERATIONS = 10  # measured: beats greedy on 7 of 8 replans (median x1.25; a sign-flipped CMA-ES 3 of 8, x0.93)
 
 
 @pytest.fixture(scope="module")
@@ -92,21 +94,26 @@ def test_same_seed_gives_identical_records(tank_world, name):
     assert strip[0] == strip[1]
 
 
-def test_cmaes_never_returns_worse_than_its_greedy_start(tank_world):
-    prior = mgp(tank_world.scene)
-    gmap = GaussianMap.from_prior(prior, tank_world.scene.mapped)
-    planner = InformativePlanner(iterations=6)
-    for trial in range(3):
-        rng = np.random.default_rng(trial)
-        start = tank_world.library.poses[trial * 7 % len(tank_world.library)]
-        trajectory = planner.plan(tank_world, gmap, start, 0.0, 120.0, rng)
-        flown = Objective(tank_world, gmap, 0.0, 120.0, planner.collision_weight)(trajectory)
-        best = max(planner.report.greedy.utility, planner.report.optimized.utility)
-        assert planner.report.chosen == ("cmaes" if planner.report.optimized.utility > planner.report.greedy.utility
-                                         else "greedy")
-        assert flown.utility == pytest.approx(best, rel=1e-12)  # the better of the two is flown
-        assert flown.utility >= planner.report.greedy.utility - 1e-12
-        assert planner.report.evaluations >= 6 * 10  # pycma's default population for 9-D is 10
+def test_cmaes_improves_the_greedy_objective_over_many_real_replans(tank_world):
+    """CMA-ES (§IV-D.3) must find better trajectories than its greedy start on most replans: measured on real
+    replans from 8 library poses of the small tank, at 2 points of the mission clock. A broken optimiser
+    (wrong sign, decoding, bounds or ranking) would rarely beat the greedy plan; a sound one does on most."""
+    gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
+    planner = InformativePlanner(iterations=CMAES_ITERATIONS)
+    library = tank_world.library
+    greedy, optimized, flown = [], [], []
+    for k, index in enumerate(np.linspace(0, len(library) - 1, 8).astype(int)):
+        elapsed = 0.0 if k % 2 == 0 else 47.0
+        trajectory = planner.plan(tank_world, gmap, library.poses[index], elapsed, 120.0 - elapsed,
+                                  np.random.default_rng(k))
+        greedy.append(planner.report.greedy.utility)
+        optimized.append(planner.report.optimized.utility)
+        flown.append(Objective(tank_world, gmap, elapsed, 120.0 - elapsed, planner.collision_weight)(trajectory))
+        assert planner.report.evaluations == CMAES_ITERATIONS * 10  # pycma's default population for 9-D is 10
+    greedy, optimized = np.array(greedy), np.array(optimized)
+    assert np.mean(optimized > greedy) >= 0.75, np.round(optimized / greedy, 3)
+    assert np.median(optimized / greedy) >= 1.1, np.round(optimized / greedy, 3)
+    assert all(f.collisions == 0 for f in flown)
 
 
 def test_cmaes_leaves_global_numpy_state_alone_and_writes_nothing(tank_world, tmp_path, monkeypatch):
@@ -222,22 +229,37 @@ def test_spiral_order_sweeps_bands_then_azimuths():
     np.testing.assert_array_equal(order, [4, 5, 6, 7, 3, 0, 1, 2])  # low band first, then continue round
 
 
-def test_two_opt_tour_is_a_permutation_no_longer_than_nearest_neighbour():
+def _open_tour_length(distances, tour):
+    path = [0, *tour]
+    return sum(distances[a, b] for a, b in zip(path[:-1], path[1:], strict=True))
+
+
+def test_two_opt_tour_against_brute_force_on_small_instances():
+    """tour_order against every permutation (n <= 8 nodes): a permutation of 1..n-1, never longer than
+    nearest neighbour, a 2-opt local optimum (no reversal of any stretch, the last included, shortens
+    it; all tried by brute force), and optimal on most random instances."""
     rng = np.random.default_rng(0)
-    points = rng.uniform(0, 30, (25, 2))
-    distances = np.linalg.norm(points[:, None] - points[None], axis=2)
-    order = tour_order(distances)
-    assert sorted(order) == list(range(1, 25))
-
-    def length(tour):
-        path = [0, *tour]
-        return sum(distances[a, b] for a, b in zip(path[:-1], path[1:], strict=True))
-
-    nearest, left = [0], set(range(1, 25))
-    while left:
-        nearest.append(min(left, key=lambda j: distances[nearest[-1], j]))
-        left.remove(nearest[-1])
-    assert length(order) <= length(nearest[1:]) + 1e-9
+    optimal = 0
+    for instance in range(40):
+        n = 5 + instance % 4
+        points = rng.uniform(0, 30, (n, 2))
+        distances = np.linalg.norm(points[:, None] - points[None], axis=2)
+        order = list(tour_order(distances))
+        assert sorted(order) == list(range(1, n))
+        length = _open_tour_length(distances, order)
+        best = min(_open_tour_length(distances, p) for p in itertools.permutations(range(1, n)))
+        assert best - 1e-9 <= length
+        nearest, left = [0], set(range(1, n))
+        while left:
+            nearest.append(min(left, key=lambda j: distances[nearest[-1], j]))
+            left.remove(nearest[-1])
+        assert length <= _open_tour_length(distances, nearest[1:]) + 1e-9
+        for i in range(len(order)):
+            for j in range(i + 1, len(order)):
+                moved = order[:i] + order[i:j + 1][::-1] + order[j + 1:]
+                assert _open_tour_length(distances, moved) >= length - 1e-9, (instance, i, j)
+        optimal += length <= best + 1e-9
+    assert optimal >= 30, optimal
 
 
 @pytest.mark.parametrize(("make", "message"), [
@@ -257,3 +279,59 @@ def test_bad_budget(tank_world):
     with pytest.raises(ValueError, match="budget=0.0, expected a positive flight time"):
         run_mission(tank_world, RandomPlanner(), mgp(tank_world.scene), heat(tank_world.scene, field), 0.0,
                     noise, planner_rng)
+
+
+def _cmaes_raises(monkeypatch, error):
+    """Make every CMA-ES candidate's decoding raise ``error`` (the greedy plan is untouched)."""
+    def broken(self, world, start, x):
+        raise error
+    monkeypatch.setattr(InformativePlanner, "_decode", broken)
+
+
+def test_a_programming_error_in_cmaes_fails_the_plan_instead_of_falling_back(tank_world, monkeypatch):
+    _cmaes_raises(monkeypatch, ValueError("shapes (3,) and (4,) not aligned"))  # a shape bug, not numerics
+    gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
+    with pytest.raises(ValueError, match="not aligned"):
+        InformativePlanner(**FAST_IPP).plan(tank_world, gmap, tank_world.scene.start, 0.0, 60.0,
+                                            np.random.default_rng(0))
+    field, noise, planner_rng = streams()
+    with pytest.raises(ValueError, match="not aligned"):
+        run_mission(tank_world, InformativePlanner(**FAST_IPP), mgp(tank_world.scene), heat(tank_world.scene, field),
+                    15.0, noise, planner_rng)
+
+
+def test_a_failed_cholesky_in_cmaes_falls_back_to_greedy_and_every_fallback_is_counted(tank_world, monkeypatch):
+    _cmaes_raises(monkeypatch, np.linalg.LinAlgError("Matrix is not positive definite"))
+    field, noise, planner_rng = streams()
+    planner = InformativePlanner(**FAST_IPP)
+    result = run_mission(tank_world, planner, mgp(tank_world.scene), heat(tank_world.scene, field), 40.0, noise,
+                         planner_rng)
+    replans = max(r["replan"] for r in result.records)
+    abandoned = [note for note in result.planner_notes if "CMA-ES abandoned" in note]
+    assert [note.split(":")[0] for note in abandoned] == [f"replan {k}" for k in range(1, replans + 1)]
+    assert all("LinAlgError: Matrix is not positive definite" in note for note in abandoned)
+    assert result.fallbacks == len(result.planner_notes) >= replans  # plus any collision repairs
+    assert planner.report.chosen == "greedy" and planner.report.optimized is None
+
+
+def test_collision_repairs_of_every_planner_are_counted_by_the_mission(tank_world):
+    """Each planner's own fallback lines (``notes``) reach the mission's notes, one per fallback, in order."""
+    repairs = 0
+    for name in PLANNERS:
+        planner, seen = make_planner(name), []
+        plan = planner.plan
+
+        def recording(*args, plan=plan, planner=planner, seen=seen):
+            trajectory = plan(*args)
+            seen.extend(planner.notes)
+            assert tank_world.is_safe(trajectory)
+            return trajectory
+
+        planner.plan = recording
+        field, noise, planner_rng = streams(2)
+        result = run_mission(tank_world, planner, mgp(tank_world.scene), heat(tank_world.scene, field), 40.0, noise,
+                             planner_rng)
+        assert [note.split(": ", 1)[1] for note in result.planner_notes] == seen
+        assert result.fallbacks == len(seen)
+        repairs += sum(note.startswith(("trajectory re", "greedy plan: trajectory re")) for note in seen)
+    assert repairs > 0  # the random planner's polynomials bulge into obstacles now and then

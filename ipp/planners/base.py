@@ -20,7 +20,13 @@ from ipp.sensors import Camera
 from ipp.trajectory import ENFORCE_LIMITS, Limits, Trajectory, segment_times, wrap_angle
 from ipp.viewpoints import YAW_SPACING, Library, YawTable, build_library, build_yaw_table
 
-COLLISION_SPACING = 0.25  # m between trajectory samples checked against the ESDF (half a voxel)
+COLLISION_SPACING = 0.25  # m between trajectory samples the objective scores (half a voxel, §IV-D.4)
+FLIGHT_SPACING = 0.02  # m between the samples of the flight check (see World.clearances for the margin)
+REPAIR_ROUNDS = 4  # rounds of midpoint insertion before a colliding trajectory is replaced by straight segments
+
+
+class CollisionError(RuntimeError):
+    """No collision-free trajectory could be made from a plan: the mission stops rather than fly it."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,21 +64,90 @@ class World:
         return Trajectory.through(waypoints, self.limits, self.coefficients, self.derivative, self.time_rule,
                                   enforce_limits=self.enforce_limits)
 
-    def safe_trajectory(self, waypoints: np.ndarray, refinements: int = 4) -> Trajectory:
-        """Like :meth:`trajectory`, but where the polynomial bulges into an obstacle between waypoints in
-        line of sight, a midpoint is inserted in each colliding segment (up to ``refinements`` rounds) so
-        it hugs the straight line there; the other segments keep their timing."""
+    def clearances(self, trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+        """The flight check's samples of ``trajectory``: times (K,) from 0 to its duration and the ESDF
+        clearance (K,) there, consecutive positions at most ``FLIGHT_SPACING`` apart.
+
+        Why it cannot hide a collision: the interpolated ESDF changes by at most √3 m per m (each partial
+        derivative of the trilinear field is a convex combination of node differences / voxel, ≤ 1 for a
+        distance field; the box and ground terms are exact and 1-Lipschitz), and every point of the path
+        is within FLIGHT_SPACING / 2 of a sample, so the clearance between samples is at most
+        √3 · FLIGHT_SPACING / 2 ≈ 0.017 m below the sampled minimum. (The ESDF itself may overstate the
+        true distance to the mesh by up to ~0.1 m near sharp edges, see :mod:`ipp.geometry`; like the
+        paper and the authors, the UAV radius is applied to the ESDF, the one collision model of all
+        planners, the objective and the records.)
+        """
+        count = max(2, int(math.ceil(trajectory.duration * self.limits.v_max / FLIGHT_SPACING)) + 1)
+        while True:  # uniform in time; refined until no step between samples exceeds FLIGHT_SPACING
+            times = np.linspace(0.0, trajectory.duration, count)
+            positions = trajectory.evaluate(times)[:, :3]
+            longest = float(np.linalg.norm(np.diff(positions, axis=0), axis=1).max(initial=0.0))
+            if longest <= FLIGHT_SPACING:
+                return times, self.esdf(positions)
+            count = int(math.ceil((count - 1) * longest / FLIGHT_SPACING * 1.05)) + 1
+
+    def clearance(self, trajectory: Trajectory, until: float | None = None) -> float:
+        """Smallest clearance (m) of the flight check's samples (:meth:`clearances`) up to ``until`` s
+        (default: the whole trajectory). The samples are those of the whole trajectory, so the clearance
+        of a part flown is never below that of the whole."""
+        times, values = self.clearances(trajectory)
+        if until is not None:
+            values = values[times <= until + 1e-12]
+        return float(values.min())
+
+    def is_safe(self, trajectory: Trajectory) -> bool:
+        """Whether every flight-check sample of ``trajectory`` has clearance >= the UAV radius."""
+        return self.clearance(trajectory) >= self.radius
+
+    def straight_trajectory(self, waypoints: np.ndarray) -> Trajectory:
+        """Straight rest-to-rest segments through ``waypoints`` (N, 4): each segment is the single-segment
+        polynomial :meth:`trajectory` of its two ends (at rest at both, so it follows the straight line),
+        with that hop's timing (yaw-rate limit and ``enforce_limits`` included)."""
         waypoints = np.asarray(waypoints, dtype=float)
-        trajectory = self.trajectory(waypoints)
-        for _ in range(refinements):
-            times = np.arange(0.0, trajectory.duration, COLLISION_SPACING / self.limits.v_max)
-            hits = times[self.esdf(trajectory.sample(times).position) < self.radius]
-            if len(hits) == 0:
-                break
-            colliding = np.unique(np.searchsorted(trajectory.times, hits, side="right") - 1)
+        hops = [self.trajectory(waypoints[i:i + 2]) for i in range(len(waypoints) - 1)]
+        knots = np.zeros((len(waypoints), *hops[0].knot_derivatives.shape[1:]))  # at rest at every waypoint
+        knots[:, 0, :3] = waypoints[:, :3]
+        knots[:, 0, 3] = waypoints[0, 3] + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(waypoints[:, 3])))])
+        return Trajectory(np.array([hop.duration for hop in hops]), knots, self.derivative, waypoints=waypoints)
+
+    def safe_trajectory(self, waypoints: np.ndarray) -> tuple[Trajectory, str]:
+        """The trajectory through ``waypoints`` (N, 4) made safe to fly: see :meth:`ensure_safe`."""
+        return self.ensure_safe(self.trajectory(waypoints))
+
+    def ensure_safe(self, trajectory: Trajectory) -> tuple[Trajectory, str]:
+        """``trajectory`` if it passes the flight check (:meth:`is_safe`), else a repair or a replacement
+        through its waypoints, with a one-line note saying which ("" when none was needed).
+
+        1. Repair: where the polynomial bulges into an obstacle, a midpoint is inserted in each colliding
+           segment so that it hugs the straight line there (up to ``REPAIR_ROUNDS`` rounds).
+        2. Replacement: straight rest-to-rest segments (:meth:`straight_trajectory`), safe whenever
+           consecutive waypoints are in line of sight (which the planners' waypoints are, checked with
+           the radius).
+
+        Raises :class:`CollisionError` if neither passes: a colliding trajectory is never returned.
+        """
+        clearance = self.clearance(trajectory)
+        if clearance >= self.radius:
+            return trajectory, ""
+        waypoints, repaired = np.array(trajectory.waypoints, dtype=float), trajectory
+        for round_ in range(1, REPAIR_ROUNDS + 1):
+            times, values = self.clearances(repaired)
+            hits = times[values < self.radius]
+            colliding = np.unique(np.clip(np.searchsorted(repaired.times, hits, side="right") - 1, 0,
+                                          len(repaired.segment_times) - 1))
             waypoints = _with_midpoints(waypoints, colliding)
-            trajectory = self.trajectory(waypoints)
-        return trajectory
+            repaired = self.trajectory(waypoints)
+            if self.is_safe(repaired):
+                return repaired, (f"trajectory repaired: clearance {clearance:.2f} m < radius {self.radius:.2f} m,"
+                                  f" {len(waypoints) - len(trajectory.waypoints)} midpoints in {round_} rounds")
+        straight = self.straight_trajectory(trajectory.waypoints)
+        straight_clearance = self.clearance(straight)
+        if straight_clearance >= self.radius:
+            return straight, (f"trajectory replaced by straight rest-to-rest segments: clearance "
+                              f"{clearance:.2f} m < radius {self.radius:.2f} m, midpoint repair failed")
+        raise CollisionError(f"no collision-free trajectory through {len(trajectory.waypoints)} waypoints: "
+                             f"clearance {clearance:.2f} m (polynomial), {straight_clearance:.2f} m (straight "
+                             f"segments), expected >= the UAV radius {self.radius:.2f} m; refusing to fly it")
 
     def travel_time(self, start: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """(K,) rest-to-rest time from pose ``start`` (4,) to each of ``ends`` (K, 4) (the greedy's TIME)."""
@@ -177,9 +252,16 @@ class Objective:
 
 
 class Planner(Protocol):
-    """Plan the next trajectory from ``start`` (4,) given the map; never mutates ``gmap``."""
+    """Plan the next trajectory from ``start`` (4,) given the map; never mutates ``gmap``.
+
+    The trajectory returned must pass :meth:`World.is_safe` (make it with :meth:`World.safe_trajectory`
+    or :meth:`World.ensure_safe`); the mission checks it again and never flies a colliding one. ``notes``
+    holds one line per fallback of the last :meth:`plan` (a collision repair or replacement, CMA-ES
+    abandoned), which the mission counts and records.
+    """
 
     name: str
+    notes: list[str]
 
     def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory: ...

@@ -118,6 +118,7 @@ class CoveragePlanner:
     candidates: str = "auto"
     name: str = "coverage"
     unobservable: int = field(default=0, init=False)
+    notes: list[str] = field(default_factory=list, init=False, repr=False)  # the last plan's fallbacks
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -164,4 +165,6 @@ class CoveragePlanner:
         route = self.route(world, np.asarray(start, dtype=float))
         if len(route) < 2:
             raise RuntimeError(f"coverage planner: no viewpoint reachable from {np.round(start, 2)}")
-        return world.safe_trajectory(route)
+        trajectory, note = world.safe_trajectory(route)
+        self.notes = [note] if note else []
+        return trajectory

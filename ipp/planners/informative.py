@@ -24,7 +24,7 @@ class PlanReport:
     evaluations: int = 0
     greedy_s: float = 0.0
     cmaes_s: float = 0.0
-    fallback: str = ""  # why CMA-ES was abandoned for the greedy plan (recorded by the mission), else ""
+    fallback: str = ""  # why CMA-ES was abandoned for the greedy plan (also a line of the planner's notes), else ""
     nonfinite: int = 0  # CMA-ES evaluations whose objective was NaN/inf (ranked last, never chosen)
 
 
@@ -49,6 +49,7 @@ class InformativePlanner:
     optimize: bool = True
     name: str = "ipp"
     report: PlanReport = field(default_factory=PlanReport, repr=False)
+    notes: list[str] = field(default_factory=list, init=False, repr=False)  # the last plan's fallbacks
 
     def __post_init__(self):
         if self.waypoints < 2:
@@ -58,6 +59,10 @@ class InformativePlanner:
                 raise ValueError(f"ipp planner: {label}={getattr(self, label)!r}, expected a positive number")
         if self.iterations < 0:
             raise ValueError(f"ipp planner: iterations={self.iterations!r}, expected >= 0")
+        if self.population is not None and not self.population >= 2:  # 0 would silently mean pycma's default
+            raise ValueError(f"ipp planner: population={self.population!r}, expected null or at least 2")
+        if not self.collision_weight >= 0:
+            raise ValueError(f"ipp planner: collision_weight={self.collision_weight!r}, expected >= 0")
 
     # -- Alg. 1 ---------------------------------------------------------------------------------------
 
@@ -149,14 +154,19 @@ class InformativePlanner:
 
     def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
+        """Greedy waypoints (Alg. 1), made safe to fly (:meth:`World.safe_trajectory`), then CMA-ES; flies
+        the CMA-ES plan if it scores higher AND passes the flight check, else the greedy one. Every
+        fallback (collision repair of the greedy plan, CMA-ES abandoned) is one line of ``self.notes``."""
         started = time.perf_counter()
         start = np.asarray(start, dtype=float)
         objective = Objective(world, gmap, elapsed, remaining, self.collision_weight)
-        self.report = PlanReport()
+        self.report, self.notes = PlanReport(), []
         route = self.greedy(world, objective, start)
         if len(route) < 2:
             raise RuntimeError(f"ipp planner: no library viewpoint in line of sight of {np.round(start, 2)}")
-        greedy_trajectory = world.trajectory(route)
+        greedy_trajectory, note = world.safe_trajectory(route)
+        if note:
+            self.notes.append(f"greedy plan: {note}")
         self.report.greedy = objective(greedy_trajectory)
         self.report.greedy_s = time.perf_counter() - started
         self.report.chosen = "greedy"
@@ -164,15 +174,27 @@ class InformativePlanner:
             return greedy_trajectory
         try:
             waypoints, evaluation, count = self.optimize_waypoints(world, objective, start, route, rng)
-        except (np.linalg.LinAlgError, ValueError, FloatingPointError, ZeroDivisionError) as error:
-            # a failed Cholesky in the objective, NaN from CMA-ES: fly the greedy plan, say so in the records
-            self.report.fallback = f"CMA-ES abandoned, flew the greedy plan: {type(error).__name__}: {error}"
+        except (np.linalg.LinAlgError, FloatingPointError) as error:
+            # Only the expected numerical failures: a failed Cholesky in the objective, NaN from CMA-ES. Any
+            # other error (a shape bug's ValueError, ...) is a programming error and fails the trial.
+            self._abandon(f"{type(error).__name__}: {error}")
             self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
             return greedy_trajectory
         self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
         self.report.optimized, self.report.evaluations = evaluation, count
         greedy_utility = self.report.greedy.utility if np.isfinite(self.report.greedy.utility) else -np.inf
-        if evaluation is not None and evaluation.utility > greedy_utility:
-            self.report.chosen = "cmaes"
-            return world.trajectory(waypoints)
+        if evaluation.utility > greedy_utility:
+            optimized = world.trajectory(waypoints)
+            clearance = world.clearance(optimized)
+            if clearance >= world.radius:
+                self.report.chosen = "cmaes"
+                return optimized
+            # Scored at the objective's coarser samples, it collides at the flight check's: not flown.
+            self._abandon(f"its plan fails the flight check (clearance {clearance:.2f} m < radius "
+                          f"{world.radius:.2f} m)")
         return greedy_trajectory
+
+    def _abandon(self, why: str) -> None:
+        """Record a CMA-ES fallback to the greedy plan (``report.fallback`` and one line of ``notes``)."""
+        self.report.fallback = f"CMA-ES abandoned, flew the greedy plan: {why}"
+        self.notes.append(self.report.fallback)

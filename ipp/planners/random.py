@@ -3,7 +3,7 @@ each in line of sight of the previous one."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,6 +20,7 @@ class RandomPlanner:
     waypoints: int = 4
     max_range: float = 16.0
     name: str = "random"
+    notes: list[str] = field(default_factory=list, init=False, repr=False)  # the last plan's fallbacks
 
     def __post_init__(self):
         if self.waypoints < 2:
@@ -37,4 +38,6 @@ class RandomPlanner:
             route.append(world.library.poses[rng.choice(candidates)])
         if len(route) < 2:
             raise RuntimeError(f"random planner: no library viewpoint in line of sight of {np.round(start, 2)}")
-        return world.safe_trajectory(np.array(route))
+        trajectory, note = world.safe_trajectory(np.array(route))
+        self.notes = [note] if note else []
+        return trajectory
