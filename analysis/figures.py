@@ -4,7 +4,11 @@
 - Fig. 6: the same per prior → fig6_<scene>_<planner>
 - Fig. 5 / 7: ground truth, trajectory with viewpoints, map mean/variance at start/middle/end of one trial
   → fig5_<scene>_<planner>_trial<k>
-- summary.csv / summary.md: mean ± CI at chosen times, normalised areas, paired differences
+- summary.csv / summary.md: mean ± CI at chosen times, normalised areas, paired differences, fallbacks
+
+Trials of different settings are different curves and summary rows, labelled by the settings that differ
+(`analysis.load.label_configs`, e.g. "IPP [budget=60]"). Warnings (stderr, one line per group) flag groups that
+mix code versions or have trials whose planner fell back; a trial repeated in one group stops with exit 2.
 
 Figures are built as `matplotlib.figure.Figure` objects (no pyplot state), so the same functions serve the
 CLI (Agg) and a notebook.
@@ -51,6 +55,7 @@ LABELS = {"ipp": "IPP", "mgp": "mGP", "spd": "SPD", "lbmatern": "LB-Matérn"}
 AXIS_LABELS = {"trace": "Tr(P)", "rmse": "RMSE", "nll": "NLL"}
 FIELD_CMAP, VAR_CMAP = "viridis", "plasma"
 UNMAPPED = (0.82, 0.82, 0.82, 1.0)
+LINESTYLES = ["-", "--", ":", "-."]  # curves of one planner/prior with different settings
 
 
 def _order(names: Sequence[str]) -> list[str]:
@@ -78,35 +83,42 @@ def slug(text: str) -> str:
 def plot_curves(bands: pd.DataFrame, by: str, metrics: Sequence[str] = stats.METRICS, title: str = "") -> Figure:
     """One figure with one panel per metric: mean line and shaded CI band vs time, one curve per value of `by`.
 
-    bands: rows of `stats.band` for one figure (several values of `by`, e.g. planner). Curves with a single trial
+    bands: rows of `stats.band` for one figure (several values of `by`, e.g. planner; one curve per value of `by`
+    and settings label `config`, if present: the same colour, another line style). Curves with a single trial
     are drawn without a band and labelled "n=1, no band". Width COLUMN_WIDTH.
     """
+    bands = bands if "config" in bands else bands.assign(config="")
     with matplotlib.rc_context(STYLE):
         fig = Figure(figsize=(COLUMN_WIDTH, 1.75), layout="constrained")
         axes = fig.subplots(1, len(metrics), squeeze=False)[0]
         names = _order(bands[by])
+        curves = [(name, config) for name in names
+                  for config in sorted(bands.loc[bands[by] == name, "config"].unique())]
         for ax, metric in zip(axes, metrics, strict=True):
-            for name in names:
-                b = bands[(bands[by] == name) & (bands["metric"] == metric)].sort_values("t")
-                _curve(ax, b, _label(name, b), _color(name, names))
+            for name, config in curves:
+                b = bands[(bands[by] == name) & (bands["config"] == config) & (bands["metric"] == metric)]
+                b = b.sort_values("t")
+                style = LINESTYLES[[c for n, c in curves if n == name].index(config) % len(LINESTYLES)]
+                _curve(ax, b, _label(name, b, config), _color(name, names), style)
             ax.set_xlabel("time [s]")
             ax.set_ylabel(AXIS_LABELS.get(metric, metric))
             ax.set_xlim(0, bands["t"].max())
             ax.grid(alpha=0.3, linewidth=0.5)
         handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside upper center", ncols=min(len(names), 3), frameon=False,
+        fig.legend(handles, labels, loc="outside upper center", ncols=min(len(curves), 3), frameon=False,
                    title=title or None, title_fontsize=6)
     return fig
 
 
-def _label(name: str, b: pd.DataFrame) -> str:
+def _label(name: str, b: pd.DataFrame, config: str = "") -> str:
     n = int(b["n"].max()) if len(b) else 0
-    return f"{LABELS.get(name, name)} (n={n}{', no band' if n < 2 else ''})"
+    settings = f" [{config}]" if config else ""
+    return f"{LABELS.get(name, name)}{settings} (n={n}{', no band' if n < 2 else ''})"
 
 
-def _curve(ax, b: pd.DataFrame, label: str, color: str) -> None:
+def _curve(ax, b: pd.DataFrame, label: str, color: str, style: str = "-") -> None:
     """Mean as a step curve (the metrics are piecewise constant between images) plus its band where defined."""
-    ax.step(b["t"], b["mean"], where="post", color=color, label=label)
+    ax.step(b["t"], b["mean"], where="post", color=color, linestyle=style, label=label)
     if b["half"].notna().any():
         ax.fill_between(b["t"], b["lo"], b["hi"], step="post", color=color, alpha=0.25, linewidth=0)
 
@@ -117,7 +129,7 @@ def comparison_groups(records: pd.DataFrame, by: str) -> list[tuple[dict, list[s
 
     Returns [(key dict, values of `by`)], sorted.
     """
-    fixed = [c for c in load.GROUP if c != by]
+    fixed = [c for c in load.CHOICES if c != by]
     out = []
     for key, g in records.groupby(fixed, sort=True):
         values = _order(g[by].unique())
@@ -152,7 +164,8 @@ def curve_figures(bands: pd.DataFrame, records: pd.DataFrame, by: str) -> list[t
         mask = np.logical_and.reduce([bands[c] == v for c, v in key.items()]) & bands[by].isin(values)
         sub = bands[mask]
         title = " · ".join(str(key[c]) for c in ("experiment", "scene", "field", other))
-        single = [v for v in values if sub.loc[sub[by] == v, "n"].max() < 2]
+        per_curve = sub.groupby([by, "config"], sort=True)["n"].max()
+        single = [f"{v} [{c}]" if c else v for (v, c), n in per_curve.items() if n < 2]
         notes = [f"{name}: {by} {', '.join(single)} have a single trial; no CI band drawn"] if single else []
         out.append((name, plot_curves(sub, by, title=title), notes))
     return out
@@ -296,7 +309,8 @@ def trial_3d_figure(results_dir: str | Path, records: pd.DataFrame, stem: str) -
     maps, times = load.read_maps(aux.maps)
     rows = records[records["stem"] == stem].sort_values("t")
     r = rows.iloc[0]
-    parts = [r["scene"], r["field"], r["prior"], LABELS.get(r["planner"], r["planner"]), f"trial {r['trial']}"]
+    parts = [r["scene"], r["field"], r["prior"], LABELS.get(r["planner"], r["planner"]),
+             *([f"[{r['config']}]"] if r.get("config") else []), f"trial {r['trial']}"]
     title = " · ".join(str(p) for p in parts)
     fig = plot_3d(load.read_scene(aux.scene), maps, times, load.read_path(aux.path), rows, title=title)
     return fig, ""
@@ -391,7 +405,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     matplotlib.use("Agg")
     try:
         written = run(args)
-    except load.NoResultsError as err:
+    except (load.NoResultsError, load.MixingError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"wrote {len(written)} files:")

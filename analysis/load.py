@@ -10,10 +10,19 @@ Layout (written by `python -m ipp.sweep`):
     RESULTS_DIR/_failed/<stem>.json        failed trials
 
 Like pyarrow's dataset reader, files and folders whose names start with "_" or "." are not trial files.
+
+No silent mixing: trials are grouped by their config-group choices (:data:`CHOICES`) *and* their settings, the
+resolved configuration recorded in each trial's metadata (``config``) without the trial's identity (seed,
+trial) and where things were written (:data:`NOT_SETTINGS`). Trials of equal choices but different settings
+(a sweep rerun into the same folder with ``budget=60``) are separate groups, labelled in column ``config`` by
+the settings that differ (``budget=60`` / ``budget=120``; "" when a group's choices have a single setting).
+:func:`load_results` stops with :class:`MixingError` when one group holds the same (seed, trial) twice, and
+warns (stderr, one line per group) when a group mixes code versions or any of its trials fell back.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 from dataclasses import dataclass
@@ -23,16 +32,33 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-GROUP = ["experiment", "scene", "field", "prior", "planner"]
-"""Columns that identify a group of trials that differ only by seed/trial (one curve in a figure)."""
+CHOICES = ["experiment", "scene", "field", "prior", "planner"]
+"""The config-group choices recorded as columns of every trial."""
+GROUP = [*CHOICES, "config"]
+"""Columns that identify a group of trials that differ only by seed/trial (one curve in a figure): the choices
+and the label of their settings (see the module docstring)."""
+NOT_SETTINGS = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "seed")
+"""Top-level config keys that are not settings: ipp.sweep.HASH_EXCLUDED (which trial, where, how to run it),
+plus the seed, which with the trial index identifies a trial's random draws (trials of several seeds form one
+sample; pairing matches on both)."""
+PAIR_DIMENSIONS = ("planner", "prior")
+"""Paired comparisons vary one of these; column ``pair_<dimension>`` hashes a trial's settings without that
+config group's keys, so two trials may pair only when it is equal (their settings differ only there)."""
 
-STR_COLUMNS = ["experiment", "scene", "field", "prior", "planner", "config_hash"]
+STR_COLUMNS = ["experiment", "scene", "field", "prior", "planner", "config_hash", "code_version", "setting",
+               *(f"pair_{d}" for d in PAIR_DIMENSIONS)]
 INT_COLUMNS = ["trial", "seed", "n_seen", "replan"]
-FLOAT_COLUMNS = ["t", "trace", "rmse", "nll", "x", "y", "z", "yaw", "path_length", "clearance", "plan_s"]
-REQUIRED = [*GROUP, "trial", "seed", "t", "trace", "rmse"]
+FLOAT_COLUMNS = ["t", "trace", "rmse", "nll", "x", "y", "z", "yaw", "path_length", "clearance", "plan_s", "fallbacks"]
+REQUIRED = [*CHOICES, "trial", "seed", "t", "trace", "rmse"]
 
 META_KEY = b"ipp"
-META_FIELDS = ["config_hash", "git_sha", "status", "wall_s", "budget", "prior_min_eigenvalue", "prior_correction"]
+META_FIELDS = ["config_hash", "code_version", "git_sha", "status", "wall_s", "budget", "fallbacks",
+               "prior_min_eigenvalue", "prior_correction"]
+UNKNOWN_VERSION = "unknown"  # code_version of a trial recorded before the sweep wrote one
+
+
+class MixingError(ValueError):
+    """The records cannot be grouped without mixing trials (the same trial twice in one group)."""
 
 
 class NoResultsError(FileNotFoundError):
@@ -102,43 +128,165 @@ def plain_dtypes(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
-def read_trial(path: str | Path) -> pd.DataFrame:
-    """One trial's records (R rows, one per image) sorted by t, with added columns `stem` (str) and
-    `budget` (float64, the metadata's flight budget in s, NaN when absent)."""
-    path = Path(path)
+def settings(meta: dict) -> dict[str, str]:
+    """A trial's settings: its recorded resolved ``config`` flattened to dotted keys → canonical JSON of the value,
+    without :data:`NOT_SETTINGS`. A trial without a recorded config falls back to ``{"config_hash": ...}``."""
+    config = meta.get("config")
+    if not isinstance(config, dict):
+        return {"config_hash": json.dumps(str(meta.get("config_hash", "")))}
+    flat: dict[str, str] = {}
+
+    def walk(node, prefix: str) -> None:
+        if isinstance(node, dict) and node:
+            for key, value in node.items():
+                walk(value, f"{prefix}{key}.")
+        else:
+            flat[prefix[:-1]] = json.dumps(node, sort_keys=True, default=str)
+
+    for key, value in config.items():
+        if key not in NOT_SETTINGS:
+            walk(value, f"{key}.")
+    return flat
+
+
+def _digest(flat: dict[str, str]) -> str:
+    return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _without(flat: dict[str, str], group: str) -> dict[str, str]:
+    return {k: v for k, v in flat.items() if k != group and not k.startswith(f"{group}.")}
+
+
+def _show(value: str | None) -> str:
+    """A setting's value as a user would type it: 60 for 60.0, true, null, plain strings; "unset" if absent."""
+    if value is None:
+        return "unset"
+    plain = json.loads(value)
+    if isinstance(plain, bool) or plain is None:
+        return json.dumps(plain)
+    if isinstance(plain, float):
+        return f"{plain:g}"
+    return plain if isinstance(plain, str) else json.dumps(plain, separators=(",", ":"))
+
+
+def setting_labels(flats: list[dict[str, str]]) -> list[str]:
+    """Labels of the distinct settings of one set of choices: "key=value, ..." over the dotted keys whose values
+    differ among them, sorted by key; [""] for a single setting. Values are shown as typed (60 for 60.0) unless
+    that would make two labels equal (then as recorded)."""
+    if len(flats) < 2:
+        return [""] * len(flats)
+    keys = sorted({k for flat in flats for k in flat if len({f.get(k) for f in flats}) > 1})
+    labels = [", ".join(f"{k}={_show(flat.get(k))}" for k in keys) for flat in flats]
+    if len(set(labels)) < len(labels):
+        labels = [", ".join(f"{k}={flat.get(k, 'unset')}" for k in keys) for flat in flats]
+    return labels
+
+
+def _read(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
     df = plain_dtypes(pq.read_table(path).to_pandas())
     missing = [c for c in REQUIRED if c not in df]
     if missing:
         raise ValueError(f"{path.name}: missing columns {missing}")
-    budget = read_metadata(path).get("budget")
+    meta = read_metadata(path)
+    flat = settings(meta)
+    budget, fallbacks = meta.get("budget"), meta.get("fallbacks")
     df["stem"] = path.stem
     df["budget"] = float(budget) if budget is not None else np.nan
+    df["code_version"] = str(meta.get("code_version") or UNKNOWN_VERSION)
+    df["fallbacks"] = float(fallbacks) if fallbacks is not None else np.nan
+    df["setting"] = _digest(flat)
+    for dimension in PAIR_DIMENSIONS:
+        df[f"pair_{dimension}"] = _digest(_without(flat, dimension))
     # A stable sort keeps the writer's order among equal times: "last record with t <= g" stays well defined.
-    return df.sort_values("t", kind="stable").reset_index(drop=True)
+    return plain_dtypes(df.sort_values("t", kind="stable").reset_index(drop=True)), flat
 
 
-def _warn(msg: str) -> None:
-    print(f"note: {msg}", file=sys.stderr)
+def read_trial(path: str | Path) -> pd.DataFrame:
+    """One trial's records (R rows, one per image) sorted by t, with added per-trial columns from its metadata:
+    `stem` (str), `budget` (float64 flight budget in s, NaN when absent), `code_version` (str, "unknown" when
+    absent), `fallbacks` (float64 count of planner fallbacks, NaN when not recorded), `setting` (str, hash of
+    :func:`settings`) and `pair_planner` / `pair_prior` (hash of the settings without that group)."""
+    return _read(Path(path))[0]
+
+
+def _name(key: tuple) -> str:
+    """A group's GROUP tuple for messages: "paper · tank · heat · mgp · ipp [budget=60]"."""
+    *choices, config = key
+    return " · ".join(map(str, choices)) + (f" [{config}]" if config else "")
+
+
+def label_configs(records: pd.DataFrame, flats: dict[str, dict[str, str]]) -> pd.DataFrame:
+    """`records` with column `config`: per set of CHOICES, the :func:`setting_labels` of its distinct `setting`s
+    (`flats` maps a setting hash to its flattened settings). Raises MixingError when one group (GROUP) holds the
+    same (seed, trial) in two trial files."""
+    records = records.copy()
+    records["config"] = ""
+    for _, group in records.groupby(CHOICES, sort=True):
+        hashes = sorted(group["setting"].unique())
+        labels = dict(zip(hashes, setting_labels([flats[h] for h in hashes]), strict=True))
+        records.loc[group.index, "config"] = group["setting"].map(labels)
+    records["config"] = records["config"].astype(str)
+    trials = records.drop_duplicates("stem")
+    identity = [*GROUP, "seed", "trial"]
+    repeated = trials[trials.duplicated(identity, keep=False)]
+    if len(repeated):
+        first = repeated.sort_values("stem").iloc[0]
+        same = repeated[(repeated[identity] == first[identity]).all(axis=1)]
+        raise MixingError(f"{len(repeated)} trial files repeat a trial of one configuration, e.g. seed {first['seed']} "
+                          f"trial {first['trial']} of {_name(tuple(first[GROUP]))} in {', '.join(same['stem'])}; "
+                          "keep one file per trial (or use separate results folders)")
+    return records
+
+
+def group_warnings(records: pd.DataFrame) -> list[str]:
+    """One line per group (GROUP) whose trials come from several code versions, then one per group with a trial
+    that fell back (planner fallbacks > 0)."""
+    trials = records.drop_duplicates("stem")
+    lines = []
+    for key, group in trials.groupby(GROUP, sort=True):
+        versions = group["code_version"].value_counts().sort_index()
+        if len(versions) > 1:
+            counts = ", ".join(f"{version[:12]}: {n}" for version, n in versions.items())
+            lines.append(f"{_name(key)}: {len(group)} trials from {len(versions)} code versions ({counts}); "
+                         "rerunning the sweep with rerun_stale=true brings them to the current one")
+    for key, group in trials.groupby(GROUP, sort=True):
+        fell = group[group["fallbacks"] > 0]
+        if len(fell):
+            lines.append(f"{_name(key)}: {int(fell['fallbacks'].sum())} planner fallbacks in {len(fell)} of "
+                         f"{len(group)} trials (see planner_notes in their metadata)")
+    return lines
+
+
+def _warn(msg: str, kind: str = "note") -> None:
+    print(f"{kind}: {msg}", file=sys.stderr)
 
 
 def load_results(results_dir: str | Path) -> pd.DataFrame:
-    """All trials' records as one table (sum of R over trials rows): the sweep's columns plus `stem`, `budget`.
+    """All trials' records as one table (sum of R over trials rows): the sweep's columns, the per-trial columns of
+    :func:`read_trial` and `config`, the label of the trial's settings within its choices (:func:`label_configs`).
 
-    Unreadable files are skipped with a note on stderr. Raises NoResultsError when nothing is readable.
+    Unreadable files are skipped with a note on stderr; :func:`group_warnings` go to stderr ("warning: ...").
+    Raises NoResultsError when nothing is readable, MixingError when a group holds a trial twice.
     """
-    frames = []
+    frames, flats = [], {}
     for path in trial_files(results_dir):
         try:
-            frames.append(read_trial(path))
+            frame, flat = _read(path)
         except Exception as err:  # one bad file must not hide the others
             _warn(f"skipping {path.name}: {err}")
-    frames = [f for f in frames if len(f)]
+            continue
+        if len(frame):
+            frames.append(frame)
+            flats[frame["setting"].iloc[0]] = flat
     if not frames:
         raise NoResultsError(f"no trial Parquet files with records in {results_dir}")
     df = pd.concat(frames, ignore_index=True)
     dupes = df.drop_duplicates("stem")["stem"].duplicated()
     if dupes.any():
         _warn("several trial files share a stem; aux lookup by stem is ambiguous")
+    df = label_configs(df, flats)
+    for line in group_warnings(df):
+        _warn(line, "warning")
     return df
 
 

@@ -1,7 +1,10 @@
 """Zero-order-hold resampling, Student-t confidence bands, the summary table and paired differences.
 
 All tables here are tidy pandas DataFrames. Trials are identified by GROUP + (seed, trial) (+ stem when the
-records come from `analysis.load.load_results`); curves are per GROUP.
+records come from `analysis.load.load_results`); curves are per GROUP, which includes `config`, the label of the
+trials' settings (`analysis.load.label_configs`): trials of different settings are never averaged together.
+Paired differences are one-to-one by (seed, trial) between groups whose settings differ only in the compared
+config group (`pair_<planner|prior>` columns); anything else raises.
 """
 
 from __future__ import annotations
@@ -12,18 +15,35 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from .load import GROUP
+from .load import CHOICES, GROUP, PAIR_DIMENSIONS
 
 METRICS = ("trace", "rmse")
-MATCH = ["experiment", "scene", "field", "prior", "seed", "trial"]
-"""Paired comparisons match trials on these: common random numbers make trial i of every planner see the same
-field, start and noise streams. Experiment is included so one preset's trials are never paired with another's."""
 DEFAULT_TIMES = (30.0, 60.0, 120.0)
+PER_TRIAL = ["stem", *(f"pair_{d}" for d in PAIR_DIMENSIONS)]
+"""Per-trial columns that `trial_keys` carries along when present (functions of the trial, so grouping by them
+changes nothing)."""
+
+
+def match_columns(by: str = "planner") -> list[str]:
+    """Paired comparisons of `by` (planner or prior) match trials on these: the other choices, seed, trial and
+    `pair_<by>`, the trial's settings without the `by` group's keys. Common random numbers make trial i of every
+    planner see the same field and noise streams; the settings key keeps a budget=60 trial from pairing with a
+    budget=120 one."""
+    if by not in PAIR_DIMENSIONS:
+        raise ValueError(f"by={by!r}, expected one of {', '.join(PAIR_DIMENSIONS)}")
+    return [*(c for c in CHOICES if c != by), "seed", "trial", f"pair_{by}"]
+
+
+def _require(df: pd.DataFrame, columns: Sequence[str], what: str) -> None:
+    missing = [c for c in columns if c not in df]
+    if missing:
+        raise ValueError(f"{what}: missing columns {missing} (tables from analysis.load.load_results have them)")
 
 
 def trial_keys(df: pd.DataFrame) -> list[str]:
-    """Columns identifying one trial in `df`: GROUP + seed + trial (+ stem when present)."""
-    return [*GROUP, "seed", "trial", *(["stem"] if "stem" in df else [])]
+    """Columns identifying one trial in `df`: GROUP + seed + trial (+ PER_TRIAL columns when present)."""
+    _require(df, [*GROUP, "seed", "trial"], "records")
+    return [*GROUP, "seed", "trial", *(c for c in PER_TRIAL if c in df)]
 
 
 def zoh(t: Sequence[float], y: Sequence[float], grid: Sequence[float]) -> np.ndarray:
@@ -79,6 +99,7 @@ def clip_times(times: Iterable[float], horizon: float) -> list[float]:
 
 def horizons(records: pd.DataFrame) -> dict[tuple, float]:
     """Horizon T per GROUP tuple: the largest metadata budget of its trials, else (no `budget` known) its last t."""
+    _require(records, GROUP, "records")
     out = {}
     for key, g in records.groupby(GROUP, sort=True):
         budget = g["budget"].max() if "budget" in g else np.nan
@@ -177,28 +198,55 @@ def paired_differences(
     reference: str = "ipp",
     baselines: Sequence[str] = ("coverage", "random"),
     level: float = 0.95,
+    by: str = "planner",
 ) -> pd.DataFrame:
-    """Per-trial differences reference − baseline, matched on MATCH (+ metric, stat, t), then mean ± CI.
+    """Per-trial differences reference − baseline (two values of `by`), matched one-to-one on `match_columns(by)`
+    (+ metric, stat, t), then mean ± CI per pair of groups.
 
-    values: output of `trial_values`. Returns experiment, scene, field, prior, planner (= reference), baseline,
-    metric, stat, t, n (pairs), mean, std, half; empty when no baseline has matching trials.
+    values: output of `trial_values`. Returns GROUP (with `by` = reference, `config` its label), baseline,
+    baseline_config, metric, stat, t, n (pairs), mean, std, half; empty when no baseline has matching trials.
+    Raises ValueError when a trial of one group would pair with several trials of another (the same trial twice
+    in `values`): n must count trials, never products of them.
     """
-    on = [*MATCH, "metric", "stat", "t"]
-    ref = values[values["planner"] == reference][[*on, "value"]]
+    match = match_columns(by)
+    _require(values, [*match, "config", "metric", "stat", "t", "value"], "paired_differences")
+    on = [*match, "metric", "stat", "t"]
+    side = [*on, "config", "value"]
+    ref = values[values[by] == reference][side]
     frames = []
     for base in baselines:
-        other = values[values["planner"] == base][[*on, "value"]]
+        other = values[values[by] == base][side]
         pairs = ref.merge(other, on=on, suffixes=("_ref", "_base"))
+        comparison = [*on, "config_ref", "config_base"]
+        repeated = pairs[pairs.duplicated(comparison, keep=False)]
+        if len(repeated):
+            r = repeated.iloc[0]
+            raise ValueError(f"paired differences {reference} − {base}: seed {r['seed']} trial {r['trial']} of "
+                             f"{' · '.join(str(r[c]) for c in CHOICES if c != by)} appears more than once in one "
+                             "group, so it would pair many-to-many; keep one record per trial")
         if len(pairs):
             pairs["value"] = pairs["value_ref"] - pairs["value_base"]
-            frames.append(pairs.assign(planner=reference, baseline=base))
-    cols = ["experiment", "scene", "field", "prior", "planner", "baseline", "metric", "stat", "t"]
+            frames.append(pairs.rename(columns={"config_ref": "config", "config_base": "baseline_config"})
+                          .assign(**{by: reference, "baseline": base}))
+    cols = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t"]
     if not frames:
         return pd.DataFrame(columns=[*cols, "n", "mean", "std", "half"])
     return _agg(pd.concat(frames, ignore_index=True), cols, "value", level)
 
 
-SUMMARY_COLUMNS = [*GROUP, "baseline", "metric", "stat", "t", "n", "mean", "half", "std", "level"]
+def fallback_counts(records: pd.DataFrame) -> pd.DataFrame:
+    """Per group (GROUP): `fallbacks`, the planner fallbacks summed over its trials, and `fallback_trials`, the
+    trials with any (both NaN when a trial of the group did not record its count)."""
+    _require(records, [*GROUP, "stem", "fallbacks"], "fallback_counts")
+    trials = records.drop_duplicates("stem")
+    out = trials.groupby(GROUP, sort=True)["fallbacks"].agg(
+        fallbacks=lambda f: f.sum() if f.notna().all() else np.nan,
+        fallback_trials=lambda f: (f > 0).sum() if f.notna().all() else np.nan).reset_index()
+    return out
+
+
+SUMMARY_COLUMNS = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t", "n", "mean", "half", "std", "level",
+                   "fallbacks", "fallback_trials"]
 
 
 def summary_table(
@@ -212,15 +260,18 @@ def summary_table(
     """The summary: per group mean ± CI of each metric at the chosen times and of its normalised area (rows with
     baseline ""), then the paired differences reference − baseline (baseline = its name).
 
-    Returns SUMMARY_COLUMNS; `half` is the CI half-width at `level` (NaN for n < 2).
+    Returns SUMMARY_COLUMNS; `half` is the CI half-width at `level` (NaN for n < 2); `fallbacks` and
+    `fallback_trials` (`fallback_counts`, on the group rows only; NaN on paired rows and where not recorded).
     """
     values = trial_values(records, times, metrics)
-    absolute = summarise(values, level).assign(baseline="")
+    absolute = summarise(values, level).assign(baseline="", baseline_config="")
+    if "fallbacks" in records:
+        absolute = absolute.merge(fallback_counts(records), on=GROUP, how="left")
     diffs = paired_differences(values, reference, baselines, level)
     parts = [absolute] + ([diffs] if len(diffs) else [])
-    out = pd.concat(parts, ignore_index=True).assign(level=level)
+    out = pd.concat(parts, ignore_index=True).assign(level=level).reindex(columns=SUMMARY_COLUMNS)
     out["n"] = out["n"].astype("int64")
-    return out[SUMMARY_COLUMNS]
+    return out
 
 
 METRIC_LABELS = {"trace": "Tr(P)", "rmse": "RMSE", "nll": "NLL"}
@@ -237,14 +288,32 @@ def _column(metric: str, stat: str, t: float, diff: bool) -> str:
     return f"{name} area" if stat == "area" else f"{name} @{t:g} s"
 
 
+def _fallback_cell(total: float, trials: float) -> str:
+    if not np.isfinite(total):
+        return "not recorded"
+    return f"{total:.0f} in {trials:.0f} trials" if total else "0"
+
+
 def _markdown(df: pd.DataFrame, index: list[str], diff: bool) -> str:
+    df = df.copy()
+    for col in ("config", "baseline_config"):
+        if col in df:
+            df[col] = df[col].fillna("").astype(str)
+    # The settings labels only where some group has one (a single-setting sweep keeps the old table).
+    index = [c for c in index if c not in ("config", "baseline_config") or (df[c] != "").any()]
     df = df.assign(col=[_column(m, s, t, diff) for m, s, t in zip(df["metric"], df["stat"], df["t"], strict=True)])
     df = df.assign(cell=[_cell(m, h, n) for m, h, n in zip(df["mean"], df["half"], df["n"], strict=True)])
     order = list(dict.fromkeys(df.sort_values(["metric", "stat", "t"], ascending=[False, False, True])["col"]))
     wide = df.pivot_table(index=index, columns="col", values="cell", aggfunc="first", sort=True)[order]
     n = df.groupby(index, sort=True)["n"].max().rename("n")
-    wide = wide.join(n).reset_index().fillna("")
+    wide = wide.join(n)
     head = [*index, "n", *order]
+    if not diff and "fallbacks" in df:
+        first = df.groupby(index, sort=True)[["fallbacks", "fallback_trials"]].first()
+        wide["fallbacks"] = [_fallback_cell(a, b) for a, b in zip(first["fallbacks"], first["fallback_trials"],
+                                                                   strict=True)]
+        head.append("fallbacks")
+    wide = wide.reset_index().fillna("")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(str(r[c]) for c in head) + " |" for _, r in wide.iterrows()]
     return "\n".join(lines)
@@ -259,7 +328,9 @@ def summary_markdown(summary: pd.DataFrame) -> str:
     is_diff = summary["baseline"].fillna("") != ""
     for (experiment, scene), part in summary.groupby(["experiment", "scene"], sort=True):
         diff = is_diff[part.index]
-        text += ["", f"### {experiment} · {scene}", "", _markdown(part[~diff], ["field", "prior", "planner"], False)]
+        text += ["", f"### {experiment} · {scene}", "",
+                 _markdown(part[~diff], ["field", "prior", "planner", "config"], False)]
         if diff.any():
-            text += ["", _markdown(part[diff], ["field", "prior", "planner", "baseline"], diff=True)]
+            index = ["field", "prior", "planner", "config", "baseline", "baseline_config"]
+            text += ["", _markdown(part[diff], index, diff=True)]
     return "\n".join(text) + "\n"

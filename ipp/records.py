@@ -15,6 +15,10 @@ a temporary, which no reader picks up and :func:`remove_stale_temporaries` delet
 carry Parquet page checksums over the data and a digest (:data:`DIGEST_KEY`) over the rest (column names
 and types, row count, metadata); :func:`is_complete` checks both and reads the whole file back, so a
 damaged trial file counts as missing and its trial is rerun.
+
+The metadata records the configuration (``config``, ``config_hash``) and the code that ran it
+(``code_version``, a hash of the ``ipp`` package's source, and ``git_sha``); a resumed sweep keeps complete
+trials of another code version unless ``rerun_stale=true`` (see :mod:`ipp.sweep`).
 """
 
 from __future__ import annotations
@@ -136,21 +140,27 @@ def trial_table(records: list[dict], labels: dict) -> pd.DataFrame:
     return table.astype({name: "int64" for name in integers})
 
 
-def is_complete(path: Path) -> bool:
-    """A trial file that exists, has status ``ok``, whose metadata matches its digest and whose data reads
-    back whole with valid page checksums. A damaged file is not complete: the trial runs again and
-    replaces it."""
+def complete_metadata(path: Path) -> dict | None:
+    """The b"ipp" metadata of a complete trial file, else None. Complete: the file exists, has status ``ok``,
+    its metadata matches its digest and its data reads back whole with valid page checksums. A damaged file
+    is not complete: the trial runs again and replaces it."""
     try:
         parquet = pq.ParquetFile(path, page_checksum_verification=True)
         schema = parquet.schema_arrow
         digest = (schema.metadata or {}).get(DIGEST_KEY)
         if digest is not None and digest != _digest(schema, parquet.metadata.num_rows):
-            return False  # (files from before digests were written have none: they count if they read back)
-        if json.loads(schema.metadata[META_KEY]).get("status") != "ok":
-            return False
-        return parquet.read().num_rows == parquet.metadata.num_rows > 0
+            return None  # (files from before digests were written have none: they count if they read back)
+        meta = json.loads(schema.metadata[META_KEY])
+        if meta.get("status") != "ok":
+            return None
+        return meta if parquet.read().num_rows == parquet.metadata.num_rows > 0 else None
     except Exception:  # unreadable in any way: not complete
-        return False
+        return None
+
+
+def is_complete(path: Path) -> bool:
+    """Whether ``path`` is a complete trial file (see :func:`complete_metadata`)."""
+    return complete_metadata(path) is not None
 
 
 def write_failure(path: Path, metadata: dict) -> None:

@@ -5,6 +5,13 @@ mission, write one Parquet file (``ipp.records``). A trial already complete unde
 is skipped, so rerunning a sweep resumes it; a trial that raises is recorded in ``_failed/`` and the sweep
 goes on, exiting non-zero at the end with a summary.
 
+Each trial records the code that ran it (:func:`code_version`, a hash of the ``ipp`` package's ``.py``
+files, and the git commit when there is one). The configuration hash leaves the code out on purpose (an
+edit that changes no result must not rerun a whole sweep), so a resumed sweep keeps complete trials of
+another code version by default and says how many in its summary; ``rerun_stale=true`` reruns them.
+Planner fallbacks (``MissionResult.fallbacks``) are recorded per trial, printed with the trial, counted in
+the progress line and in the summary.
+
 Before any job runs, :func:`ipp.preflight.preflight` checks every distinct combination of the sweep. Bad
 input stops the command there, with nothing written, one line on stderr (``error: budget=-5.0, expected a
 positive flight time in s``) and exit status 2; HYDRA_FULL_ERROR=1 adds the traceback.
@@ -25,6 +32,7 @@ import time
 import traceback
 from importlib import metadata
 from pathlib import Path
+from typing import NamedTuple
 from unittest import mock
 
 import hydra
@@ -46,12 +54,15 @@ STREAMS = ("field", "prior", "noise", "planner")
 """Named random streams of a trial, spawned from SeedSequence([seed, trial]): every planner and prior sees
 the same field and measurement noise in trial i (common random numbers)."""
 
-HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs")  # which and where, not what
+HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale")  # which, where, how:
+# not what is computed (analysis.load.NOT_SETTINGS mirrors it)
 PACKAGES = ("ipp", "numpy", "scipy", "trimesh", "embreex", "pygeodesic", "cma", "hydra-core", "pandas",
             "pyarrow", "joblib")
 PROGRESS_ENV = "IPP_SWEEP_PROGRESS"
 EXIT_FAILED = 1  # some trial failed (see results_dir/_failed/), or an internal error
 PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_TOLERANCE × trace
+STALE_NOTE = ("{n} complete trials are from another code version (ipp source changed since they ran): kept; "
+              "rerun_stale=true reruns them")
 
 
 def trial_streams(seed: int, trial: int) -> dict[str, np.random.Generator]:
@@ -98,6 +109,25 @@ def _git_sha() -> str:
                               text=True, timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def source_hash(root: Path) -> str:
+    """SHA-256 over the ``.py`` files under ``root`` (relative path and bytes of each, sorted by path)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(root).rglob("*.py"), key=lambda p: p.relative_to(root).as_posix()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\x00" + path.read_bytes() + b"\x00")
+    return digest.hexdigest()
+
+
+def code_version() -> str:
+    """The code that runs trials: :func:`source_hash` of the installed ``ipp`` package (about 1 ms; not
+    cached, because a module-level cache would not pickle into joblib's workers when this runs as __main__).
+
+    Unlike ``git rev-parse`` it works for a non-editable install (CI installs from a clean clone into
+    site-packages, where there is no repository: ``git_sha`` is "unknown" there) and ignores edits outside the
+    package's code (README, tests, the configs, which the config hash covers).
+    """
+    return source_hash(Path(__file__).resolve().parent)
 
 
 def _versions() -> dict[str, str]:
@@ -172,8 +202,21 @@ def _write_aux(results_dir: Path, stem: str, scene, truth, result) -> None:
     records.write_table(aux / f"{stem}.path.parquet", path, {})
 
 
-def run_trial(cfg: DictConfig) -> str:
-    """One trial of the sweep: returns ``"skipped"``, ``"ok"`` or ``"failed"``."""
+class Outcome(NamedTuple):
+    """What one job did: ``status`` (see :data:`STATUSES`) and the trial's planner ``fallbacks``."""
+
+    status: str
+    fallbacks: int = 0
+
+
+STATUSES = {"ok": "ran", "rerun": "ran again: complete, but from another code version (rerun_stale=true)",
+            "skipped": "already complete", "stale": "already complete from another code version, kept",
+            "failed": "failed"}
+
+
+def run_trial(cfg: DictConfig) -> Outcome:
+    """One trial of the sweep. A complete trial of the same configuration is skipped (``"skipped"``), or, when
+    its code version differs, kept (``"stale"``) unless ``cfg.rerun_stale`` (then it runs: ``"rerun"``)."""
     from ipp.mission import run_mission
 
     results_dir = Path(cfg.results_dir).expanduser().absolute()
@@ -181,13 +224,19 @@ def run_trial(cfg: DictConfig) -> str:
     stem = trial_stem(cfg, digest)
     target = results_dir / f"{stem}.parquet"
     failure = results_dir / "_failed" / f"{stem}.json"
-    if records.is_complete(target):
+    version = code_version()
+    existing = records.complete_metadata(target)
+    if existing is not None:
         failure.unlink(missing_ok=True)  # a run killed between the two steps below left it behind
-        return "skipped"
+        kept = Outcome("skipped", int(existing.get("fallbacks", 0)))
+        if existing.get("code_version") == version:
+            return kept
+        if not cfg.get("rerun_stale", False):
+            return kept._replace(status="stale")
     started = time.perf_counter()
     streams = trial_streams(cfg.seed, cfg.trial)
     try:
-        scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
+        scene = instantiate(cfg.scene)
         truth = _call(cfg.field, streams["field"], scene=scene)
         prior = _call(cfg.prior, streams["prior"], scene=scene, cache=cfg.cache_dir)
         world = build_world(cfg, scene)
@@ -199,28 +248,40 @@ def run_trial(cfg: DictConfig) -> str:
             print(f"[ipp] warning: trial {stem}: final covariance not symmetric PSD (symmetry error "
                   f"{health['final_symmetry_error']:.3g}, min eigenvalue {health['final_min_eigenvalue']}, "
                   f"trace {health['final_trace']:.3g}); recorded as covariance_ok=false", file=sys.stderr)
+        fallbacks = _fallbacks(result)
+        if fallbacks:
+            print(f"[ipp] warning: trial {stem}: {fallbacks} planner fallback(s), recorded as fallbacks="
+                  f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
         table = records.trial_table(result.records, _labels(cfg, scene.name, digest))
-        meta = {"config": OmegaConf.to_container(cfg, resolve=True), "config_hash": digest, "git_sha": _git_sha(),
+        meta = {"config": OmegaConf.to_container(cfg, resolve=True), "config_hash": digest,
+                "code_version": version, "git_sha": _git_sha(),
                 "versions": _versions(), "prior_min_eigenvalue": prior.min_eigenvalue,
                 "prior_correction": prior.correction, "status": "ok", "budget": float(cfg.budget),
                 "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
-                **health, "wall_s": time.perf_counter() - started}
+                "fallbacks": fallbacks, **health, "wall_s": time.perf_counter() - started}
         _write_aux(results_dir, stem, scene, truth, result)
         records.write_table(target, table, meta)  # last: its presence means the trial is complete
         failure.unlink(missing_ok=True)
-        return "ok"
+        return Outcome("ok" if existing is None else "rerun", fallbacks)
     except Exception as error:  # the sweep goes on; the trial is retried on the next run
         records.write_failure(failure, {
             "status": "failed", "error": f"{type(error).__name__}: {error}", "traceback": traceback.format_exc(),
             "config": OmegaConf.to_container(cfg, resolve=True), "wall_s": time.perf_counter() - started})
         print(f"[ipp] trial {stem} failed: {type(error).__name__}: {error}", file=sys.stderr, flush=True)
-        return "failed"
+        return Outcome("failed")
+
+
+def _fallbacks(result) -> int:
+    """``result.fallbacks``, checked: a count of planner fallbacks (0 for a MissionResult without the field)."""
+    count = getattr(result, "fallbacks", 0)
+    if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 0:
+        raise TypeError(f"MissionResult.fallbacks={count!r}, expected a non-negative int")
+    return int(count)
 
 
 # -- pre-flight (ipp.preflight), then progress and summary ----------------------------------------------
 
 _PREFLIGHT_PASSED = False  # set in the main process once every combination checked out: jobs may start
-
 
 def _workers(config: DictConfig) -> str:
     """How the jobs run, for the first line: joblib's worker count, else the launcher's name."""
@@ -237,22 +298,37 @@ def _format_duration(seconds: float) -> str:
     return f"{minutes}m{seconds:02d}s" if minutes else f"{seconds}s"
 
 
+def _outcomes(log: Path) -> list[Outcome]:
+    """The jobs' outcomes so far, one ``status fallbacks`` line each in ``progress.log``."""
+    if not log.exists():
+        return []
+    return [Outcome(status, int(fallbacks)) for status, fallbacks in
+            (line.split() for line in log.read_text().splitlines() if line.strip())]
+
+
+def _fallback_text(outcomes: list[Outcome]) -> str:
+    total, trials = sum(o.fallbacks for o in outcomes), sum(o.fallbacks > 0 for o in outcomes)
+    return f"{total} fallbacks in {trials} trials" if total else "0 fallbacks"
+
+
 def _progress_line(state_file: Path) -> str:
     state = json.loads(state_file.read_text())
-    outcomes = (state_file.parent / "progress.log").read_text().split()
-    done, failed = len(outcomes), outcomes.count("failed")
+    outcomes = _outcomes(state_file.parent / "progress.log")
+    done, failed = len(outcomes), sum(o.status == "failed" for o in outcomes)
     elapsed = time.time() - state["started"]
     eta = elapsed / max(done, 1) * (state["total"] - done)  # jobs finish in parallel: wall time per job
-    return (f"[ipp] {done}/{state['total']} trials done, {failed} failed, elapsed {_format_duration(elapsed)}, "
-            f"ETA {_format_duration(eta)}")
+    return (f"[ipp] {done}/{state['total']} trials done, {failed} failed, {_fallback_text(outcomes)}, "
+            f"elapsed {_format_duration(elapsed)}, ETA {_format_duration(eta)}")
 
 
-def _report_progress(status: str) -> None:
+def _report_progress(outcome: Outcome) -> None:
     state = os.environ.get(PROGRESS_ENV)
-    if not state:
+    if not state:  # a single run (hydra.mode=RUN): say here what the summary would
+        if outcome.status == "stale":
+            print(f"[ipp] {STALE_NOTE.format(n=1)}", flush=True)
         return
     with open(Path(state).parent / "progress.log", "a") as log:  # one short append per job: atomic
-        log.write(status + "\n")
+        log.write(f"{outcome.status} {outcome.fallbacks}\n")
     print(_progress_line(Path(state)), flush=True)
 
 
@@ -297,11 +373,17 @@ class SweepProgress(Callback):
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
         state = Path(os.environ.pop(PROGRESS_ENV, Path(config.hydra.sweep.dir) / "progress.json"))
-        outcomes = (state.parent / "progress.log").read_text().split() if state.exists() else []
+        outcomes = _outcomes(state.parent / "progress.log")
         results_dir = Path(config.results_dir).absolute()
-        counts = {name: outcomes.count(name) for name in ("ok", "skipped", "failed")}
-        print(f"[ipp] {len(outcomes)} trials: {counts['ok']} ran, {counts['skipped']} already complete, "
-              f"{counts['failed']} failed; results in {results_dir}", flush=True)
+        counts = {name: sum(o.status == name for o in outcomes) for name in STATUSES}
+        print(f"[ipp] {len(outcomes)} trials: {counts['ok'] + counts['rerun']} ran, "
+              f"{counts['skipped'] + counts['stale']} already complete, {counts['failed']} failed, "
+              f"{_fallback_text(outcomes)}; results in {results_dir}", flush=True)
+        if counts["stale"]:
+            print(f"[ipp] {STALE_NOTE.format(n=counts['stale'])}", flush=True)
+        if counts["rerun"]:
+            print(f"[ipp] {counts['rerun']} complete trials from another code version ran again (rerun_stale=true)",
+                  flush=True)
         print(f"[ipp] figures: python -m analysis.figures {results_dir} --out {results_dir / '_figures'}", flush=True)
         if counts["failed"]:
             print(f"[ipp] failed trials and their tracebacks: {results_dir / '_failed'}", file=sys.stderr)
@@ -311,9 +393,9 @@ class SweepProgress(Callback):
 @hydra.main(config_path="pkg://ipp.conf", config_name="config", version_base="1.3")
 def _app(cfg: DictConfig) -> str:
     with threadpool_limits(limits=1):  # one BLAS thread per job, also when jobs run in the main process
-        status = run_trial(cfg)
-    _report_progress(status)
-    return status
+        outcome = run_trial(cfg)
+    _report_progress(outcome)
+    return outcome.status
 
 
 def main() -> None:

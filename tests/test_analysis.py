@@ -195,7 +195,8 @@ def test_ci_halfwidth_hand():
 
 
 def test_band_hand():
-    rows = [dict(zip(load.GROUP, ("e", "s", "f", "p", "ipp"), strict=True), seed=0, trial=k, t=0.0, trace=v, rmse=1.0)
+    rows = [dict(zip(load.GROUP, ("e", "s", "f", "p", "ipp", ""), strict=True), seed=0, trial=k, t=0.0, trace=v,
+                 rmse=1.0)
             for k, v in enumerate([1.0, 2.0, 3.0, 4.0])]
     b = stats.band(pd.DataFrame(rows))
     tr = b[b["metric"] == "trace"].iloc[0]
@@ -218,8 +219,8 @@ def test_paired_difference_known_offset():
     noise = [0.1, -0.1, 0.05, -0.05]
     rows = []
     for k in range(5):  # coverage trial 4 has no ipp partner: it must be left out
-        base = dict(experiment="e", scene="s", field="f", prior="p", seed=1, trial=k, metric="trace", stat="value",
-                    t=30.0)
+        base = dict(experiment="e", scene="s", field="f", prior="p", config="", pair_planner="h", seed=1, trial=k,
+                    metric="trace", stat="value", t=30.0)
         rows.append({**base, "planner": "coverage", "value": 10.0 + k})
         if k < 4:
             rows.append({**base, "planner": "ipp", "value": 10.0 + k - 0.25 + noise[k]})
@@ -238,8 +239,9 @@ def test_load_plain_dtypes(results):
     df = load.load_results(results)
     assert len(df) == sum(len(trial_arrays(pl, pr, k, b)[0]) for _, _, pl, pr, k, b in trial_list())
     assert df["stem"].nunique() == len(trial_list())
-    for col in ["experiment", "scene", "field", "prior", "planner", "config_hash", "stem"]:
-        assert df[col].dtype == "str", col
+    for col in ["experiment", "scene", "field", "prior", "planner", "config_hash", "stem", "config", "code_version"]:
+        # pandas >= 3 infers its "str" dtype, pandas 2 (Python 3.10) keeps object: either way strings only.
+        assert pd.api.types.is_string_dtype(df[col]) and all(isinstance(v, str) for v in df[col]), col
     for col in ["trial", "seed", "n_seen", "replan"]:
         assert df[col].dtype == "int64", col
     assert df["t"].dtype == "float64" and df["budget"].dtype == "float64"
@@ -442,3 +444,185 @@ def test_a_scene_flown_by_one_planner_and_prior_still_gets_its_curves():
     assert comparison_groups(records, "planner") == [({"experiment": "airliner", "scene": "airliner",
                                                        "field": "heat", "prior": "mgp"}, ["ipp"])]
     assert comparison_groups(records, "prior") == []
+
+
+# ---------------------------------------------------------------------------------------------------------
+# no silent mixing: settings are groups, pairs are one-to-one, code versions and fallbacks are flagged
+# ---------------------------------------------------------------------------------------------------------
+
+
+def sweep_meta(planner, trial, budget, sigma=None, code="c0de", fallbacks=0):
+    """Metadata as the sweep writes it: the resolved config (with the keys that are not settings), code version,
+    fallbacks."""
+    node = {"_target_": f"ipp.planners.{planner}", **({"sigma": sigma} if sigma is not None else {})}
+    config = {"experiment_name": "paper", "budget": budget, "seed": 7, "trial": trial, "trials": TRIALS,
+              "results_dir": "/somewhere", "cache_dir": None, "n_jobs": 2, "rerun_stale": False,
+              "planner": node, "prior": {"_target_": "ipp.priors.mgp", "dof": 1.0}, "library": {"band": [3.0, 5.0]}}
+    meta = {"config": config, "config_hash": f"{planner}{budget}{sigma}", "code_version": code, "status": "ok",
+            "budget": budget}
+    return meta if fallbacks is None else {**meta, "fallbacks": fallbacks}
+
+
+def write_trials(root, planners, budgets, sigmas=(None,), **meta):
+    """Trials 0..TRIALS-1 of each planner × budget × ipp sigma on the tank (mgp) into root; returns root."""
+    root.mkdir(parents=True, exist_ok=True)
+    for planner in planners:
+        for budget in budgets:
+            for sigma in sigmas if planner == "ipp" else (None,):
+                for k in range(TRIALS):
+                    stem = f"{stem_of('paper', 'tank', planner, 'mgp', k)}_b{budget:g}_s{sigma}"
+                    extra = {key: value(planner, k) if callable(value) else value for key, value in meta.items()}
+                    write_parquet(root / f"{stem}.parquet", trial_records("paper", "tank", planner, "mgp", k, budget),
+                                  sweep_meta(planner, k, budget, sigma, **extra))
+    return root
+
+
+def diff_reference(budget, metric, stat, when, baseline="coverage"):
+    """ipp − baseline per trial from the synthetic curves, plain loops."""
+    out = []
+    for k in range(TRIALS):
+        a, b = trial_arrays("ipp", "mgp", k, budget), trial_arrays(baseline, "mgp", k, budget)
+        ya, yb = (a[1], b[1]) if metric == "trace" else (a[2], b[2])
+        if stat == "area":
+            out.append(area_ref(a[0], ya, budget) - area_ref(b[0], yb, budget))
+        else:
+            out.append(zoh_ref(a[0], ya, when) - zoh_ref(b[0], yb, when))
+    return np.array(out)
+
+
+def test_setting_labels_name_the_settings_that_differ():
+    a = {"budget": "60.0", "planner.sigma": "1.0", "scene.facets": "300"}
+    b = {"budget": "120.0", "planner.sigma": "1.0", "scene.facets": "300"}
+    assert load.setting_labels([a, b]) == ["budget=60", "budget=120"]
+    assert load.setting_labels([a]) == [""]
+    c = {**a, "planner.iterations": "5", "planner.sigma": "2.5"}
+    assert load.setting_labels([a, c]) == ["planner.iterations=unset, planner.sigma=1", "planner.iterations=5, "
+                                           "planner.sigma=2.5"]
+    # Values shown as typed unless that makes two labels equal: then as recorded.
+    assert load.setting_labels([{"x": "0.12345671"}, {"x": "0.12345674"}]) == ["x=0.12345671", "x=0.12345674"]
+    assert load.setting_labels([{"x": "true"}, {"x": "null"}, {"x": '"s"'}]) == ["x=true", "x=null", "x=s"]
+
+
+def test_settings_leave_out_what_is_not_a_setting():
+    import ipp.sweep
+
+    assert set(load.NOT_SETTINGS) == {*ipp.sweep.HASH_EXCLUDED, "seed"}
+    flat = load.settings(sweep_meta("ipp", 3, 60.0, sigma=1.5))
+    assert flat == {"experiment_name": '"paper"', "budget": "60.0", "planner._target_": '"ipp.planners.ipp"',
+                    "planner.sigma": "1.5", "prior._target_": '"ipp.priors.mgp"', "prior.dof": "1.0",
+                    "library.band": "[3.0, 5.0]"}
+
+
+def test_two_budgets_in_one_folder_are_two_groups_paired_one_to_one(tmp_path):
+    """A sweep rerun into the same folder with budget=60: the budget=100 and budget=60 trials are separate groups
+    (labelled), and ipp − coverage pairs each trial once within one budget (n = 4, never 4 × 2)."""
+    root = write_trials(tmp_path / "results", ["ipp", "coverage"], [60.0, TANK_BUDGET])
+    records = load.load_results(root)
+    assert set(records["config"]) == {"budget=60", "budget=100"}
+    assert records.groupby(["planner", "config"])["stem"].nunique().to_dict() == {
+        (p, c): TRIALS for p in ("ipp", "coverage") for c in ("budget=60", "budget=100")}
+    summary = stats.summary_table(records, times=[30.0])
+    absolute = summary[summary["baseline"] == ""]
+    assert set(zip(absolute["planner"], absolute["config"], strict=True)) == {
+        (p, c) for p in ("ipp", "coverage") for c in ("budget=60", "budget=100")}
+    assert (absolute["n"] == TRIALS).all()
+    diffs = summary[summary["baseline"] != ""]
+    assert set(zip(diffs["config"], diffs["baseline_config"], strict=True)) == {("budget=60", "budget=60"),
+                                                                             ("budget=100", "budget=100")}
+    assert (diffs["n"] == TRIALS).all() and len(diffs) == 2 * 2 * 2  # 2 budgets × 2 metrics × (30 s + area)
+    for _, r in diffs.iterrows():
+        budget = 60.0 if r["config"] == "budget=60" else TANK_BUDGET
+        d = diff_reference(budget, r["metric"], r["stat"], r["t"])
+        assert r["mean"] == pytest.approx(d.mean(), rel=1e-9, abs=1e-12)
+        assert r["half"] == pytest.approx(ci_ref(d), rel=1e-9, abs=1e-12)
+    text = stats.summary_markdown(summary)
+    assert "| heat | mgp | ipp | budget=60 |" in text
+    assert "| heat | mgp | ipp | budget=100 | coverage | budget=100 |" in text
+    # The figure: one curve per planner and budget, the label in the legend.
+    from analysis import figures
+
+    bands = stats.band(stats.resample(records))
+    ((name, fig, _),) = figures.curve_figures(bands, records, "planner")
+    legend = sorted(t.get_text() for t in fig.legends[0].get_texts())
+    assert legend == sorted(f"{label} [budget={b}] (n=4)" for label in ("IPP", "coverage") for b in (60, 100))
+
+
+def test_trials_whose_settings_differ_beyond_the_planner_never_pair(tmp_path):
+    root = write_trials(tmp_path / "a", ["ipp"], [60.0])
+    write_trials(root, ["coverage"], [TANK_BUDGET])
+    records = load.load_results(root)
+    assert set(records["config"]) == {""}  # one setting per planner: nothing to label
+    values = stats.trial_values(records, [30.0])
+    assert len(stats.paired_differences(values)) == 0  # ipp at 60 s and coverage at 100 s differ in budget
+
+
+def test_planner_settings_are_groups_each_paired_with_the_baseline(tmp_path):
+    root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET], sigmas=(1.0, 2.0))
+    records = load.load_results(root)
+    ipp = records[records["planner"] == "ipp"]
+    assert set(ipp["config"]) == {"planner.sigma=1", "planner.sigma=2"}
+    assert set(records.loc[records["planner"] == "coverage", "config"]) == {""}
+    d = stats.paired_differences(stats.trial_values(records, [30.0]))
+    assert set(zip(d["config"], d["baseline_config"], strict=True)) == {("planner.sigma=1", ""),
+                                                                         ("planner.sigma=2", "")}
+    assert (d["n"] == TRIALS).all()
+
+
+def test_a_trial_twice_in_one_group_stops_with_one_line(tmp_path):
+    import shutil
+
+    root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET])
+    copy = root / "copied" / f"{stem_of('paper', 'tank', 'ipp', 'mgp', 1)}_again.parquet"
+    copy.parent.mkdir()
+    shutil.copy(next(root.glob(f"{stem_of('paper', 'tank', 'ipp', 'mgp', 1)}*.parquet")), copy)
+    with pytest.raises(load.MixingError, match="seed 7 trial 1 of paper · tank · heat · mgp · ipp"):
+        load.load_results(root)
+    proc = subprocess.run([sys.executable, "-m", "analysis.figures", str(root), "--out", str(tmp_path / "o")],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("error: 2 trial files repeat a trial") and copy.stem in line
+
+
+def test_paired_differences_refuse_many_to_many():
+    rows = [dict(experiment="e", scene="s", field="f", prior="p", config="", pair_planner="h", seed=1, trial=k,
+                 metric="trace", stat="value", t=30.0, planner=planner, value=float(k))
+            for k in range(3) for planner in ("ipp", "coverage")]
+    values = pd.DataFrame(rows)
+    assert stats.paired_differences(values, "ipp", ["coverage"]).iloc[0]["n"] == 3
+    doubled = pd.concat([values, values[values["planner"] == "coverage"]], ignore_index=True)
+    with pytest.raises(ValueError, match="many-to-many"):
+        stats.paired_differences(doubled, "ipp", ["coverage"])
+
+
+def test_a_group_mixing_code_versions_is_flagged_once(tmp_path, capsys):
+    root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET],
+                        code=lambda planner, k: "new" if planner == "coverage" or k < 2 else "old")
+    load.load_results(root)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == ["warning: paper · tank · heat · mgp · ipp: 4 trials from 2 code versions (new: 2, old: 2); "
+                     "rerunning the sweep with rerun_stale=true brings them to the current one"]
+
+
+def test_fallbacks_are_flagged_and_summarised(tmp_path, capsys):
+    root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET],
+                        fallbacks=lambda planner, k: 3 if (planner, k) == ("ipp", 2) else 0)
+    write_trials(tmp_path / "results", ["random"], [TANK_BUDGET], fallbacks=None)  # from before they were recorded
+    records = load.load_results(root)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == ["warning: paper · tank · heat · mgp · ipp: 3 planner fallbacks in 1 of 4 trials (see "
+                     "planner_notes in their metadata)"]
+    summary = stats.summary_table(records, times=[30.0])
+    groups = summary[summary["baseline"] == ""].drop_duplicates("planner").set_index("planner")
+    assert groups.loc["ipp", ["fallbacks", "fallback_trials"]].tolist() == [3, 1]
+    assert groups.loc["coverage", ["fallbacks", "fallback_trials"]].tolist() == [0, 0]
+    assert groups.loc[["random"], ["fallbacks", "fallback_trials"]].isna().all(axis=None)
+    text = stats.summary_markdown(summary)
+    assert "| 3 in 1 trials |" in text and "| not recorded |" in text
+    out = tmp_path / "figs"
+    proc = subprocess.run([sys.executable, "-m", "analysis.figures", str(root), "--out", str(out), "--no-3d"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("planner fallbacks in 1 of 4 trials") == 1
+    csv = pd.read_csv(out / "summary.csv")
+    assert csv.loc[(csv["planner"] == "ipp") & csv["baseline"].isna(), "fallbacks"].eq(3).all()

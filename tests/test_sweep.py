@@ -30,9 +30,9 @@ def composed(*overrides, hydra=False):
         return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra)
 
 
-def sweep(results, *overrides, cwd=ROOT, check=True):
-    """Run ``python -m ipp.sweep`` as a user would, in its own process."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+def sweep(results, *overrides, cwd=ROOT, check=True, source=ROOT):
+    """Run ``python -m ipp.sweep`` as a user would, in its own process (with the ``ipp`` package in ``source``)."""
+    env = {**os.environ, "PYTHONPATH": str(source)}
     done = subprocess.run([sys.executable, "-m", "ipp.sweep", f"results_dir={results}", *overrides], cwd=cwd,
                           env=env, capture_output=True, text=True, timeout=600)
     if check and done.returncode != 0:
@@ -89,7 +89,8 @@ def test_experiment_presets_compose():
 
 def test_config_hash_ignores_only_the_trial_and_where_things_go():
     base = composed()
-    assert config_hash(base) == config_hash(composed("trial=3", "trials=5", "results_dir=/elsewhere", "n_jobs=1"))
+    assert config_hash(base) == config_hash(composed("trial=3", "trials=5", "results_dir=/elsewhere", "n_jobs=1",
+                                                     "rerun_stale=true"))
     assert config_hash(base) != config_hash(composed("budget=60"))
     assert config_hash(base) != config_hash(composed("planner.sigma=2.0"))
 
@@ -124,9 +125,11 @@ def test_smoke_sweep_writes_one_tidy_parquet_file_per_trial(smoke):
     assert set(table.experiment) == {"smoke"} and set(table.scene) == {"cylinder"}
     assert table.t.max() <= 20.0 and (table.clearance >= 0.6).all()
     meta = read_metadata(files[0])
-    for key in ("config", "config_hash", "git_sha", "versions", "prior_min_eigenvalue", "prior_correction",
-                "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error"):
+    for key in ("config", "config_hash", "code_version", "git_sha", "versions", "prior_min_eigenvalue",
+                "prior_correction", "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error", "fallbacks"):
         assert key in meta
+    assert len(meta["code_version"]) == 64 and isinstance(meta["fallbacks"], int)
+    assert len({read_metadata(f)["code_version"] for f in files}) == 1  # one sweep, one code version
     assert meta["status"] == "ok" and meta["covariance_ok"] is True
     assert meta["final_min_eigenvalue"] is None  # computed only for a map that fails the PSD check
 
@@ -157,17 +160,18 @@ def test_rerun_resumes_without_duplicating(smoke):
 
 
 def test_a_failing_trial_is_recorded_and_the_sweep_exits_non_zero(tmp_path):
-    # A missing field file is bad input now, caught before any job (exit 2, tests/test_reliability.py); the
-    # identity prior checks its mean only after the costly part, so this one fails in the trials.
+    # Bad settings are caught before any job now (exit 2, tests/test_reliability.py); what is left to fail in a
+    # trial is the world: here the aux folder is a file, so writing a trial's maps fails after its mission.
     results = tmp_path / "results"
-    done = sweep(results, "planner=random,coverage", "trials=1", "budget=10", "scene.facets=300", "prior=identity",
-                 "prior.mean=nope", check=False)
+    results.mkdir()
+    (results / "_aux").write_text("not a folder")
+    done = sweep(results, "planner=random,coverage", "trials=1", "budget=10", "scene.facets=300", check=False)
     assert done.returncode == 1
     assert "2 trials: 0 ran, 0 already complete, 2 failed" in done.stdout
     failures = sorted((results / "_failed").glob("*.json"))
     assert len(failures) == 2 and not list(results.glob("*.parquet"))
     record = json.loads(failures[0].read_text())
-    assert record["status"] == "failed" and "nope" in record["error"] and "Traceback" in record["traceback"]
+    assert record["status"] == "failed" and "_aux" in record["error"] and "Traceback" in record["traceback"]
 
 
 def test_user_mesh_and_fea_field_run_through_the_sweep(tmp_path):
@@ -204,8 +208,14 @@ def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):
     for stem in ["fig4_cylinder_mgp", *(f"fig5_cylinder_{p}_trial0" for p in ("coverage", "ipp", "random"))]:
         for suffix in (".png", ".pdf"):
             assert (out / f"{stem}{suffix}").stat().st_size > 5000, stem
-    summary = pd.read_csv(out / "summary.csv")
+    summary = pd.read_csv(out / "summary.csv", keep_default_na=False, na_values=[""])
     assert set(summary.planner) >= {"ipp", "coverage", "random"}
+    # Real recorded configs: the trials of a planner are one setting (trial, seed and paths are not settings),
+    # and the planners' settings differ only under planner.*, so ipp pairs with each baseline, once per trial.
+    assert summary["config"].isna().all()
+    diffs = summary[summary["baseline"].notna()]
+    assert set(diffs["baseline"]) == {"coverage", "random"} and (diffs["n"] == 2).all()
+    assert (summary.loc[summary["baseline"].isna(), "fallbacks"] >= 0).all()
     notebook = nbformat.read(ROOT / "analysis" / "explore.ipynb", as_version=4)
     os.environ["IPP_RESULTS"] = str(results)
     try:
@@ -228,3 +238,113 @@ def test_experiment_recipe_runs_sweep_and_figures(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert len(list(results.glob("*.parquet"))) == 1
     assert (results / "_figures" / "summary.csv").exists()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# code versions: recorded, reported on resume, rerun on request; fallbacks recorded and counted
+# ---------------------------------------------------------------------------------------------------------
+
+TINY = ("planner=random,coverage", "trials=1", "budget=10", "scene.facets=300", "n_jobs=1")
+
+
+def test_code_version_hashes_the_package_source_without_git(tmp_path):
+    """A copy of the package outside any repository (as CI's non-editable install is) hashes like the package;
+    changing a .py file changes it, anything else does not."""
+    import shutil
+
+    from ipp import sweep as sweep_module
+
+    copy = tmp_path / "site-packages" / "ipp"
+    shutil.copytree(ROOT / "ipp", copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert sweep_module.source_hash(copy) == sweep_module.code_version()
+    (copy / "conf" / "notes.yaml").write_text("x: 1\n")
+    assert sweep_module.source_hash(copy) == sweep_module.code_version()
+    (copy / "mission.py").write_text((copy / "mission.py").read_text() + "\n# a fix\n")
+    assert sweep_module.source_hash(copy) != sweep_module.code_version()
+
+
+def test_a_rerun_after_a_code_change_reports_stale_trials_and_rerun_stale_reruns_them(tmp_path):
+    """The sweep runs from a copy of the package (like a non-editable install); a bug fix in the copy makes the
+    complete trials stale: a rerun keeps them and says so once, rerun_stale=true reruns them."""
+    import shutil
+
+    from ipp.sweep import source_hash
+
+    source = tmp_path / "install"
+    shutil.copytree(ROOT / "ipp", source / "ipp", ignore=shutil.ignore_patterns("__pycache__"))
+    before = source_hash(source / "ipp")
+    results = tmp_path / "results"
+    sweep(results, *TINY, source=source, cwd=tmp_path)
+    files = sorted(results.glob("*.parquet"))
+    assert len(files) == 2 and {read_metadata(f)["code_version"] for f in files} == {before}
+    assert "from another code version" not in sweep(results, *TINY, source=source, cwd=tmp_path).stdout
+
+    mission = source / "ipp" / "mission.py"
+    mission.write_text(mission.read_text() + "\n# a bug fix\n")
+    after = source_hash(source / "ipp")
+    done = sweep(results, *TINY, source=source, cwd=tmp_path)
+    assert "2 trials: 0 ran, 2 already complete, 0 failed" in done.stdout
+    assert done.stdout.count("from another code version") == 1  # once per sweep, in the summary
+    assert "2 complete trials are from another code version" in done.stdout and "rerun_stale=true" in done.stdout
+    assert {read_metadata(f)["code_version"] for f in files} == {before}  # kept by default
+
+    done = sweep(results, *TINY, "rerun_stale=true", source=source, cwd=tmp_path)
+    assert "2 trials: 2 ran, 0 already complete, 0 failed" in done.stdout
+    assert "2 complete trials from another code version ran again" in done.stdout
+    assert sorted(results.glob("*.parquet")) == files  # same config hash: the same files, rewritten
+    assert {read_metadata(f)["code_version"] for f in files} == {after}
+    done = sweep(results, *TINY, "rerun_stale=true", source=source, cwd=tmp_path)
+    assert "2 trials: 0 ran, 2 already complete, 0 failed" in done.stdout  # nothing stale is left
+
+
+def test_rerun_stale_must_be_a_boolean(tmp_path):
+    done = sweep(tmp_path / "results", *TINY, "rerun_stale=maybe", check=False)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == ["error: rerun_stale='maybe', expected true or false"]
+    assert not (tmp_path / "results").exists() or not list((tmp_path / "results").glob("*.parquet"))
+
+
+def test_fallbacks_are_recorded_printed_and_counted(tmp_path, monkeypatch, capsys):
+    """A mission whose planner fell back twice: fallbacks=2 in the metadata, a warning naming the trial, and
+    the progress line and the summary count it."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    import ipp.mission
+    from ipp import sweep as sweep_module
+
+    real = ipp.mission.run_mission
+
+    def falling_back(*args, **kwargs):
+        result = real(*args, **kwargs)
+        notes = ["replan 0: CMA-ES abandoned (test)", "replan 1: trajectory repaired (test)"]
+        return dataclasses.replace(result, planner_notes=notes, fallbacks=2)
+
+    monkeypatch.setattr(ipp.mission, "run_mission", falling_back)
+    cfg = composed("planner=random", "trials=1", "budget=10", "scene.facets=300", f"results_dir={tmp_path}")
+    outcome = sweep_module.run_trial(cfg)
+    assert outcome == sweep_module.Outcome("ok", 2)
+    (path,) = tmp_path.glob("*.parquet")
+    meta = read_metadata(path)
+    assert meta["fallbacks"] == 2 and len(meta["planner_notes"]) == 2
+    assert "2 planner fallback(s)" in capsys.readouterr().err
+    assert sweep_module.run_trial(cfg) == sweep_module.Outcome("skipped", 2)  # the kept trial's count
+
+    state = tmp_path / "_hydra" / "progress.json"
+    state.parent.mkdir()
+    state.write_text(json.dumps({"total": 3, "started": 0.0}))
+    (state.parent / "progress.log").write_text("")
+    monkeypatch.setenv(sweep_module.PROGRESS_ENV, str(state))
+    for outcome in (sweep_module.Outcome("ok", 2), sweep_module.Outcome("stale", 0), sweep_module.Outcome("ok", 1)):
+        sweep_module._report_progress(outcome)
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(", elapsed")[0] for line in lines] == [
+        "[ipp] 1/3 trials done, 0 failed, 2 fallbacks in 1 trials",
+        "[ipp] 2/3 trials done, 0 failed, 2 fallbacks in 1 trials",
+        "[ipp] 3/3 trials done, 0 failed, 3 fallbacks in 2 trials"]
+    config = OmegaConf.create({"results_dir": str(tmp_path), "hydra": {"sweep": {"dir": str(state.parent)}}})
+    sweep_module.SweepProgress().on_multirun_end(config)
+    summary = capsys.readouterr().out
+    assert "3 trials: 2 ran, 1 already complete, 0 failed, 3 fallbacks in 2 trials" in summary
+    assert "1 complete trials are from another code version" in summary

@@ -18,6 +18,7 @@ budget: 120.0              # flight-time budget in s (scene configs set the pape
 results_dir: results       # one Parquet file per trial lands here
 cache_dir: null            # scene precomputations; null = $IPP_CACHE_DIR or ~/.cache/ipp
 n_jobs: 2                  # joblib worker processes (one BLAS thread each; hydra/launcher=workers)
+rerun_stale: false         # true: rerun complete trials recorded by another code version (not hashed)
 
 trajectory:                # §IV-D.1
   coefficients: 12         # k per segment
