@@ -284,6 +284,10 @@ def load_results(results_dir: str | Path) -> pd.DataFrame:
     dupes = df.drop_duplicates("stem")["stem"].duplicated()
     if dupes.any():
         _warn("several trial files share a stem; aux lookup by stem is ambiguous")
+    bare = [h for h, flat in flats.items() if list(flat) == ["config_hash"]]
+    if bare:
+        _warn(f"{df.loc[df['setting'].isin(bare), 'stem'].nunique()} trials record no config: grouped by their "
+              "config_hash, never paired", "warning")
     df = label_configs(df, flats)
     for line in group_warnings(df):
         _warn(line, "warning")

@@ -626,3 +626,12 @@ def test_fallbacks_are_flagged_and_summarised(tmp_path, capsys):
     assert proc.stderr.count("planner fallbacks in 1 of 4 trials") == 1
     csv = pd.read_csv(out / "summary.csv")
     assert csv.loc[(csv["planner"] == "ipp") & csv["baseline"].isna(), "fallbacks"].eq(3).all()
+
+
+def test_trials_without_a_recorded_config_are_flagged(tmp_path, capsys):
+    root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET])
+    for path in root.glob("*coverage*.parquet"):  # as if written by something other than the sweep
+        write_parquet(path, pq.read_table(path).to_pandas(), {"config_hash": "x", "status": "ok"})
+    records = load.load_results(root)
+    assert "warning: 4 trials record no config: grouped by their config_hash, never paired" in capsys.readouterr().err
+    assert len(stats.paired_differences(stats.trial_values(records, [30.0]))) == 0
