@@ -105,7 +105,9 @@ def plot_curves(bands: pd.DataFrame, by: str, metrics: Sequence[str] = stats.MET
             ax.set_xlim(0, bands["t"].max())
             ax.grid(alpha=0.3, linewidth=0.5)
         handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside upper center", ncols=min(len(curves), 3), frameon=False,
+        # Three short labels fit side by side in one column's width; settings labels make them longer.
+        ncols = max(1, min(len(curves), 3, 66 // max(map(len, labels), default=1)))
+        fig.legend(handles, labels, loc="outside upper center", ncols=ncols, frameon=False,
                    title=title or None, title_fontsize=6)
     return fig
 
