@@ -9,20 +9,25 @@ expected (``budget=-5.0, expected a positive flight time in s``); :func:`abort` 
 
 from __future__ import annotations
 
+import functools
 import inspect
+import itertools
 import math
 import os
 import sys
 import tempfile
 import traceback
+import types
+import typing
 import warnings
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException, InstantiationException, MissingConfigException, OverrideParseException
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from hydra.utils import get_object, instantiate
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
 from ipp import checks
@@ -83,12 +88,22 @@ def abort(error: BaseException, label: str = "") -> None:
 
 
 def _job_overrides(config: DictConfig, loader=None) -> list[list[str]]:
-    """The override list of every job Hydra's basic sweeper will launch (sweeper params + command line)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-
+    """The override list of every job Hydra's basic sweeper will launch (sweeper params, then the command
+    line; a later override of a key replaces an earlier one), expanded with the public override parser as
+    the basic sweeper does: the Cartesian product of the discrete sweeps, in the order given."""
     params = [f"{key}={value}" for key, value in (config.hydra.sweeper.params or {}).items()]
-    overrides = OverridesParser.create(config_loader=loader).parse_overrides(params + list(config.hydra.overrides.task))
-    return [job for batch in BasicSweeper.split_arguments(overrides, None) for job in batch]
+    parsed = OverridesParser.create(config_loader=loader).parse_overrides(params + list(config.hydra.overrides.task))
+    choices: dict[str, list[str]] = {}
+    for override in parsed:
+        key = override.get_key_element()
+        if not override.is_sweep_override():
+            choices[key] = [f"{key}={override.get_value_element_as_str()}"]
+        elif override.is_discrete_sweep():
+            choices[key] = [f"{key}={value}" for value in override.sweep_string_iterator()]
+        else:
+            raise InputError(f"{override.input_line}, expected values to sweep (a,b,c or range(...) or choice(...)): "
+                             "the basic sweeper cannot sweep an interval")
+    return [list(job) for job in itertools.product(*choices.values())]
 
 
 def _check_writable(label: str, folder) -> Path:
@@ -111,6 +126,71 @@ def _check_writable(label: str, folder) -> Path:
     return path
 
 
+_KINDS = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
+_STREAMS = ("seed", "rng")  # a group's `seed: null` / `rng: null`: filled with the trial's stream, not a setting
+
+
+def _kind(hint) -> tuple[type, bool] | None:
+    """``(kind, nullable)`` of a setting from its type hint (``int``, ``float | None``, ``str | Path``), or
+    None when the hint is not one plain kind (a Generator, an array: the component checks those)."""
+    options = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
+    kinds = {str if option is Path else option for option in options if option is not type(None)}
+    if len(kinds) != 1 or next(iter(kinds)) not in _KINDS:
+        return None
+    return next(iter(kinds)), type(None) in options
+
+
+def _fits(value, kind: type) -> bool:
+    if kind is bool or isinstance(value, bool):
+        return kind is bool and isinstance(value, bool)
+    if kind is float:
+        return isinstance(value, (int, float)) and math.isfinite(value)
+    return isinstance(value, kind)
+
+
+def _check_kind(key: str, value, kind: type, nullable: bool) -> None:
+    if (value is None and nullable) or _fits(value, kind):
+        return
+    quote = f" (to pass it as text, quote it: {key}='{value}')" if kind is str and value is not None else ""
+    raise InputError(f"{key}={checks.show(value)}, expected {_KINDS[kind]}{' or null' if nullable else ''}{quote}")
+
+
+@functools.cache
+def _setting_kinds() -> dict[str, tuple[type, bool]]:
+    """Kinds of the top-level settings (budget, trials, trajectory.*, library.*) from their defaults in
+    ``conf/config.yaml``, the one place they are declared; a null default says nothing and is skipped."""
+    defaults = OmegaConf.create(resources.files("ipp.conf").joinpath("config.yaml").read_text())
+    found = {}
+    for key, value in defaults.items():
+        if key in ("defaults", "hydra"):
+            continue
+        for leaf, default in value.items() if isinstance(value, DictConfig) else [(None, value)]:
+            if default is not None and not isinstance(default, (DictConfig, ListConfig)):
+                found[key if leaf is None else f"{key}.{leaf}"] = (type(default), False)
+    return found
+
+
+def _check_kinds(cfg: DictConfig) -> None:
+    """Every setting's type, before anything is built, so the message names the full key and the expected
+    kind (``planner.iterations='abc', expected an integer``) rather than the error a component would meet
+    using it. A group's settings take their kinds from the type hints of its ``_target_`` (the code that
+    uses them); the top-level ones from :func:`_setting_kinds`. Floats must be finite. Ranges (positive,
+    below 180°) are the components' to check."""
+    for key, (kind, nullable) in _setting_kinds().items():
+        _check_kind(key, OmegaConf.select(cfg, key), kind, nullable)
+    for group in ("scene", "field", "prior", "sensor", "planner"):
+        node = cfg[group]
+        try:
+            hints = typing.get_type_hints(get_object(node._target_))
+        except (ImportError, AttributeError, NameError, TypeError, ValueError) as error:
+            raise InputError(f"{group}._target_={node._target_!r}, expected an importable function or class "
+                             f"({type(error).__name__}: {_one_line(error)})") from error
+        for name, value in node.items():
+            found = _kind(hints[name]) if name in hints and name not in _STREAMS else None
+            if found is not None:
+                _check_kind(f"{group}.{name}", value, *found)
+
+
 def _check_settings(cfg: DictConfig) -> None:
     """Config-level settings of one job (the components validate their own)."""
     try:
@@ -121,6 +201,9 @@ def _check_settings(cfg: DictConfig) -> None:
         raise InputError(f"budget={checks.show(cfg.budget)}, expected a positive flight time in s")
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise InputError(f"seed={checks.show(cfg.seed)}, expected a non-negative integer")
+    checks.count("trial", cfg.trial, minimum=0)  # SeedSequence([seed, trial]) takes no negative entropy
+    if cfg.cache_dir is not None and not isinstance(cfg.cache_dir, str):
+        raise InputError(f"cache_dir={checks.show(cfg.cache_dir)}, expected a folder or null (the default cache)")
     n_jobs = cfg.get("n_jobs", 1)
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
         raise InputError(f"n_jobs={checks.show(n_jobs)}, expected a positive number of worker processes "
@@ -186,7 +269,8 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
             if OmegaConf.is_missing(cfg[group], key):
                 raise InputError(_unset(f"{group}.{key}"))
     try:
-        step("settings", lambda: _check_settings(cfg))
+        step("settings", lambda: _check_settings(cfg))  # first: its messages say more (budget in s, ...)
+        _check_kinds(cfg)
         step("sensor", lambda: instantiate(cfg.sensor))
         step("trajectory", lambda: _check_trajectory(cfg))
         step("planner", lambda: instantiate(cfg.planner))
@@ -210,14 +294,16 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         raise InputError(_describe(error, label)) from error
 
 
-def preflight(config: DictConfig) -> int:
+def preflight(config: DictConfig, built: dict | None = None) -> int:
     """Check every distinct combination of a sweep before any job runs; returns the number of jobs.
 
     ``config`` is the sweep's master configuration (as the multirun callbacks get it). Each distinct job
     configuration (trial aside) is composed as the sweeper will compose it, so an unknown ``planner=foo`` in
     a sweep list is caught here too, then :func:`_check_job` builds its cheap parts. Raises
     :class:`InputError` on the first bad input. Warnings raised meanwhile (a mesh that is not watertight) are
-    printed as ``warning: ...`` lines when everything checks out.
+    printed as ``warning: ...`` lines when everything checks out. ``built`` (optional, a dict the caller
+    keeps) memoises the scenes, fields and folders already built across calls, for a caller checking many
+    configurations; their settings are checked when first built.
     """
     from hydra.core.global_hydra import GlobalHydra
 
@@ -230,7 +316,7 @@ def preflight(config: DictConfig) -> int:
         raise InputError(_describe(error)) from error
     distinct = {tuple(o for o in job if not o.startswith("trial=")): job for job in jobs}
     given = set(config.hydra.overrides.task)
-    built: dict = {}
+    built = {} if built is None else built
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for plain, job in distinct.items():

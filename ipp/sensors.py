@@ -117,7 +117,7 @@ class Camera:
         min_range, max_range: valid distances to a facet centre, metres, 0 <= min < max.
         max_incidence_deg: largest accepted incidence angle, degrees, in (0, 90].
         frequency: measurement rate along a trajectory, Hz, > 0.
-        noise_a, noise_b: noise variance ``a (1 − exp(−b d))``, a in units², b in 1/m, both >= 0.
+        noise_a, noise_b: noise variance ``a (1 − exp(−b d))``, a in units², b in 1/m, both > 0.
         occlusion: whether condition iv (ray casting) is applied.
     """
 
@@ -153,8 +153,8 @@ class Camera:
             raise ValueError(f"Camera: max_incidence_deg={self.max_incidence_deg!r}, "
                              "expected degrees in (0, 90]")
         checks.positive("Camera: frequency", self.frequency, "Hz")
-        checks.non_negative("Camera: noise_a", self.noise_a)
-        checks.non_negative("Camera: noise_b", self.noise_b, "1/m")
+        checks.positive("Camera: noise_a", self.noise_a)  # 0 would make every variance 0: fusion rejects it
+        checks.positive("Camera: noise_b", self.noise_b, "1/m")
 
     # ------------------------------------------------------------------------------------------------
     # Geometry

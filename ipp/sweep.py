@@ -33,7 +33,6 @@ import traceback
 from importlib import metadata
 from pathlib import Path
 from typing import NamedTuple
-from unittest import mock
 
 import hydra
 import numpy as np
@@ -281,8 +280,6 @@ def _fallbacks(result) -> int:
 
 # -- pre-flight (ipp.preflight), then progress and summary ----------------------------------------------
 
-_PREFLIGHT_PASSED = False  # set in the main process once every combination checked out: jobs may start
-
 def _workers(config: DictConfig) -> str:
     """How the jobs run, for the first line: joblib's worker count, else the launcher's name."""
     launcher = config.hydra.launcher
@@ -335,7 +332,6 @@ def _report_progress(outcome: Outcome) -> None:
 def _checked(config: DictConfig) -> int:
     """:func:`preflight`, with bad input ending the command (exit 2) and a bug in the check itself reported
     as an internal error (exit 1) rather than swallowed by Hydra's callback wrapper."""
-    global _PREFLIGHT_PASSED
     try:
         total = preflight(config)
     except InputError as error:
@@ -344,7 +340,6 @@ def _checked(config: DictConfig) -> int:
         traceback.print_exc()
         print("[ipp] internal error in the pre-flight check (above); nothing ran", file=sys.stderr, flush=True)
         raise SystemExit(EXIT_FAILED) from None
-    _PREFLIGHT_PASSED = True
     return total
 
 
@@ -398,33 +393,41 @@ def _app(cfg: DictConfig) -> str:
     return outcome.status
 
 
+def _compose_or_abort(overrides: list[str], multirun: bool) -> None:
+    """Compose the command line's configuration as Hydra's app will (same overrides, same run mode), with
+    Hydra's public config-loader API; a Hydra or OmegaConf error here is bad input: one line, exit 2."""
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.types import RunMode
+
+    try:
+        with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+            loader = GlobalHydra.instance().config_loader()
+            # the run mode as Hydra picks it: --multirun, else the composed hydra.mode (ours: MULTIRUN)
+            cfg = loader.load_configuration("config", list(overrides), run_mode=RunMode.MULTIRUN,
+                                            validate_sweep_overrides=False)
+            mode = RunMode.MULTIRUN if multirun or cfg.hydra.mode == RunMode.MULTIRUN else RunMode.RUN
+            loader.load_configuration("config", list(overrides), run_mode=mode)  # with the mode's own checks
+    except (HydraException, OmegaConfBaseException) as error:
+        abort(error)
+
+
 def main() -> None:
     """``python -m ipp.sweep``: the Hydra app, with bad input reported as one line and exit status 2.
 
     Hydra composes the configuration (an unknown ``planner=foo``, an unknown key, a malformed override)
-    before any callback runs and reports its errors in several lines with status 1. Here its reporter runs
-    our guard first: a Hydra or OmegaConf error raised before the pre-flight check passed is bad input. Later
-    errors, and everything else, keep Hydra's own reporting.
+    before any callback runs and reports its errors in several lines with status 1. So the command line is
+    composed here first, as the app will compose it (:func:`_compose_or_abort`, public API only): an error
+    there is bad input, one line and exit 2 (HYDRA_FULL_ERROR=1 adds the traceback). The app then checks
+    every combination of the sweep (the :class:`SweepProgress` callback) before any job runs; errors after
+    that keep Hydra's own reporting. With Hydra's own flags other than -m/--multirun (--help, --cfg,
+    --config-dir, ...) Hydra does all the reporting.
     """
-    from hydra._internal import utils as hydra_utils
-
-    report = getattr(hydra_utils, "run_and_report", None)
-    if report is None:  # a Hydra without it: its own messages and status 1
-        _app()
-        return
-
-    def run_and_report(func):
-        def guarded():
-            try:
-                return func()
-            except (HydraException, OmegaConfBaseException) as error:
-                if _PREFLIGHT_PASSED:
-                    raise
-                abort(error)
-        return report(guarded)
-
-    with mock.patch.object(hydra_utils, "run_and_report", run_and_report):
-        _app()
+    arguments = sys.argv[1:]
+    flags = [argument for argument in arguments if argument.startswith("-")]
+    if all(flag in ("-m", "--multirun") for flag in flags):
+        _compose_or_abort([argument for argument in arguments if not argument.startswith("-")], bool(flags))
+    _app()
 
 
 if __name__ == "__main__":

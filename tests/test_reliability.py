@@ -483,7 +483,7 @@ CATALOGUE = {
     "config: unknown planner": (_tank(planner="foo"), r"planner=foo, expected one of coverage, ipp, random"),
     "config: unknown planner in a sweep": (_tank(planner="random,foo"), r"planner=foo, expected one of coverage, "
                                                                         "ipp, random"),
-    "config: unknown prior": (_tank(prior="bar"), r"prior=bar, expected one of identity, lbmatern, mgp, spd"),
+    "config: unknown prior": (_tank(prior="bar"), r"prior=bar, expected one of identity, lbmatern, (\w+, )*mgp, spd"),
     "config: unknown scene": (lambda d: {"scene": "hangar"}, r"scene=hangar, expected one of airliner, cylinder, file"),
     "config: unknown key": (_tank(colour="red"), r"colour: no such setting, expected a key of ipp/conf"),
     "config: budget zero": (_tank(budget="0"), r"budget=0, expected a positive flight time in s"),
@@ -501,6 +501,17 @@ CATALOGUE = {
                                 r"ipp planner: iterations=-1, expected >= 0"),
     "config: prior lengthscale": (_tank(**{"prior.lengthscale": "-1"}), r"mgp: lengthscale=-1, expected a positive "
                                                                         "number"),
+    # issue 12: each passed the pre-flight, then failed every trial or said nothing of the key; the rest of
+    # the settings × (string, negative, 0, nan, inf) is checked in-process by tests/test_preflight.py
+    "config: planner setting not a number": (_tank(planner="ipp", **{"planner.iterations": "abc"}),
+                                             r"planner\.iterations='abc', expected an integer"),
+    "config: zero noise": (_tank(**{"sensor.noise_a": "0"}), r"Camera: noise_a=0\.0, expected a positive finite "
+                                                            "number"),
+    "config: random SPD prior with dof 0": (_tank(prior="spd", **{"prior.dof": "0"}),
+                                            r"spd: dof=0, expected a positive integer"),
+    "config: infinite setting": (_tank(**{"trajectory.a_max": "inf"}), r"trajectory\.a_max=inf, expected a finite "
+                                                                       "number"),
+    "config: interval sweep": (_tank(budget="interval(5,10)"), r"budget=interval\(5,10\), expected values to sweep"),
     "config: malformed override": (_tank(budget="["), r"cannot parse the override 'budget=\[': .*expected key=value"),
     "results_dir: is a file": ("file", r"results_dir='.*a-file' is a file, expected a folder"),
     "results_dir: inside a file": ("inside-file", r"results_dir='.*a-file/results': '.*a-file' is a file, "

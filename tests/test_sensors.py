@@ -375,8 +375,10 @@ def test_defaults():
     ({"max_incidence_deg": 95}, r"max_incidence_deg=95\.0"),
     ({"frequency": 0}, r"frequency=0\.0, expected a positive finite number in Hz"),
     ({"frequency": -0.2}, r"frequency=-0\.2"),
-    ({"noise_a": -0.05}, r"noise_a=-0\.05, expected a non-negative"),
-    ({"noise_b": -1}, r"noise_b=-1\.0, expected a non-negative"),
+    ({"noise_a": -0.05}, r"noise_a=-0\.05, expected a positive"),
+    ({"noise_b": -1}, r"noise_b=-1\.0, expected a positive"),
+    ({"noise_a": 0}, r"noise_a=0\.0, expected a positive"),  # a zero noise variance: fusion rejects it
+    ({"noise_b": 0}, r"noise_b=0\.0, expected a positive"),
     ({"pitch_deg": 120}, r"pitch_deg=120\.0, expected degrees in \[-90, 90\]"),
     ({"max_range": float("nan")}, r"max_range=nan, expected a finite"),
     ({"fov_h_deg": "60"}, r"fov_h_deg='60', expected a finite real number"),

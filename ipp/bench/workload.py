@@ -16,21 +16,25 @@ def routes(world, rng: np.random.Generator, count: int) -> list[np.ndarray]:
 
 def candidate_trajectories(world, gmap, start, count: int) -> list:
     """``count`` of the trajectories CMA-ES scores in one real replan from ``start`` (every k-th of its 450):
-    the objective's workload as planning meets it."""
+    the objective's workload as planning meets it. The replan's two stages run as ``InformativePlanner.plan``
+    runs them (greedy route, then CMA-ES from it with the same generator) on an objective that keeps what it
+    scores."""
     from ipp.planners import InformativePlanner, Objective
 
-    seen = []
-    score = Objective.evaluate_many
+    class Recording(Objective):
+        def __init__(self, *args):
+            super().__init__(*args)
+            self.seen: list = []
 
-    def recording(self, trajectories):
-        seen.extend(trajectories)
-        return score(self, trajectories)
+        def evaluate_many(self, trajectories):
+            self.seen.extend(trajectories)
+            return super().evaluate_many(trajectories)
 
-    Objective.evaluate_many = recording
-    try:
-        InformativePlanner().plan(world, gmap, start, 0.0, 120.0, np.random.default_rng(1))
-    finally:
-        Objective.evaluate_many = score
+    planner, start = InformativePlanner(), np.asarray(start, dtype=float)
+    objective = Recording(world, gmap, 0.0, 120.0, planner.collision_weight)
+    route = planner.greedy(world, objective, start)
+    planner.optimize_waypoints(world, objective, start, route, np.random.default_rng(1))
+    seen = objective.seen
     return seen[:: max(1, len(seen) // count)][:count]
 
 
