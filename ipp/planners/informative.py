@@ -63,10 +63,6 @@ class InformativePlanner:
             raise ValueError(f"ipp planner: population={self.population!r}, expected null or at least 2")
         if not self.collision_weight >= 0:
             raise ValueError(f"ipp planner: collision_weight={self.collision_weight!r}, expected >= 0")
-        if self.population is not None and not self.population >= 2:  # 0 would silently mean pycma's default
-            raise ValueError(f"ipp planner: population={self.population!r}, expected null or at least 2")
-        if not self.collision_weight >= 0:
-            raise ValueError(f"ipp planner: collision_weight={self.collision_weight!r}, expected >= 0")
 
     # -- Alg. 1 ---------------------------------------------------------------------------------------
 
