@@ -6,6 +6,10 @@
 - :func:`identity` and :func:`spd`: the paper's uncorrelated and randomly correlated baselines, scaled to
   exactly the trace of the scene's mGP prior with the same hyperparameters (read from a small cache entry
   beside the mGP prior's, so a baseline after an mGP run repeats neither the geodesics nor the repair).
+  ``spd(method="wishart")`` (default) is a Wishart draw; ``method="authors"`` the authors' code's
+  ``(U + Uᵀ)/2 + n·I``, diagonally dominant.
+- :func:`matern_euclidean`: Matérn 3/2 on straight-line distances between facet centres (what the authors
+  ran for the 747), positive definite by construction in R³.
 - :func:`lbmatern`: a Matérn GP on the manifold from Laplace–Beltrami eigenpairs (Borovitskiy et al.,
   NeurIPS 2020), positive semi-definite by construction.
 """
@@ -18,6 +22,7 @@ import numpy as np
 import robust_laplacian
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
+import scipy.spatial.distance as ssd
 
 from ipp.cache import cached, content_hash
 from ipp.geodesic import facet_distances, geodesic_key
@@ -28,6 +33,11 @@ VARIANCE = float(np.exp(0.3) ** 2)  # σ_f² = 1.822118800390509, the authors' l
 LENGTHSCALE = float(np.exp(1.3))  # l = 3.6692966676192444 m, the authors' log-hyperparameter 1.3
 MEAN = 0.5  # constant prior mean of a field normalised to [0, 1]
 MGP_VERSION = "mgp-v2"  # part of the mGP cache keys: bump when the kernel or the repair changes
+SPD_METHODS = ("wishart", "authors")  # how spd draws its matrix
+EUCLIDEAN_VERSION = "matern-euclidean-v1"  # part of the key of matern_euclidean's min-eigenvalue entry
+PSD_RTOL = 1e-10
+"""An eigenvalue of a kernel that is PSD in theory may be negative by round-off up to about this times the
+largest; below that :func:`matern_euclidean` raises instead of using a matrix that is not PSD."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,24 +160,65 @@ def identity(scene: Scene, trace: float | None = None, variance: float = VARIANC
 
 
 def spd(scene: Scene, rng: np.random.Generator, trace: float | None = None, dof: int | None = None,
-        variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN, cache=None) -> Prior:
+        method: str = "wishart", variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN,
+        cache=None) -> Prior:
     """Random SPD prior (paper §V-B, "random SPD") with the trace ``trace``, by default that of the mGP
-    prior with ``variance`` and ``lengthscale`` (:func:`mgp_trace`).
+    prior with ``variance`` and ``lengthscale`` (:func:`mgp_trace`). ``method`` (one of ``SPD_METHODS``):
 
-    A Wishart draw ``G Gᵀ`` with ``G`` (F, dof) standard normal from ``rng`` (default dof = F): random
-    correlations of typical size 1/√dof between all facet pairs, unrelated to the geometry. Positive
-    definite almost surely for dof >= F (rank dof below), so no eigenvalue is computed: ``min_eigenvalue``
-    is None.
+    - ``"wishart"`` (default): a Wishart draw ``G Gᵀ`` with ``G`` (F, dof) standard normal from ``rng``
+      (default dof = F): random correlations of typical size 1/√dof between all facet pairs, unrelated to
+      the geometry. Positive definite almost surely for dof >= F (rank dof below).
+    - ``"authors"``: the authors' code, ``(U + Uᵀ)/2 + F·I`` with ``U`` (F, F) uniform on [0, 1) from
+      ``rng``, then scaled to the trace: every off-diagonal entry (in [0, 1) before scaling, mean 0.5) is
+      below 1 and the diagonal at least F, so the matrix is strictly diagonally dominant, hence positive
+      definite (Gershgorin) — about ``(Tr/F)·I`` plus a weak constant mode. ``dof`` does not apply.
+
+    No eigenvalue is computed for either: ``min_eigenvalue`` is None.
     """
+    if not isinstance(method, str) or method not in SPD_METHODS:
+        raise ValueError(f"spd: method={method!r}, expected one of {', '.join(SPD_METHODS)}")
     if dof is not None and (isinstance(dof, bool) or not dof >= 1):  # before the trace, which may cost an mGP
         raise ValueError(f"spd: dof={dof!r}, expected a positive integer")
+    if dof is not None and method == "authors":
+        raise ValueError(f"spd: dof={dof!r} with method='authors', expected dof=None (only the Wishart draw has one)")
     target = _target_trace("spd", scene, trace, variance, lengthscale, cache)
-    dof = scene.n_facets if dof is None else int(dof)
-    factor = rng.standard_normal((scene.n_facets, dof))
-    cov = factor @ factor.T
-    cov = 0.5 * (cov + cov.T)
+    n = scene.n_facets
+    if method == "wishart":
+        dof = n if dof is None else int(dof)
+        factor = rng.standard_normal((n, dof))
+        cov = factor @ factor.T
+        cov = 0.5 * (cov + cov.T)  # exactly symmetric despite the product's round-off
+    else:
+        uniform = rng.uniform(0.0, 1.0, (n, n))
+        cov = 0.5 * (uniform + uniform.T)
+        cov[np.diag_indices(n)] += n
     cov *= target / np.trace(cov)
     return Prior("spd", _constant_mean(scene, mean), cov, None, 0.0)
+
+
+def matern_euclidean(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN,
+                     cache=None) -> Prior:
+    """Matérn 3/2 (paper Eq. 1, :func:`matern32`) on straight-line distances between facet centres (F, F):
+    the prior the authors ran for the 747 (no geodesic run of it exists). Same hyperparameters and mean as
+    :func:`mgp`; its trace is exactly ``F · variance``.
+
+    Matérn 3/2 is a positive definite kernel on R^d for every d, so no repair is made (``correction`` 0).
+    ``min_eigenvalue`` is the matrix's smallest eigenvalue (``eigvalsh``, computed once per geometry and
+    hyperparameters and kept as a scalar cache entry; the F×F matrix itself is cheaper to rebuild than to
+    load, so it is not cached); one below ``-PSD_RTOL · F · variance`` (beyond round-off) raises.
+    """
+    _check_hyper("matern_euclidean", variance, lengthscale)
+    centers = scene.centers
+    cov = matern32(ssd.squareform(ssd.pdist(centers)), variance, lengthscale)
+    cov = 0.5 * (cov + cov.T)
+    key = content_hash(EUCLIDEAN_VERSION, scene.geometry_key, float(variance), float(lengthscale))
+    entry = cached("prior-min-eig", key, lambda: {"min_eigenvalue": np.float64(
+        sla.eigvalsh(cov, subset_by_index=[0, 0], check_finite=False)[0])}, directory=cache, keys=("min_eigenvalue",))
+    min_eig = float(entry["min_eigenvalue"])
+    if min_eig < -PSD_RTOL * scene.n_facets * variance:
+        raise ValueError(f"matern_euclidean: min eigenvalue {min_eig!r} of scene {scene.name!r}, expected >= "
+                         f"{-PSD_RTOL * scene.n_facets * variance:.3g} (a Euclidean Matérn is PSD up to round-off)")
+    return Prior("matern_euclidean", _constant_mean(scene, mean), cov, min_eig, 0.0)
 
 
 def laplace_beltrami(scene: Scene, count: int) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ Boeing-747-like airliner; :func:`from_file` brings a user's CAD export.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ipp import checks
 from ipp.cache import content_hash
 
 MAX_FACETS = 20_000
@@ -93,6 +95,74 @@ class Scene:
         are mapped (the viewpoint library and best-yaw table count mapped facets); it names the scene in
         records. Caches add the flight box where it matters."""
         return content_hash(self.vertices, self.faces, self.mapped)
+
+
+LATTICE_KEYS = ("center", "radius", "azimuths", "heights")
+"""Keys of a ring lattice as configured (``scene.lattice={center: [x, y], radius: r, azimuths: n, heights: [...]}``);
+:func:`check_lattice` turns it into the form kept in ``Scene.info`` (that of
+:func:`ipp.viewpoints.tank_lattice`'s arguments): ``{"center": (x, y), "radius": r, "n_azimuths": n,
+"heights": (h, ...)}``."""
+
+
+def check_start(name: str, start, box) -> np.ndarray:
+    """(4,) float64 start pose ``[x, y, z, yaw]`` (m, rad): four finite numbers with the position inside the
+    flight box (2, 3), bounds included; else a one-line :class:`SceneError`."""
+    try:
+        pose = np.asarray(start, dtype=np.float64)
+    except (TypeError, ValueError):
+        pose = np.full(1, np.nan)
+    if pose.shape != (4,) or not np.isfinite(pose).all():
+        raise SceneError(f"{name}: start={checks.show(start)}, expected [x, y, z, yaw]: 4 finite numbers (m, rad)")
+    box = np.asarray(box, dtype=np.float64)
+    if not ((pose[:3] >= box[0]).all() and (pose[:3] <= box[1]).all()):
+        raise SceneError(f"{name}: start={pose.tolist()!r}, expected a position inside the flight box "
+                         f"{box.tolist()!r}")
+    return pose
+
+
+def check_lattice(name: str, lattice, box) -> dict:
+    """A ring lattice of viewpoints (the authors' viewpoint sets, yaw facing the axis) from its configured
+    form (:data:`LATTICE_KEYS`: ``center`` [x, y] m, ``radius`` m > 0, ``azimuths`` a positive integer,
+    ``heights`` a non-empty list of m) to the form kept in ``Scene.info``; every ring position must lie in
+    the flight box (2, 3). A one-line :class:`SceneError` names what is wrong."""
+    from ipp.viewpoints import tank_lattice  # viewpoints imports scenes: the one home of ring positions
+
+    expected = "{center: [x, y], radius: r > 0 m, azimuths: n >= 1, heights: [h, ...] m}"
+    if not isinstance(lattice, Mapping):
+        raise SceneError(f"{name}: lattice={checks.show(lattice)}, expected {expected}")
+    keys = set(lattice)
+    if keys != set(LATTICE_KEYS):
+        missing, unknown = sorted(set(LATTICE_KEYS) - keys), sorted(keys - set(LATTICE_KEYS), key=str)
+        parts = [f"missing {', '.join(missing)}"] if missing else []
+        parts += [f"unknown {', '.join(map(str, unknown))}"] if unknown else []
+        what = "; ".join(parts)
+        raise SceneError(f"{name}: lattice has {what}, expected {expected}")
+    try:
+        center = np.asarray(lattice["center"], dtype=np.float64)
+        heights = np.asarray(lattice["heights"], dtype=np.float64)
+    except (TypeError, ValueError):
+        center = heights = np.full(1, np.nan)
+    if center.shape != (2,) or not np.isfinite(center).all():
+        raise SceneError(f"{name}: lattice center={checks.show(lattice['center'])}, expected [x, y], "
+                         "2 finite numbers in m")
+    radius, azimuths = lattice["radius"], lattice["azimuths"]
+    if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)) or not (
+            np.isfinite(radius) and radius > 0):
+        raise SceneError(f"{name}: lattice radius={radius!r}, expected a positive length in m")
+    if isinstance(azimuths, bool) or not isinstance(azimuths, (int, np.integer)) or azimuths < 1:
+        raise SceneError(f"{name}: lattice azimuths={azimuths!r}, expected a positive integer")
+    if heights.ndim != 1 or len(heights) == 0 or not np.isfinite(heights).all():
+        raise SceneError(f"{name}: lattice heights={checks.show(lattice['heights'])}, expected a non-empty list of "
+                         "finite heights in m")
+    ring = {"center": tuple(float(c) for c in center), "radius": float(radius), "n_azimuths": int(azimuths),
+            "heights": tuple(float(h) for h in heights)}
+    box = np.asarray(box, dtype=np.float64)
+    positions = tank_lattice(**ring)
+    outside = ~((positions >= box[0]) & (positions <= box[1])).all(axis=1)
+    if outside.any():
+        raise SceneError(f"{name}: lattice position {positions[np.argmax(outside)].round(3).tolist()!r} "
+                         f"({int(outside.sum())} of {len(positions)}) is outside the flight box {box.tolist()!r}")
+    return ring
 
 
 def _scene(name: str, mesh: trimesh.Trimesh, mapped: np.ndarray, box, start=None, **info) -> Scene:
@@ -217,12 +287,18 @@ def _check_margin(name: str, margin: float) -> float:
 
 
 def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float = 1.2,
-                  facets: int = 2190, margin: float = CAMERA_MAX_RANGE) -> Scene:
+                  facets: int = 2190, margin: float = CAMERA_MAX_RANGE, start=None) -> Scene:
     """The paper's cylinder storage tank (§V): a closed cylinder standing on z = 0 with a spherical-cap
     dome, meshed into about ``facets`` near-equilateral triangles. Its bottom is unmapped.
 
     Flight box: ``margin`` (the camera's maximal range, m) beyond the wall, ``margin`` + 0.8 m above the
     dome, floor 2 m up: x, y ∈ [−14, 14], z ∈ [2, 30] for the default size and 8 m range (the paper's).
+    ``start`` [x, y, z, yaw] overrides the authors' start pose (4 m off the wall at azimuth 225°, 4 m up).
+
+    ``info`` holds the authors' two ring lattices (yaw facing the axis; :data:`LATTICE_KEYS` form):
+    ``"lattice"``, the greedy's library (8 azimuths × radius + 4 m × heights 4…24 m step 4: 48 poses), and
+    ``"coverage_lattice"``, the coverage sweep's (heights 6/12/18/24 m: 32 poses); heights scale with
+    ``height``.
     """
     margin = _check_margin("cylinder_tank", margin)
     for label, value in (("radius", radius), ("height", height), ("dome_height", dome_height)):
@@ -244,12 +320,17 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
     half = radius + margin
     box = [[-half, -half, FLOOR_CLEARANCE], [half, half, height + dome_height + margin + DOME_HEADROOM]]
     # The authors' start: 4 m off the wall at azimuth 225°, 4 m up, facing the axis (45°).
-    start = [-(radius + 4) * np.sqrt(0.5), -(radius + 4) * np.sqrt(0.5), 4.0, np.pi / 4]
-    # The authors' coverage sweep: 8 azimuths 4 m off the wall at heights 6/12/18/24 m (scaled with height).
-    lattice = {"radius": radius + 4, "n_azimuths": 8, "heights": tuple(float(h) for h in height * np.array(
-        [0.3, 0.6, 0.9, 1.2]))}
+    start = ([-(radius + 4) * np.sqrt(0.5), -(radius + 4) * np.sqrt(0.5), 4.0, np.pi / 4] if start is None
+             else check_start("cylinder_tank", start, box))
+    # The authors' rings, 8 azimuths 4 m off the wall (heights scaled with the height): the greedy's library
+    # at 4:4:24 m and the coverage sweep at 6/12/18/24 m.
+    def ring(fractions):
+        return {"center": (0.0, 0.0), "radius": float(radius + 4), "n_azimuths": 8,
+                "heights": tuple(float(h) for h in height * np.array(fractions))}
+
     return _scene("cylinder", mesh, mapped, box, start=start, radius=radius, height=height,
-                  dome_height=dome_height, coverage_order="spiral", coverage_lattice=lattice)
+                  dome_height=dome_height, coverage_order="spiral", lattice=ring([0.2, 0.4, 0.6, 0.8, 1.0, 1.2]),
+                  coverage_lattice=ring([0.3, 0.6, 0.9, 1.2]))
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -257,13 +338,13 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
 # ----------------------------------------------------------------------------------------------------
 
 def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, facets: int = 3616,
-             margin: float = CAMERA_MAX_RANGE) -> Scene:
+             margin: float = CAMERA_MAX_RANGE, start=None) -> Scene:
     """A coarse Boeing-747-like airliner (paper §V-C, Fig. 7): fuselage with nose and tail cones, swept
     wings, tailplane and fin, unioned into one watertight mesh; the underside facing the ground is unmapped.
 
     The belly is 1.5 m above the ground (z = 0). Flight box: the bounds grown by ``margin`` (the camera's
     maximal range, 8 m by default), floor 2 m above the ground. The mission starts 5 m ahead of the nose,
-    facing it (paper §V-C).
+    facing it (paper §V-C), unless ``start`` [x, y, z, yaw] (m, rad, inside the box) is given.
     """
     from ipp._airliner import airliner_mesh  # the geometry recipe lives beside, this is the scene
 
@@ -273,7 +354,8 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
     box[0, 2] = FLOOR_CLEARANCE  # the aircraft stands on its gear: the ground is z = 0, not its belly
     # The paper's UAV "starts from the head of the airplane": 5 m ahead of the nose tip, facing it.
     nose = mesh.vertices[np.argmax(mesh.vertices[:, 0])]
-    start = [nose[0] + 5.0, nose[1], max(nose[2], FLOOR_CLEARANCE + 1.0), np.pi]
+    start = ([nose[0] + 5.0, nose[1], max(nose[2], FLOOR_CLEARANCE + 1.0), np.pi] if start is None
+             else check_start("airliner", start, box))
     return _scene("airliner", mesh, mapped, box, start=start, length=length, span=span, height=height)
 
 
@@ -302,7 +384,8 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
 
 
 def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None = None,
-              box=None, name: str | None = None, margin: float = CAMERA_MAX_RANGE) -> Scene:
+              box=None, name: str | None = None, margin: float = CAMERA_MAX_RANGE, start=None, lattice=None,
+              coverage_lattice=None) -> Scene:
     """A scene from a user's STL / OBJ / PLY mesh.
 
     Args:
@@ -313,6 +396,12 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
         box: flight box (2, 3); default the mesh bounds grown by ``margin``, floor 2 m above the lowest point.
         name: scene name in records; default the file's stem.
         margin: the camera's maximal range (m), by which the default box grows the bounds (unused with ``box``).
+        start: start pose [x, y, z, yaw] (m, rad) inside the box; None = the mission derives one.
+        lattice: a ring lattice ``{center: [x, y], radius: r, azimuths: n, heights: [...]}`` (yaw facing the
+            axis, every position inside the box), e.g. the authors' viewpoint library for this mesh; kept as
+            ``info["lattice"]`` (:func:`check_lattice`). None = none.
+        coverage_lattice: the same for the coverage sweep's ring (``info["coverage_lattice"]``); None = the
+            ``lattice`` (if any).
 
     Duplicate vertices are merged, degenerate faces dropped and winding made consistent and outward. A
     mesh that is not watertight is accepted with a warning: the ESDF's inside/outside sign and the
@@ -352,5 +441,13 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
     mapped = np.ones(len(mesh.faces), dtype=bool)
     if unmapped_below is not None:
         mapped = mesh.triangles_center[:, 2] >= unmapped_below
-    box = _grown_box(mesh.bounds, margin) if box is None else box
-    return _scene(name or path.stem, mesh, mapped, box, path=str(path), scale=scale)
+    box = _grown_box(mesh.bounds, margin) if box is None else corners
+    rings = {}
+    if lattice is not None:
+        rings["lattice"] = check_lattice("from_file", lattice, box)
+    if coverage_lattice is not None:
+        rings["coverage_lattice"] = check_lattice("from_file: coverage", coverage_lattice, box)
+    elif lattice is not None:
+        rings["coverage_lattice"] = rings["lattice"]
+    start = None if start is None else check_start("from_file", start, box)
+    return _scene(name or path.stem, mesh, mapped, box, start=start, path=str(path), scale=scale, **rings)

@@ -17,8 +17,10 @@ A pose is ``[x, y, z, yaw]`` (metres, radians), shape (4,), or (P, 4) for many. 
 the body: its optical axis is body forward (yaw about +z) pitched ``pitch_deg`` down.
 
 Each visible facet i yields a reading with Gaussian noise of variance ``a (1 − exp(−b d_i))`` (paper
-§IV-C, after Popović et al. 2020). The simulated noise uses std = √variance; the authors' code passed the
-variance as the std, which we do not repeat.
+§IV-C, after Popović et al. 2020): the filter's R is always that variance. The simulated noise draws
+std = √variance (``noise_sim="paper"``, the default: what the paper's text states) or std = variance
+(``noise_sim="authors"``: what the authors' code, which drew the paper's figures, did; 0.017–0.04 at
+2–8 m instead of 0.13–0.20).
 """
 
 from __future__ import annotations
@@ -44,6 +46,11 @@ OCCLUSION_ATOL = 1e-6  # m
 itself (or a coincident face), never an occluder."""
 
 _GRAZING = 1e-12  # |cos| below which a ray lies in the hit triangle's plane
+
+NOISE_SIMS = ("paper", "authors")
+"""How :meth:`Camera.measure` draws the simulated noise: std = √variance (paper §IV-C) or std = variance
+(the authors' code). The filter's R is the variance in both."""
+_NOT_REAL = ("occlusion", "noise_sim")  # the fields __post_init__ does not coerce to float
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,8 @@ class Camera:
         frequency: measurement rate along a trajectory, Hz, > 0.
         noise_a, noise_b: noise variance ``a (1 − exp(−b d))``, a in units², b in 1/m, both > 0.
         occlusion: whether condition iv (ray casting) is applied.
+        noise_sim: std of the simulated noise, one of :data:`NOISE_SIMS`: ``"paper"`` √variance, ``"authors"``
+            the variance itself (their code's slip); R = the variance either way.
     """
 
     pitch_deg: float = 15.0
@@ -131,10 +140,13 @@ class Camera:
     noise_a: float = 0.05
     noise_b: float = 0.2
     occlusion: bool = True
+    noise_sim: str = "paper"
 
     def __post_init__(self):
+        if not isinstance(self.noise_sim, str) or self.noise_sim not in NOISE_SIMS:
+            raise ValueError(f"Camera: noise_sim={self.noise_sim!r}, expected one of {', '.join(NOISE_SIMS)}")
         for f in fields(self):
-            if f.name != "occlusion":
+            if f.name not in _NOT_REAL:
                 # Coerce ints (and numpy scalars) to float so equal settings compare and hash equal.
                 object.__setattr__(self, f.name, checks.real(f"Camera: {f.name}", getattr(self, f.name)))
         if not isinstance(self.occlusion, (bool, np.bool_)):
@@ -159,6 +171,13 @@ class Camera:
     # ------------------------------------------------------------------------------------------------
     # Geometry
     # ------------------------------------------------------------------------------------------------
+
+    @property
+    def sight(self) -> tuple:
+        """The settings visibility depends on (conditions i-iv): the cache key of libraries and yaw tables,
+        so that noise and rate settings (``noise_*``, ``frequency``) reuse them."""
+        return (self.pitch_deg, self.fov_h_deg, self.fov_v_deg, self.min_range, self.max_range,
+                self.max_incidence_deg, self.occlusion)
 
     @property
     def period(self) -> float:
@@ -295,8 +314,9 @@ class Camera:
     def measure(self, scene: Scene, truth, pose, rng: np.random.Generator) -> Measurement:
         """Simulated reading from one pose (4,) of the field ``truth`` (F,) (§IV-C).
 
-        ``values = truth[facets] + rng.normal(0, sqrt(var))``: the std is the square root of the
-        variance model. All randomness comes from ``rng``; nothing is seeded globally.
+        ``values = truth[facets] + rng.normal(0, std)`` with ``std = sqrt(var)`` (``noise_sim="paper"``) or
+        ``std = var`` (``"authors"``); ``variances`` (R of the update) is ``var`` under both. All randomness
+        comes from ``rng``; nothing is seeded globally.
         """
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"measure: rng={rng!r}, expected a numpy.random.Generator")
@@ -308,7 +328,8 @@ class Camera:
             raise ValueError(f"pose.shape={pose.shape}, expected (4,) [x, y, z, yaw]")
         facets, distances = self.views(scene, pose[None])[0]
         variances = self.noise_var(distances)
-        values = truth[facets] + rng.normal(0.0, np.sqrt(variances))
+        std = np.sqrt(variances) if self.noise_sim == "paper" else variances
+        values = truth[facets] + rng.normal(0.0, std)
         return Measurement(facets=facets, values=values, variances=variances)
 
 

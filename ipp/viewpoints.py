@@ -2,8 +2,11 @@
 
 The greedy search (Alg. 1) picks viewpoints from a predefined library; the authors' library for the tank
 is a ring lattice: 8 azimuths at radius 10 m (4 m from the 6 m wall) × heights 4…24 m step 4, 48 poses
-(:func:`tank_lattice`). A ring is tank-specific, so the default library here is built from any scene's
-geometry (:func:`shell_positions`):
+(:func:`tank_lattice`), yaw facing the axis. A scene that has such rings keeps them in ``Scene.info``
+(``"lattice"``: the greedy's library, ``"coverage_lattice"``: the coverage sweep's ring; the tank has both,
+a file scene those configured as ``scene.lattice`` / ``scene.coverage_lattice``), and
+:func:`lattice_library` turns one into a :class:`Library`. A ring is tank-specific, so the default library
+here is built from any scene's geometry (:func:`shell_positions`):
 
 1. candidates are the ESDF grid nodes (0.5 m apart) whose distance to the MESH lies in a band (default
    [3, 5] m, inside the camera's [2, 8] m range; the authors' 4 m is the middle) and whose clearance to
@@ -28,7 +31,8 @@ with the scene.
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -115,7 +119,7 @@ def build_yaw_table(scene: Scene, camera: Camera, esdf: ESDF, spacing: float = Y
     n_yaws = checks.count("n_yaws", n_yaws)
     low, high = esdf.box
     shape = tuple(int(n) for n in np.floor((high - low) / spacing).astype(np.int64) + 1)
-    key = content_hash("yaw-table", scene.key, esdf.box, astuple(camera), spacing, n_yaws, YAW_TABLE_VERSION)
+    key = content_hash("yaw-table", scene.key, esdf.box, camera.sight, spacing, n_yaws, YAW_TABLE_VERSION)
 
     def compute() -> dict[str, np.ndarray]:
         axes = [low[d] + spacing * np.arange(shape[d]) for d in range(3)]
@@ -253,7 +257,7 @@ def build_library(scene: Scene, camera: Camera | None = None, esdf: ESDF | None 
     else:  # the shell's settings do not apply: keep them out of the cache key
         positions = checks.points("positions", positions) if np.size(positions) else np.empty((0, 3))
         spacing = band = None
-    key = content_hash("library", scene.key, scene.box, esdf.key, astuple(camera), positions, spacing,
+    key = content_hash("library", scene.key, scene.box, esdf.key, camera.sight, positions, spacing,
                        band, n_yaws, needed, LIBRARY_VERSION)
 
     def compute() -> dict[str, np.ndarray]:
@@ -293,3 +297,61 @@ def _take(views: Views, rows: np.ndarray) -> Views:
     entries = np.repeat(views.indptr[rows] - indptr[:-1], counts) + np.arange(indptr[-1])
     return Views(indptr=indptr, facets=views.facets[entries], distances=views.distances[entries],
                  n_facets=views.n_facets)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The authors' ring lattices
+# ----------------------------------------------------------------------------------------------------
+
+LATTICES = ("lattice", "coverage_lattice")
+"""The ring lattices a scene may keep in ``Scene.info``: the greedy's library and the coverage sweep's ring."""
+
+
+def lattice_poses(lattice: dict) -> np.ndarray:
+    """(K, 4) poses of a ring lattice in the ``Scene.info`` form (``{"center": (x, y), "radius": r,
+    "n_azimuths": n, "heights": (...)}``, :func:`ipp.scenes.check_lattice`): the :func:`tank_lattice`
+    positions, height-major, each with the yaw facing the ring's axis, ``atan2(c_y − y, c_x − x)`` (the
+    authors' yaw; not the best yaw)."""
+    positions = tank_lattice(**lattice)
+    center = np.asarray(lattice.get("center", (0.0, 0.0)), dtype=np.float64)
+    yaw = np.arctan2(center[1] - positions[:, 1], center[0] - positions[:, 0])
+    return np.column_stack([positions, yaw])
+
+
+def lattice_library(scene: Scene, camera: Camera | None = None, which: str = "lattice", esdf: ESDF | None = None,
+                    *, radius: float = UAV_RADIUS, margin: float = MARGIN, directory=None) -> Library:
+    """The scene's ring lattice ``scene.info[which]`` (``which`` in :data:`LATTICES`) as a :class:`Library`:
+    :func:`lattice_poses` (yaw facing the axis) with ``views = camera.views(scene, poses)`` rows.
+
+    For ``library=lattice`` call it with ``which="lattice"`` (the tank: the authors' 48 poses); for the
+    coverage ring ``which="coverage_lattice"`` (the tank: 32 poses). Not cached: one batched visibility call.
+
+    A pose whose clearance (``esdf``, default ``ESDF.build(scene, directory=directory)``) is below
+    ``radius + margin`` raises (a ring through an obstacle is a wrong configuration, not something to thin
+    out); a pose that sees no mapped facet is dropped with a warning, and ``source`` gives each kept pose's
+    index among the ring's.
+    """
+    if which not in LATTICES:
+        raise ValueError(f"lattice_library: which={which!r}, expected one of {', '.join(LATTICES)}")
+    lattice = scene.info.get(which)
+    if lattice is None:
+        raise ValueError(f"lattice_library: scene {scene.name!r} has no ring lattice info[{which!r}], expected a "
+                         f"scene with one (scene=file: set scene.{which}={{center: [x, y], radius: , azimuths: , "
+                         "heights: [...]}})")
+    camera = Camera() if camera is None else camera
+    esdf = ESDF.build(scene, directory=directory) if esdf is None else esdf
+    poses = lattice_poses(lattice)
+    needed = _clearance_needed(radius, margin)
+    clearance = esdf(poses[:, :3])
+    blocked = np.flatnonzero(clearance < needed)
+    if len(blocked):
+        raise ValueError(f"lattice_library: {len(blocked)} of {len(poses)} poses of scene {scene.name!r}'s "
+                         f"{which} have clearance below {needed:g} m, e.g. {poses[blocked[0], :3].round(3).tolist()} "
+                         f"at {clearance[blocked[0]]:.3f} m, expected every ring pose collision-free")
+    views = camera.views(scene, poses)
+    seen = _mapped_counts(scene, views)
+    source = np.flatnonzero(seen > 0)
+    if len(source) < len(poses):
+        warnings.warn(f"lattice_library: {len(poses) - len(source)} of {len(poses)} poses of scene "
+                      f"{scene.name!r}'s {which} see no mapped facet and are dropped", stacklevel=2)
+    return Library(poses=poses[source], views=_take(views, source), seen=seen[source], source=source)

@@ -243,3 +243,143 @@ def test_bad_baseline_hyperparameters(small_tank, call, message):
     with pytest.raises(ValueError, match=message):
         call(small_tank)
 
+
+
+# -- the authors' random SPD (spd method="authors") and the Euclidean Matérn (issue 13) ----------------------
+
+def test_spd_authors_is_their_construction_diagonally_dominant_with_the_exact_trace(small_tank):
+    """``(U + Uᵀ)/2 + F·I``, U (F, F) uniform on [0, 1) from the generator, scaled to the trace: equal to that
+    recipe rebuilt here from the same seed; strictly diagonally dominant, symmetric, Cholesky succeeds."""
+    n, target = small_tank.n_facets, 123.0
+    prior = spd(small_tank, np.random.default_rng(8), trace=target, method="authors")
+    uniform = np.random.default_rng(8).uniform(0.0, 1.0, (n, n))
+    reference = (uniform + uniform.T) / 2 + n * np.eye(n)
+    reference *= target / np.trace(reference)
+    np.testing.assert_allclose(prior.cov, reference, rtol=1e-13, atol=0)
+    assert np.array_equal(prior.cov, prior.cov.T)
+    assert prior.trace == pytest.approx(target, rel=1e-12)
+    off = prior.cov - np.diag(np.diag(prior.cov))
+    assert (np.diag(prior.cov) > np.abs(off).sum(axis=1)).all()  # strictly diagonally dominant
+    np.linalg.cholesky(prior.cov)  # positive definite
+    assert prior.min_eigenvalue is None and prior.correction == 0.0 and prior.name == "spd"
+
+
+def test_spd_authors_off_diagonals_are_triangular_on_zero_to_one_times_the_scale(small_tank):
+    """Each off-diagonal pair is s·(u + u')/2: on [0, s), mean s/2, variance s²/24 (the mean of two uniforms).
+    With N = F(F−1)/2 pairs the sample mean is within 5 standard errors (s/√(24 N)) and the variance within
+    5·√(2/N)·(relative; the triangular law's excess kurtosis −0.6 only narrows it)."""
+    n, target = small_tank.n_facets, 50.0
+    cov = spd(small_tank, np.random.default_rng(9), trace=target, method="authors").cov
+    # The scale is s = target / (F² + Σ u_ii) with Σ u_ii ∈ [0, F): known to within a factor 1 + 1/F.
+    upper = cov[np.triu_indices(n, 1)]
+    s_low, s_high = target / (n * n + n), target / (n * n)
+    assert upper.min() >= 0 and upper.max() < s_high
+    pairs = len(upper)
+    mean = upper.mean()
+    assert 0.5 * s_low - 5 * s_high / np.sqrt(24 * pairs) < mean < 0.5 * s_high + 5 * s_high / np.sqrt(24 * pairs)
+    normalised = upper / (2 * mean)  # ≈ (u + u')/2 on [0, 1) with mean 1/2
+    assert abs(normalised.var() * 24 - 1) < 5 * np.sqrt(2 / pairs) + 2e-3  # + the scale's 1/F uncertainty
+    print(f"spd authors: F={n}, off-diagonal mean {mean:.3e} (0.5·s ∈ [{0.5 * s_low:.3e}, {0.5 * s_high:.3e}]), "
+          f"diagonal mean {np.diag(cov).mean():.4f}")
+
+
+def test_spd_authors_is_deterministic_per_generator(small_tank):
+    a = spd(small_tank, np.random.default_rng(5), trace=1.0, method="authors").cov
+    b = spd(small_tank, np.random.default_rng(5), trace=1.0, method="authors").cov
+    c = spd(small_tank, np.random.default_rng(6), trace=1.0, method="authors").cov
+    wishart = spd(small_tank, np.random.default_rng(5), trace=1.0).cov
+    assert np.array_equal(a, b) and not np.allclose(a, c) and not np.allclose(a, wishart)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"method": "uniform"}, r"^spd: method='uniform', expected one of wishart, authors$"),
+    ({"method": None}, r"^spd: method=None, expected one of wishart, authors$"),
+    ({"method": "authors", "dof": 10}, r"^spd: dof=10 with method='authors', expected dof=None"),
+])
+def test_spd_bad_method(small_tank, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        spd(small_tank, np.random.default_rng(0), trace=1.0, **kwargs)
+
+
+def naive_euclidean_matern(scene, variance, lengthscale):
+    """Eq. 1 on straight-line distances, pair by pair with math (independent of scipy and matern32)."""
+    import math
+
+    centers = [tuple(float(v) for v in row) for row in scene.centers]
+    n = len(centers)
+    cov = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            r = math.sqrt(3) * math.dist(centers[i], centers[j]) / lengthscale
+            cov[i, j] = variance * (1 + r) * math.exp(-r)
+    return cov
+
+
+def test_matern_euclidean_is_the_naive_kernel_and_psd(tmp_path):
+    from ipp.priors import matern_euclidean
+    from ipp.scenes import cylinder_tank
+
+    scene = cylinder_tank(facets=100)
+    prior = matern_euclidean(scene, 1.5, 2.0, mean=0.3, cache=tmp_path)
+    np.testing.assert_allclose(prior.cov, naive_euclidean_matern(scene, 1.5, 2.0), rtol=1e-12, atol=1e-15)
+    assert np.array_equal(prior.cov, prior.cov.T)
+    assert prior.trace == pytest.approx(1.5 * scene.n_facets, rel=1e-14)
+    np.testing.assert_array_equal(prior.mean, 0.3)
+    np.linalg.cholesky(prior.cov + 1e-10 * np.eye(scene.n_facets))  # PSD (up to a tiny jitter)
+    assert prior.min_eigenvalue == pytest.approx(np.linalg.eigvalsh(prior.cov)[0], abs=1e-10)
+    assert prior.min_eigenvalue > -1e-10 and prior.correction == 0.0 and prior.name == "matern_euclidean"
+    # The min eigenvalue comes back from its scalar cache entry: no second eigendecomposition.
+    assert list((tmp_path / "prior-min-eig").glob("*.npz"))
+
+
+def test_matern_euclidean_reads_its_min_eigenvalue_from_the_cache(small_tank, tmp_path, monkeypatch):
+    from ipp.priors import matern_euclidean
+
+    first = matern_euclidean(small_tank, cache=tmp_path)
+    forbid(monkeypatch, "scipy.linalg.eigvalsh")
+    second = matern_euclidean(small_tank, cache=tmp_path)
+    assert second.min_eigenvalue == first.min_eigenvalue
+    np.testing.assert_array_equal(first.cov, second.cov)
+
+
+def test_matern_euclidean_differs_from_mgp_across_the_tank(small_tank):
+    """Facets on opposite sides of the wall are 2r = 12 m apart in a straight line but ≈ πr ≈ 19 m along the
+    surface: the Euclidean prior correlates them ~10× more than the geodesic one; neighbours agree."""
+    from ipp.priors import matern_euclidean
+
+    euclid, geodesic = matern_euclidean(small_tank), mgp(small_tank)
+    centers = small_tank.centers
+    side = np.flatnonzero((np.abs(small_tank.normals[:, 2]) < 0.1) & (np.abs(centers[:, 2] - 10) < 2))
+    azimuth = np.arctan2(centers[side, 1], centers[side, 0])
+    gap = np.abs(np.angle(np.exp(1j * (azimuth[:, None] - azimuth[None, :]))))
+    i, j = np.nonzero(gap > np.radians(170))
+    assert len(i) > 10
+    a, b = side[i], side[j]
+    ratio = euclid.cov[a, b] / geodesic.cov[a, b]
+    print(f"opposite sides: {len(a)} pairs, Euclidean/geodesic covariance median {np.median(ratio):.1f}")
+    assert np.median(ratio) > 5
+    near = (np.linalg.norm(centers[:, None] - centers[None, :], axis=2) < 1.5) & ~np.eye(len(centers), dtype=bool)
+    relative = np.abs(euclid.cov[near] / geodesic.cov[near] - 1)
+    print(f"neighbours under 1.5 m: {near.sum()} pairs, relative difference median {np.median(relative):.3f}")
+    assert np.median(relative) < 0.02 and relative.max() < 0.1  # chords ≈ arcs (+ the mGP's small repair)
+
+
+def test_matern_euclidean_bad_hyperparameters(small_tank):
+    from ipp.priors import matern_euclidean
+
+    with pytest.raises(ValueError, match=r"^matern_euclidean: lengthscale=0.0, expected a positive number$"):
+        matern_euclidean(small_tank, lengthscale=0.0)
+
+
+@pytest.mark.parametrize(("option", "overrides"), [("spd", ["prior.method=authors"]), ("matern_euclidean", [])])
+def test_the_new_prior_options_build_from_the_conf(small_tank, tmp_path, option, overrides):
+    from hydra import compose, initialize_config_module
+
+    from ipp.sweep import _call, trial_streams
+
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"prior={option}", *overrides])
+    prior = _call(cfg.prior, trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+    assert prior.cov.shape == (small_tank.n_facets,) * 2
+    if option == "spd":  # the authors' recipe: a diagonal of ≈ Tr/F and tiny positive off-diagonals
+        assert (prior.cov >= 0).all() and np.diag(prior.cov).min() > 100 * prior.cov[0, 1:].max()

@@ -210,3 +210,96 @@ def test_from_file_rejects_bad_scale(tmp_path):
     trimesh.creation.box().export(tmp_path / "b.stl")
     with pytest.raises(SceneError, match="scale=-1.0, expected a positive factor"):
         from_file(tmp_path / "b.stl", scale=-1.0)
+
+
+# -- start pose and ring lattices (issue 13: the authors' protocol on any mesh) ------------------------------
+
+def test_tank_keeps_the_authors_two_rings_and_start(tank):
+    lattice, coverage = tank.info["lattice"], tank.info["coverage_lattice"]
+    assert lattice == {"center": (0.0, 0.0), "radius": 10.0, "n_azimuths": 8,
+                       "heights": pytest.approx((4.0, 8.0, 12.0, 16.0, 20.0, 24.0), abs=1e-12)}
+    assert coverage == {"center": (0.0, 0.0), "radius": 10.0, "n_azimuths": 8,
+                        "heights": pytest.approx((6.0, 12.0, 18.0, 24.0), abs=1e-12)}
+    np.testing.assert_allclose(tank.start, [-10 * np.sqrt(0.5), -10 * np.sqrt(0.5), 4.0, np.pi / 4])
+
+
+def test_start_overrides_the_tank_and_airliner_default():
+    tank = cylinder_tank(facets=400, start=[10, 0, 5, np.pi])
+    np.testing.assert_array_equal(tank.start, [10.0, 0.0, 5.0, np.pi])
+    plane = airliner(facets=1200, start=[0.0, -40.0, 5.0, 0.5])
+    np.testing.assert_array_equal(plane.start, [0.0, -40.0, 5.0, 0.5])
+    assert not np.array_equal(airliner(facets=1200).start, plane.start)
+
+
+def _stl(tmp_path):
+    path = tmp_path / "block.stl"
+    trimesh.creation.box(extents=[4.0, 4.0, 10.0]).apply_translation([0, 0, 5.0]).export(path)
+    return path  # box: x, y in [-10, 10], z in [2, 18] at the default 8 m margin
+
+
+RING = {"center": [0.5, -0.5], "radius": 5, "azimuths": 6, "heights": [3, 9.5]}
+
+
+def test_file_scene_takes_a_start_and_a_ring_lattice(tmp_path):
+    scene = from_file(_stl(tmp_path), start=[-6, -6, 3, 0.785], lattice=RING)
+    np.testing.assert_array_equal(scene.start, [-6.0, -6.0, 3.0, 0.785])
+    want = {"center": (0.5, -0.5), "radius": 5.0, "n_azimuths": 6, "heights": (3.0, 9.5)}
+    assert scene.info["lattice"] == want and scene.info["coverage_lattice"] == want  # coverage defaults to it
+    other = from_file(_stl(tmp_path), lattice=RING, coverage_lattice={**RING, "heights": [6]})
+    assert other.info["lattice"] == want and other.info["coverage_lattice"]["heights"] == (6.0,)
+    plain = from_file(_stl(tmp_path))
+    assert plain.start is None and "lattice" not in plain.info and "coverage_lattice" not in plain.info
+
+
+def test_file_scene_lattice_and_start_from_hydra_overrides(tmp_path):
+    """As a user writes them: ``scene.start=[...] scene.lattice={center: [...], ...}``."""
+    from hydra import compose, initialize_config_module
+    from hydra.utils import instantiate
+
+    path = _stl(tmp_path)
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[
+            "scene=file", f"scene.path={path}", "scene.start=[-6,-6,3,0.785]",
+            "scene.lattice={center: [0.5, -0.5], radius: 5, azimuths: 6, heights: [3, 9.5]}"])
+    scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)
+    np.testing.assert_array_equal(scene.start, [-6.0, -6.0, 3.0, 0.785])
+    assert scene.info["lattice"] == {"center": (0.5, -0.5), "radius": 5.0, "n_azimuths": 6, "heights": (3.0, 9.5)}
+
+
+@pytest.mark.parametrize(("start", "message"), [
+    ([1, 2, 3], r"start=\[1, 2, 3\], expected \[x, y, z, yaw\]: 4 finite numbers"),
+    ([1, 2, 3, float("nan")], r"start=\[1, 2, 3, nan\], expected \[x, y, z, yaw\]"),
+    ("front", r"start='front', expected \[x, y, z, yaw\]"),
+    ([0, 0, 1, 0], r"start=\[0.0, 0.0, 1.0, 0.0\], expected a position inside the flight box"),
+    ([15, 0, 5, 0], r"start=\[15.0, 0.0, 5.0, 0.0\], expected a position inside the flight box"),
+])
+def test_bad_start_is_named(tmp_path, start, message):
+    with pytest.raises(SceneError, match="^from_file: " + message):
+        from_file(_stl(tmp_path), start=start)
+    with pytest.raises(SceneError, match="^cylinder_tank: start="):
+        cylinder_tank(facets=400, start=start)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"center": None}, r"lattice has missing center, expected \{center: \[x, y\], radius"),
+    ({"pitch": 3}, r"lattice has unknown pitch, expected \{center"),
+    ({"radius": 0}, r"lattice radius=0, expected a positive length in m"),
+    ({"radius": -2.0}, r"lattice radius=-2.0, expected a positive length"),
+    ({"radius": "far"}, r"lattice radius='far', expected a positive length"),
+    ({"azimuths": 0}, r"lattice azimuths=0, expected a positive integer"),
+    ({"azimuths": 2.5}, r"lattice azimuths=2.5, expected a positive integer"),
+    ({"heights": []}, r"lattice heights=\[\], expected a non-empty list of finite heights"),
+    ({"heights": [3, float("inf")]}, r"lattice heights=\[3, inf\], expected a non-empty list"),
+    ({"center": [0, 0, 0]}, r"lattice center=\[0, 0, 0\], expected \[x, y\], 2 finite numbers"),
+    ({"heights": [3, 20]}, r"lattice position \[5.5, -0.5, 20.0\] \(6 of 12\) is outside the flight box"),
+    ({"radius": 12}, r"lattice position .* is outside the flight box"),
+])
+def test_bad_lattice_is_named(tmp_path, change, message):
+    lattice = {key: value for key, value in {**RING, **change}.items() if value is not None}
+    with pytest.raises(SceneError, match="^from_file: " + message):
+        from_file(_stl(tmp_path), lattice=lattice)
+
+
+def test_a_lattice_must_be_a_mapping(tmp_path):
+    with pytest.raises(SceneError, match=r"^from_file: coverage: lattice=\[10, 8\], expected \{center"):
+        from_file(_stl(tmp_path), coverage_lattice=[10, 8])

@@ -323,6 +323,62 @@ def test_noise_statistics():
     assert abs(pooled - 1) < 5 * math.sqrt(2 / errors.size)
 
 
+@pytest.mark.parametrize("noise_sim", ["paper", "authors"])
+def test_noise_sim_draws_std_sqrt_var_or_var_and_keeps_r(noise_sim):
+    """``noise_sim="paper"``: std = √var (0.13–0.20); ``"authors"``: std = var (their code, 0.017–0.04).
+
+    2000 readings at one pose of ~100 facets at 2.5–3.2 m. Per facet the empirical variance of the error
+    about its known zero mean has relative sampling std √(2/n) = 3.2 %: accepted within 5 of those (16 %);
+    pooled over all facets the standardised errors' variance within 5·√(2/N) (≈ 2 %). The two std's differ
+    by a factor √var ≈ 0.1, so each mode fails the other's check by far. R (``variances``) is var in both.
+    """
+    scene = _plane(0.5)
+    camera = Camera(pitch_deg=0, occlusion=False, noise_sim=noise_sim)
+    pose = np.array([2.5, 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(13)
+    truth = rng.normal(20.0, 3.0, scene.n_facets)
+    n = 2000
+    readings = [camera.measure(scene, truth, pose, rng) for _ in range(n)]
+    facets = readings[0].facets
+    assert len(facets) > 50 and all(np.array_equal(m.facets, facets) for m in readings)
+    errors = np.array([m.values - truth[facets] for m in readings])
+    d = np.linalg.norm(scene.centers[facets] - pose[:3], axis=1)
+    var = 0.05 * (1 - np.exp(-0.2 * d))
+    for m in readings[:3]:
+        np.testing.assert_allclose(m.variances, var, rtol=1e-12)  # R: the paper's variance, either way
+    expected_std = np.sqrt(var) if noise_sim == "paper" else var
+    empirical = np.mean(errors**2, axis=0)
+    assert np.all(np.abs(empirical / expected_std**2 - 1) < 5 * math.sqrt(2 / n))
+    assert abs(np.mean((errors / expected_std) ** 2) - 1) < 5 * math.sqrt(2 / errors.size)
+    print(f"noise_sim={noise_sim}: mean empirical std {np.sqrt(empirical).mean():.4f}, "
+          f"expected {expected_std.mean():.4f}")
+
+
+def test_noise_sim_authors_scales_the_same_draws_and_keeps_r(tank):
+    """Same generator state: the authors' error is the paper's error times √var (std var instead of √var),
+    facets and R identical."""
+    truth = np.linspace(15.0, 25.0, tank.n_facets)
+    pose = _tank_poses()[0]
+    paper = Camera().measure(tank, truth, pose, np.random.default_rng(7))
+    authors = Camera(noise_sim="authors").measure(tank, truth, pose, np.random.default_rng(7))
+    np.testing.assert_array_equal(paper.facets, authors.facets)
+    np.testing.assert_array_equal(paper.variances, authors.variances)
+    np.testing.assert_allclose(authors.values - truth[authors.facets],
+                               (paper.values - truth[paper.facets]) * np.sqrt(paper.variances), rtol=1e-9, atol=1e-12)
+
+
+def test_sight_is_every_setting_visibility_depends_on():
+    """Libraries and yaw tables are keyed on ``Camera.sight``: it must hold every field except the noise and
+    the rate (a new visibility setting left out would make stale cache hits)."""
+    from dataclasses import fields
+
+    camera = Camera()
+    names = {f.name for f in fields(Camera)} - {"noise_a", "noise_b", "noise_sim", "frequency"}
+    assert camera.sight == tuple(getattr(camera, f.name) for f in fields(Camera) if f.name in names)
+    assert Camera(noise_sim="authors", noise_a=0.1, frequency=1.0).sight == camera.sight
+    assert Camera(max_range=7.0).sight != camera.sight and Camera(occlusion=False).sight != camera.sight
+
+
 def test_measurement_reproducible(tank):
     camera = Camera()
     truth = np.linspace(15.0, 25.0, tank.n_facets)
@@ -383,6 +439,8 @@ def test_defaults():
     ({"max_range": float("nan")}, r"max_range=nan, expected a finite"),
     ({"fov_h_deg": "60"}, r"fov_h_deg='60', expected a finite real number"),
     ({"occlusion": "yes"}, r"occlusion='yes', expected True or False"),
+    ({"noise_sim": "code"}, r"^Camera: noise_sim='code', expected one of paper, authors$"),
+    ({"noise_sim": None}, r"^Camera: noise_sim=None, expected one of paper, authors$"),
 ])
 def test_bad_settings(kwargs, message):
     with pytest.raises(ValueError, match=message):

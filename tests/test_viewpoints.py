@@ -181,3 +181,72 @@ def test_yaw_table_holds_the_best_yaw_at_its_nodes(small_tank, tmp_path):
     np.testing.assert_array_equal(table(nodes + 0.9), table(nodes))
     again = build_yaw_table(small_tank, camera, esdf, spacing=2.0, directory=tmp_path)
     np.testing.assert_array_equal(again.yaws, table.yaws)
+
+
+# -- the authors' ring lattices as a library (library=lattice, planner.viewpoints=ring) ----------------------
+
+def test_lattice_library_is_the_authors_48_pose_ring_facing_the_axis(tank, esdf):
+    from ipp.viewpoints import lattice_library
+
+    camera = Camera()
+    library = lattice_library(tank, camera, "lattice", esdf)
+    assert len(library) == 48
+    np.testing.assert_array_equal(library.source, np.arange(48))
+    np.testing.assert_allclose(library.positions, tank_lattice(), atol=1e-12)  # r 10 m, 8 azimuths, 4:4:24 m
+    # Yaw faces the axis: body forward (cos ψ, sin ψ) is the unit vector from the pose to (0, 0).
+    inward = -library.positions[:, :2] / np.linalg.norm(library.positions[:, :2], axis=1, keepdims=True)
+    np.testing.assert_allclose(np.column_stack([np.cos(library.yaws), np.sin(library.yaws)]), inward, atol=1e-12)
+    assert np.isclose(library.poses, [-7.0710678, -7.0710678, 4.0, np.pi / 4]).all(axis=1).any()  # the start
+    views = camera.views(tank, library.poses)
+    for name in ("indptr", "facets", "distances"):
+        np.testing.assert_array_equal(getattr(library.views, name), getattr(views, name))
+    naive_seen = [int(tank.mapped[camera.visible(tank, pose)].sum()) for pose in library.poses]
+    np.testing.assert_array_equal(library.seen, naive_seen)
+
+
+def test_coverage_ring_is_32_poses_at_the_sweep_heights(tank, esdf):
+    from ipp.viewpoints import lattice_library
+
+    ring = lattice_library(tank, Camera(), "coverage_lattice", esdf)
+    assert len(ring) == 32
+    np.testing.assert_allclose(np.unique(ring.positions[:, 2]), [6, 12, 18, 24], atol=1e-12)
+    np.testing.assert_allclose(np.hypot(ring.positions[:, 0], ring.positions[:, 1]), 10.0, atol=1e-12)
+
+
+def test_lattice_poses_face_an_off_centre_axis():
+    from ipp.viewpoints import lattice_poses
+
+    poses = lattice_poses({"center": (3.0, -2.0), "radius": 4.0, "n_azimuths": 5, "heights": (1.0, 2.0)})
+    assert poses.shape == (10, 4)
+    ahead = poses[:, :2] + 4.0 * np.column_stack([np.cos(poses[:, 3]), np.sin(poses[:, 3])])
+    np.testing.assert_allclose(ahead, np.tile([3.0, -2.0], (10, 1)), atol=1e-12)  # 4 m ahead is the axis
+    np.testing.assert_allclose(poses[:, 2], np.repeat([1.0, 2.0], 5))  # height-major
+
+
+def test_lattice_library_drops_blind_poses_loudly_and_rejects_blocked_ones(tank, esdf):
+    from dataclasses import replace
+
+    from ipp.viewpoints import lattice_library
+
+    high = replace(tank, info={**tank.info, "lattice": {"center": (0.0, 0.0), "radius": 10.0, "n_azimuths": 8,
+                                                        "heights": (4.0, 28.5)}})  # 7 m over the dome: blind
+    with pytest.warns(UserWarning, match="8 of 16 poses of scene 'cylinder''s lattice see no mapped facet"):
+        library = lattice_library(high, Camera(), "lattice", esdf)
+    np.testing.assert_array_equal(library.source, np.arange(8))
+    close = replace(tank, info={**tank.info, "lattice": {"center": (0.0, 0.0), "radius": 6.3, "n_azimuths": 8,
+                                                         "heights": (10.0,)}})
+    with pytest.raises(ValueError, match=r"^lattice_library: 8 of 8 poses of scene 'cylinder''s lattice have "
+                                         r"clearance below 1 m, e.g. \[6.3, 0.0, 10.0\]"):
+        lattice_library(close, Camera(), "lattice", esdf)
+
+
+def test_lattice_library_names_a_missing_lattice(tank, esdf):
+    from dataclasses import replace
+
+    from ipp.viewpoints import lattice_library
+
+    with pytest.raises(ValueError, match=r"^lattice_library: scene 'bare' has no ring lattice info\['lattice'\], "
+                                         r"expected a scene with one \(scene=file: set scene.lattice="):
+        lattice_library(replace(tank, name="bare", info={}), Camera(), "lattice", esdf)
+    with pytest.raises(ValueError, match=r"^lattice_library: which='ring', expected one of lattice, coverage_lattice"):
+        lattice_library(tank, Camera(), "ring", esdf)

@@ -6,4 +6,5 @@ scene:
   span: 64.0
   height: 16.0
   facets: 3616
+  start: null            # [x, y, z, yaw] (m, rad) inside the box; null = 5 m ahead of the nose, facing it
 budget: 240.0

@@ -6,4 +6,5 @@ scene:
   height: 20.0
   dome_height: 1.2
   facets: 2190
+  start: null            # [x, y, z, yaw] (m, rad) inside the box; null = the authors' (4 m off the wall at 225°, 4 m up)
 budget: 120.0

@@ -7,4 +7,8 @@ scene:
   unmapped_below: null    # facets with centre below this height (m) are not mapped
   box: null               # flight box [[xmin, ymin, zmin], [xmax, ymax, zmax]]; null = bounds + 8 m
   name: null
+  start: null             # [x, y, z, yaw] (m, rad) inside the box; null = the library pose nearest the box's low corner
+  lattice: null           # a ring of viewpoints, yaw facing its axis (the authors' library), e.g.
+                          # {center: [0, 0], radius: 10, azimuths: 8, heights: [4, 8, 12, 16, 20, 24]}
+  coverage_lattice: null  # the coverage sweep's ring, same form; null = lattice
 budget: 120.0

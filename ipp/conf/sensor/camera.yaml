@@ -10,3 +10,4 @@ frequency: 0.2
 noise_a: 0.05
 noise_b: 0.2
 occlusion: true
+noise_sim: paper        # simulated noise std: paper = √variance (§IV-C); authors = the variance (their code); R = variance
