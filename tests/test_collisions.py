@@ -176,13 +176,15 @@ def sweep(results, *overrides):
     return pd.read_parquet(results)
 
 
+# Trials picked so that the code before issue 12 fails (its midpoint repair gave up after 4 rounds and the
+# mission flew the result): random trial 8 flew clearance 0.50 m on the 400-facet tank at 120 s, and trial 7
+# 0.35 m and 0.20 m in its first two replans on the 1000-facet airliner.
 @pytest.mark.parametrize("scene", [
-    ["scene.facets=400", "budget=60", "trials=3"],
-    ["scene=airliner", "scene.facets=1000", "budget=60", "trials=2"],
+    ["scene.facets=400", "budget=120", "trial=5,8"],
+    ["scene=airliner", "scene.facets=1000", "budget=60", "trial=0,7"],
 ], ids=["tank", "airliner"])
 def test_a_real_sweep_of_every_planner_never_flies_below_the_radius(tmp_path, scene):
     table = sweep(tmp_path / "results", "planner=ipp,coverage,random", *scene)
-    trials = int(scene[-1].split("=")[1])
-    assert table.groupby("planner").trial.nunique().to_dict() == {p: trials for p in ("coverage", "ipp", "random")}
+    assert table.groupby("planner").trial.nunique().to_dict() == {p: 2 for p in ("coverage", "ipp", "random")}
     assert table.replan.max() > 3  # several replans per trial
-    assert table.clearance.min() >= 0.6, table.groupby("planner").clearance.min().to_dict()
+    assert table.clearance.min() >= 0.6, table.groupby(["planner", "trial"]).clearance.min().to_dict()
