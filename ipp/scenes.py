@@ -120,39 +120,39 @@ def check_start(name: str, start, box) -> np.ndarray:
     return pose
 
 
-def check_lattice(name: str, lattice, box) -> dict:
+def check_lattice(name: str, lattice, box, key: str = "lattice") -> dict:
     """A ring lattice of viewpoints (the authors' viewpoint sets, yaw facing the axis) from its configured
     form (:data:`LATTICE_KEYS`: ``center`` [x, y] m, ``radius`` m > 0, ``azimuths`` a positive integer,
     ``heights`` a non-empty list of m) to the form kept in ``Scene.info``; every ring position must lie in
-    the flight box (2, 3). A one-line :class:`SceneError` names what is wrong."""
+    the flight box (2, 3). A one-line :class:`SceneError` names what is wrong, calling the setting ``key``."""
     from ipp.viewpoints import tank_lattice  # viewpoints imports scenes: the one home of ring positions
 
     expected = "{center: [x, y], radius: r > 0 m, azimuths: n >= 1, heights: [h, ...] m}"
     if not isinstance(lattice, Mapping):
-        raise SceneError(f"{name}: lattice={checks.show(lattice)}, expected {expected}")
+        raise SceneError(f"{name}: {key}={checks.show(lattice)}, expected {expected}")
     keys = set(lattice)
     if keys != set(LATTICE_KEYS):
         missing, unknown = sorted(set(LATTICE_KEYS) - keys), sorted(keys - set(LATTICE_KEYS), key=str)
         parts = [f"missing {', '.join(missing)}"] if missing else []
         parts += [f"unknown {', '.join(map(str, unknown))}"] if unknown else []
         what = "; ".join(parts)
-        raise SceneError(f"{name}: lattice has {what}, expected {expected}")
+        raise SceneError(f"{name}: {key} has {what}, expected {expected}")
     try:
         center = np.asarray(lattice["center"], dtype=np.float64)
         heights = np.asarray(lattice["heights"], dtype=np.float64)
     except (TypeError, ValueError):
         center = heights = np.full(1, np.nan)
     if center.shape != (2,) or not np.isfinite(center).all():
-        raise SceneError(f"{name}: lattice center={checks.show(lattice['center'])}, expected [x, y], "
+        raise SceneError(f"{name}: {key} center={checks.show(lattice['center'])}, expected [x, y], "
                          "2 finite numbers in m")
     radius, azimuths = lattice["radius"], lattice["azimuths"]
     if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)) or not (
             np.isfinite(radius) and radius > 0):
-        raise SceneError(f"{name}: lattice radius={radius!r}, expected a positive length in m")
+        raise SceneError(f"{name}: {key} radius={radius!r}, expected a positive length in m")
     if isinstance(azimuths, bool) or not isinstance(azimuths, (int, np.integer)) or azimuths < 1:
-        raise SceneError(f"{name}: lattice azimuths={azimuths!r}, expected a positive integer")
+        raise SceneError(f"{name}: {key} azimuths={azimuths!r}, expected a positive integer")
     if heights.ndim != 1 or len(heights) == 0 or not np.isfinite(heights).all():
-        raise SceneError(f"{name}: lattice heights={checks.show(lattice['heights'])}, expected a non-empty list of "
+        raise SceneError(f"{name}: {key} heights={checks.show(lattice['heights'])}, expected a non-empty list of "
                          "finite heights in m")
     ring = {"center": tuple(float(c) for c in center), "radius": float(radius), "n_azimuths": int(azimuths),
             "heights": tuple(float(h) for h in heights)}
@@ -160,7 +160,7 @@ def check_lattice(name: str, lattice, box) -> dict:
     positions = tank_lattice(**ring)
     outside = ~((positions >= box[0]) & (positions <= box[1])).all(axis=1)
     if outside.any():
-        raise SceneError(f"{name}: lattice position {positions[np.argmax(outside)].round(3).tolist()!r} "
+        raise SceneError(f"{name}: {key} position {positions[np.argmax(outside)].round(3).tolist()!r} "
                          f"({int(outside.sum())} of {len(positions)}) is outside the flight box {box.tolist()!r}")
     return ring
 
@@ -446,7 +446,7 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
     if lattice is not None:
         rings["lattice"] = check_lattice("from_file", lattice, box)
     if coverage_lattice is not None:
-        rings["coverage_lattice"] = check_lattice("from_file: coverage", coverage_lattice, box)
+        rings["coverage_lattice"] = check_lattice("from_file", coverage_lattice, box, "coverage_lattice")
     elif lattice is not None:
         rings["coverage_lattice"] = rings["lattice"]
     start = None if start is None else check_start("from_file", start, box)

@@ -301,5 +301,5 @@ def test_bad_lattice_is_named(tmp_path, change, message):
 
 
 def test_a_lattice_must_be_a_mapping(tmp_path):
-    with pytest.raises(SceneError, match=r"^from_file: coverage: lattice=\[10, 8\], expected \{center"):
+    with pytest.raises(SceneError, match=r"^from_file: coverage_lattice=\[10, 8\], expected \{center"):
         from_file(_stl(tmp_path), coverage_lattice=[10, 8])
