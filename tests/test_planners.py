@@ -14,7 +14,7 @@ from ipp.planners import PLANNERS, CoveragePlanner, InformativePlanner, Objectiv
 from ipp.planners.base import COLLISION_SPACING
 from ipp.planners.coverage import set_cover, spiral_order, tour_order
 from ipp.priors import Prior, identity, mgp
-from ipp.scenes import _grown_box, _scene
+from ipp.scenes import CAMERA_MAX_RANGE, _grown_box, _scene
 
 FAST_IPP = {"iterations": 4}  # CMA-ES is the slow part; its full 45 iterations run in the claim sweep
 CMAES_ITERATIONS = 10  # measured: beats greedy on 7 of 8 replans (median x1.25; a sign-flipped CMA-ES 3 of 8, x0.93)
@@ -36,7 +36,7 @@ def l_block():
     vertices, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=2.4)
     mesh = trimesh.Trimesh(vertices, faces)
     mapped = mesh.triangles_center[:, 2] > 1e-6
-    return _scene("l-block", mesh, mapped, _grown_box(mesh.bounds))
+    return _scene("l-block", mesh, mapped, _grown_box(mesh.bounds, CAMERA_MAX_RANGE))
 
 
 @pytest.fixture(scope="module")

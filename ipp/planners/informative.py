@@ -164,14 +164,18 @@ class InformativePlanner:
         route = self.greedy(world, objective, start)
         if len(route) < 2:
             raise RuntimeError(f"ipp planner: no library viewpoint in line of sight of {np.round(start, 2)}")
-        greedy_trajectory, note = world.safe_trajectory(route)
-        if note:
-            self.notes.append(f"greedy plan: {note}")
+        greedy_trajectory, repair = world.safe_trajectory(route)
+
+        def greedy() -> Trajectory:  # a repair of the greedy plan is a fallback when that plan is flown
+            if repair:
+                self.notes.append(f"greedy plan: {repair}")
+            return greedy_trajectory
+
         self.report.greedy = objective(greedy_trajectory)
         self.report.greedy_s = time.perf_counter() - started
         self.report.chosen = "greedy"
         if not self.optimize or self.iterations == 0:
-            return greedy_trajectory
+            return greedy()
         try:
             waypoints, evaluation, count = self.optimize_waypoints(world, objective, start, route, rng)
         except (np.linalg.LinAlgError, FloatingPointError) as error:
@@ -179,7 +183,7 @@ class InformativePlanner:
             # other error (a shape bug's ValueError, ...) is a programming error and fails the trial.
             self._abandon(f"{type(error).__name__}: {error}")
             self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
-            return greedy_trajectory
+            return greedy()
         self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
         self.report.optimized, self.report.evaluations = evaluation, count
         greedy_utility = self.report.greedy.utility if np.isfinite(self.report.greedy.utility) else -np.inf
@@ -192,7 +196,7 @@ class InformativePlanner:
             # Scored at the objective's coarser samples, it collides at the flight check's: not flown.
             self._abandon(f"its plan fails the flight check (clearance {clearance:.2f} m < radius "
                           f"{world.radius:.2f} m)")
-        return greedy_trajectory
+        return greedy()
 
     def _abandon(self, why: str) -> None:
         """Record a CMA-ES fallback to the greedy plan (``report.fallback`` and one line of ``notes``)."""
