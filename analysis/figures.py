@@ -5,6 +5,7 @@
 - Fig. 5 / 7: ground truth, trajectory with viewpoints, map mean/variance at start/middle/end of one trial
   → fig5_<scene>_<planner>_trial<k>
 - summary.csv / summary.md: mean ± CI at chosen times, normalised areas, paired differences, fallbacks
+- claims.md: the paper's claims with verdicts (`analysis.claims`, the same times and level)
 
 Trials of different settings are different curves and summary rows, labelled by the settings that differ
 (`analysis.load.label_configs`, e.g. "IPP [budget=60]"). Warnings (stderr, one line per group) flag groups that
@@ -32,7 +33,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from . import load, stats
+from . import claims, load, stats
 
 STYLE = {
     "font.size": 8,
@@ -346,6 +347,14 @@ def write_summary(summary: pd.DataFrame, out_dir: Path) -> tuple[list[Path], str
     return [csv, md], text
 
 
+def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float) -> Path:
+    """claims.md beside summary.md: `analysis.claims.markdown` of the claims the records can test."""
+    table, undefined = claims.evaluate(records, times, level)
+    path = out_dir / "claims.md"
+    path.write_text(claims.markdown(table, undefined))
+    return path
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m analysis.figures", description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
@@ -385,6 +394,7 @@ def run(args: argparse.Namespace) -> list[Path]:
     paths, text = write_summary(summary, out)
     written += paths
     print(text)
+    written.append(write_claims(records, out, args.times, args.level))
     if not args.no_3d:
         written += _write_3d(args.results_dir, records, out)
     return written

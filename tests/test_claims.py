@@ -1,0 +1,366 @@
+"""analysis.claims (the paper's claims with verdicts), claims.md from analysis.figures, and the ablation
+(analysis.ablation's plan and table, experiments/ablation.py's commands) on constructed records.
+
+References are independent of analysis.stats: per-trial differences written into the constructed curves, CI
+half-widths from scipy.stats.t.ppf by hand.
+"""
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from scipy import stats as sps
+
+from analysis import ablation, claims, figures, load
+
+REPO = Path(__file__).resolve().parents[1]
+BUDGET, TRIALS, SEED = 120.0, 5, 7
+TIMES = np.arange(0.0, BUDGET + 1e-9, 10.0)  # one record every 10 s
+NOISE = np.array([0.1, -0.2, 0.3, 0.0, -0.1])  # ipp's per-trial Tr(P) offset: ipp − coverage = NOISE − 10
+TIE = np.array([0.01, -0.01, 0.02, -0.02, 0.0])  # coverage's RMSE offset: ipp − coverage RMSE = −TIE, mean 0
+
+
+def write_parquet(path, df, meta):
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    pq.write_table(table.replace_schema_metadata({b"ipp": json.dumps(meta).encode()}), path)
+
+
+def curves(planner, prior, k):
+    """Tr(P) and RMSE of trial k: ipp beats coverage in Tr(P) (by 10, noisy), ties it in RMSE (offsets TIE of mean
+    0); random beats ipp in Tr(P) (by 10, noisy: ipp < random fails) and is worse in RMSE (by 0.05 + 0.002 t); its
+    RMSE rises over the mission (Fig. 8 fails). mGP beats identity in RMSE by 0.03, ties spd."""
+    t = TIMES
+    trace = 100.0 - 0.5 * t + NOISE[k]
+    rmse = 0.3 - 0.001 * t
+    if planner == "coverage":
+        trace, rmse = trace - NOISE[k] + 10.0, rmse + TIE[k]
+    elif planner == "random":
+        trace, rmse = trace - 20.0 + 0.5 * NOISE[k] ** 2, 0.35 + 0.001 * t
+    if prior == "identity":
+        rmse = rmse + 0.03
+    elif prior == "spd":
+        rmse = rmse + TIE[::-1][k]
+    return trace, rmse
+
+
+def records(planner, prior, k, field="heat", experiment="planners"):
+    trace, rmse = curves(planner, prior, k)
+    return pd.DataFrame({"experiment": experiment, "scene": "cylinder", "field": field, "prior": prior,
+                         "planner": planner, "trial": np.int64(k), "seed": np.int64(SEED), "t": TIMES,
+                         "trace": trace, "rmse": rmse})
+
+
+def meta(planner, prior, k, budget=BUDGET, extra=None):
+    """Metadata as the sweep writes it (resolved config with the keys that are not settings)."""
+    config = {"experiment_name": "planners", "budget": budget, "seed": SEED, "trial": k, "trials": TRIALS,
+              "results_dir": "/x", "planner": {"_target_": f"ipp.planners.{planner}"},
+              "prior": {"_target_": f"ipp.priors.{prior}"}, **(extra or {})}
+    return {"config": config, "config_hash": f"{planner}{prior}{budget}{extra}", "code_version": "c0de",
+            "status": "ok", "budget": budget, "fallbacks": 0}
+
+
+def build(root, arms=(("ipp", "mgp"), ("coverage", "mgp"), ("random", "mgp"), ("ipp", "identity"),
+                      ("ipp", "spd")), budget=BUDGET):
+    root.mkdir(parents=True, exist_ok=True)
+    for planner, prior in arms:
+        for k in range(TRIALS):
+            df = records(planner, prior, k)
+            df = df[df["t"] <= budget]
+            write_parquet(root / f"planners-cylinder-heat-{prior}-{planner}-b{budget:g}-t{k}.parquet", df,
+                          meta(planner, prior, k, budget))
+    return root
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    return build(tmp_path_factory.mktemp("claims") / "results")
+
+
+@pytest.fixture(scope="module")
+def table(results):
+    return claims.evaluate(load.load_results(results))[0]
+
+
+def pick(table, figure, claim, metric, stat, t=None):
+    rows = table[(table["figure"] == figure) & (table["claim"] == claim) & (table["metric"] == metric)
+                 & (table["stat"] == stat)]
+    if t is not None:
+        rows = rows[rows["t"] == t]
+    assert len(rows) == 1, (figure, claim, metric, stat, t, len(rows))
+    return rows.iloc[0]
+
+
+def t_half(x, level=0.95):
+    """Hand computation: t.ppf((1 + level)/2, n − 1) · sd(x, ddof=1) / √n."""
+    x = np.asarray(x, float)
+    return sps.t.ppf(0.5 + level / 2, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x))
+
+
+def test_win_loss_tie_verdicts(table):
+    for t in (30.0, 60.0, 120.0):
+        win = pick(table, "Fig.4", "ipp < coverage", "trace", "value", t)
+        assert win["verdict"] == "holds" and win["mean"] == pytest.approx(NOISE.mean() - 10) and win["n"] == TRIALS
+        loss = pick(table, "Fig.4", "ipp < random", "trace", "value", t)
+        assert loss["verdict"] == "fails" and loss["mean"] == pytest.approx(20 - 0.5 * (NOISE**2).mean())
+        tie = pick(table, "Fig.4", "ipp < coverage", "rmse", "value", t)
+        assert tie["verdict"] == "inconclusive" and tie["mean"] == pytest.approx(0.0, abs=1e-12)
+        assert tie["lo"] < 0 < tie["hi"]
+        assert pick(table, "Fig.4", "ipp < random", "rmse", "value", t)["verdict"] == "holds"
+        # Fig. 6: mGP beats identity by 0.03 in every trial (half-width 0), ties spd.
+        fig6 = pick(table, "Fig.6", "mgp < identity", "rmse", "value", t)
+        assert fig6["verdict"] == "holds" and fig6["mean"] == pytest.approx(-0.03) and fig6["half"] < 1e-12
+        assert pick(table, "Fig.6", "mgp < spd", "rmse", "value", t)["verdict"] == "inconclusive"
+    # Fig. 8: Tr(P) falls by 60 for every planner; random's RMSE rises by 0.12.
+    falls = table[(table["figure"] == "Fig.8") & (table["metric"] == "trace")]
+    assert len(falls) == 5 and (falls["verdict"] == "holds").all() and np.allclose(falls["mean"], -60.0)
+    assert (falls["t"] == BUDGET).all()
+    rises = pick(table, "Fig.8", "random falls", "rmse", "change")
+    assert rises["verdict"] == "fails" and rises["mean"] == pytest.approx(0.12)
+    ipp = table[(table["figure"] == "Fig.8") & (table["claim"] == "ipp falls") & (table["metric"] == "rmse")]
+    assert sorted(ipp["prior"]) == ["identity", "mgp", "spd"] and (ipp["verdict"] == "holds").all()
+    assert np.allclose(ipp["mean"], -0.12)
+
+
+def test_claims_count_and_no_claim_without_both_arms(table):
+    # Fig. 4: 2 rivals × 2 metrics × (3 times + area); Fig. 6: 2 rivals × RMSE × 4; Fig. 8: 5 groups × 2 metrics.
+    assert (table["figure"] == "Fig.4").sum() == 16
+    assert (table["figure"] == "Fig.6").sum() == 8
+    assert (table["figure"] == "Fig.8").sum() == 10
+    assert set(table.loc[table["figure"] == "Fig.4", "prior"]) == {"mgp"}  # identity/spd have no coverage arm
+    assert set(table.loc[table["figure"] == "Fig.6", "planner"]) == {"ipp"}
+    assert set(table["verdict"]) <= set(claims.VERDICTS)
+
+
+def test_half_width_equals_hand_computation(table):
+    win = pick(table, "Fig.4", "ipp < coverage", "trace", "value", 30.0)
+    assert win["half"] == pytest.approx(t_half(NOISE - 10), rel=1e-12)
+    tie = pick(table, "Fig.4", "ipp < coverage", "rmse", "value", 60.0)
+    assert tie["half"] == pytest.approx(t_half(-TIE), rel=1e-9)
+
+
+def test_level_changes_the_half_width(results):
+    t90 = claims.evaluate(load.load_results(results), level=0.9)[0]
+    win = pick(t90, "Fig.4", "ipp < coverage", "trace", "value", 30.0)
+    assert win["half"] == pytest.approx(t_half(NOISE - 10, 0.9), rel=1e-12) and win["level"] == 0.9
+
+
+def test_verdict_and_direction_edges():
+    assert claims.verdict(-1.0, 0.5) == "holds" and claims.verdict(1.0, 0.5) == "fails"
+    assert claims.verdict(-1.0, 1.0) == "inconclusive"  # CI touches 0: includes it
+    assert claims.verdict(-1.0, float("nan")) == "inconclusive"  # n < 2: no CI
+    assert claims.verdict(-1.0, 0.0) == "holds"  # every pair the same negative difference
+    assert claims.direction(2.0, 1.0) == 1 and claims.direction(0.0, 0.0) == 0
+
+
+def test_times_beyond_the_horizon_are_skipped(tmp_path):
+    root = build(tmp_path / "r", arms=(("ipp", "mgp"), ("coverage", "mgp")), budget=100.0)
+    table = claims.evaluate(load.load_results(root))[0]
+    values = table[(table["figure"] == "Fig.4") & (table["stat"] == "value")]
+    assert sorted(values["t"].unique()) == [30.0, 60.0]  # no 120 s, and no 120 s clipped to 100 s
+    assert set(table.loc[table["stat"] == "area", "t"]) == {100.0}
+
+
+def test_configs_are_never_pooled(tmp_path):
+    root = build(tmp_path / "r", arms=(("ipp", "mgp"), ("coverage", "mgp")))
+    build(root, arms=(("ipp", "mgp"), ("coverage", "mgp")), budget=60.0)
+    table = claims.evaluate(load.load_results(root))[0]
+    at30 = table[(table["figure"] == "Fig.4") & (table["stat"] == "value") & (table["t"] == 30.0)
+                 & (table["metric"] == "trace")]
+    assert sorted(at30["config"]) == ["budget=120", "budget=60"] and (at30["n"] == TRIALS).all()
+    assert "{budget=60}" in claims.lines(at30)[1] or "{budget=60}" in claims.lines(at30)[0]
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "analysis.claims", *map(str, args)], cwd=REPO, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_cli_lines_json_and_exit_0(results, tmp_path):
+    out = tmp_path / "c" / "claims.json"
+    proc = run_cli(results, "--json", out)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    claim_lines = [x for x in lines if x.split(" ", 1)[0] in claims.VERDICTS]
+    assert len(claim_lines) == 34
+    win = next(x for x in claim_lines if "ipp < coverage" in x and "Tr(P)" in x and "@30 s" in x)
+    half = t_half(NOISE - 10)
+    assert win.split()[:2] == ["holds", "Fig.4"]
+    assert f"Δ = {NOISE.mean() - 10:.2f} ± {half:.2f}" in win and "(n=5)" in win
+    assert win.endswith("[planners cylinder heat mgp]")
+    assert "34 claims testable:" in proc.stdout and "Student t" in proc.stdout
+    data = json.loads(out.read_text())
+    assert isinstance(data, list) and len(data) == 34
+    first = next(d for d in data if d["claim"] == "ipp < coverage" and d["metric"] == "trace" and d["t"] == 30)
+    assert {"claim", "figure", "metric", "stat", "t", "mean", "half", "n", "verdict", "experiment", "scene",
+            "field", "prior", "planner", "config", "baseline"} <= set(first)
+    assert first["verdict"] == "holds" and first["n"] == 5 and first["half"] == pytest.approx(half)
+    assert not list(out.parent.glob(".*tmp"))  # written atomically: no temp file left
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "level", "level_text"])
+def test_cli_bad_input_exit_2(results, tmp_path, case):
+    args = {"missing": [tmp_path / "nothing"], "empty": [tmp_path], "level": [results, "--level", "1.5"],
+            "level_text": [results, "--level", "high"]}[case]
+    proc = run_cli(*args)
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("error:")
+    if case == "level":
+        assert "1.5" in line and "(0, 1)" in line
+
+
+def test_inconclusive_without_ci_for_a_single_trial(tmp_path):
+    root = tmp_path / "r"
+    root.mkdir()
+    for planner in ("ipp", "coverage"):
+        write_parquet(root / f"{planner}.parquet", records(planner, "mgp", 0), meta(planner, "mgp", 0))
+    table = claims.evaluate(load.load_results(root))[0]
+    assert (table["verdict"] == "inconclusive").all() and (table["n"] == 1).all()
+    assert "(no CI)" in claims.lines(table)[0]
+
+
+def test_figures_write_claims_md(results, tmp_path):
+    out = tmp_path / "figs"
+    assert figures.main([str(results), "--out", str(out), "--no-3d"]) == 0
+    text = (out / "claims.md").read_text()
+    rows = [x for x in text.splitlines() if x.startswith("| ") and x.split(" | ")[0][2:] in claims.VERDICTS]
+    assert len(rows) == 34
+    expected = claims.markdown(claims.evaluate(load.load_results(results))[0])
+    assert text == expected
+    assert "| holds | Fig.4 | ipp < coverage | Tr(P) | @30 s |" in text
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the ablation
+# ---------------------------------------------------------------------------------------------------------
+
+SWITCHES = [("sensor.noise_sim", "paper", "authors"), ("trajectory.derivative", 4, 2),
+            ("planner.greedy_time", "nfabian", "authors")]  # the last one only ipp records
+
+
+def driver():
+    spec = importlib.util.spec_from_file_location("ablation_driver", REPO / "experiments" / "ablation.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_driver_dry_run_commands(capsys):
+    switches = [*SWITCHES, ("metrics.trace", "mapped", "mapped")]  # equal in both: not switched
+    assert driver().main(["res", "trials=10", "--dry-run"], switches=lambda: switches) == 0
+    out = capsys.readouterr().out
+    commands = [x for x in out.splitlines() if " -m ipp.sweep " in x]
+    assert len(commands) == 2 + 2 * 3
+    assert "metrics.trace: equal in both protocols, not switched" in out
+    for cmd in commands:
+        assert "planner=ipp,coverage,random" in cmd and "scene=cylinder" in cmd and "experiment_name=ablation" in cmd
+        assert cmd.count("trials=") == 1 and "trials=10" in cmd and "results_dir=res" in cmd
+    assert commands[0].endswith("protocol=authors trials=10")
+    assert any("protocol=authors trajectory.derivative=4 " in c for c in commands)
+    assert any("protocol=paper planner.greedy_time=authors " in c for c in commands)
+    labels = [x[2:] for x in out.splitlines() if x.startswith("# ")]
+    assert labels[:4] == ["authors", "paper", "authors + sensor.noise_sim=paper", "paper + sensor.noise_sim=authors"]
+
+
+def test_driver_refuses_overrides_of_switches(capsys):
+    assert driver().main(["res", "trajectory.derivative=3"], switches=lambda: SWITCHES) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error:") and "trajectory.derivative" in line
+    assert driver().main(["res", "protocol=paper"], switches=lambda: SWITCHES) == 2
+
+
+def test_default_trials_are_30():
+    runs = ablation.plan(SWITCHES)
+    args = ablation.sweep_overrides(runs[0], "R", [], SWITCHES)
+    assert "trials=30" in args and "protocol=authors" in args
+    assert ablation.override_value(True) == "true" and ablation.override_value("a,b") == "'a,b'"
+
+
+# Configurations written below, as (noise_sim, derivative, greedy_time) and the ipp − coverage Tr(P) offset:
+# A = authors base, P = paper base, A1 = authors + sensor.noise_sim=paper (reverses ipp's advantage),
+# P2 = paper + trajectory.derivative=2 (keeps it). Coverage and random record no greedy_time.
+CONFIGS = {"A": (("authors", 2, "authors"), -10.0), "P": (("paper", 4, "nfabian"), -10.0),
+           "A1": (("paper", 2, "authors"), 10.0), "P2": (("paper", 2, "nfabian"), -5.0)}
+
+
+def ablation_results(root):
+    """The trials of CONFIGS; A1 and P2 differ only in ipp's greedy_time, so (as the sweep's resume would) their
+    coverage and random trials are written once."""
+    root.mkdir(parents=True)
+    written = set()
+    for name, ((noise, derivative, greedy), offset) in CONFIGS.items():
+        for planner in ("ipp", "coverage", "random"):
+            if planner != "ipp" and (planner, noise, derivative) in written:
+                continue
+            written.add((planner, noise, derivative))
+            for k in range(TRIALS):
+                extra = {"sensor": {"noise_sim": noise}, "trajectory": {"derivative": derivative}}
+                m = meta(planner, "mgp", k, extra=extra)
+                if planner == "ipp":
+                    m["config"]["planner"]["greedy_time"] = greedy
+                df = records(planner, "mgp", k)
+                if planner == "ipp":  # ipp − coverage = offset + NOISE, ipp − random = offset + 20 + NOISE
+                    df["trace"] = 100.0 + offset + NOISE[k]
+                elif planner == "coverage":
+                    df["trace"] = 100.0
+                else:
+                    df["trace"] = 80.0
+                write_parquet(root / f"{name}-{planner}-t{k}.parquet", df, m)
+    ablation.write_manifest(root, SWITCHES, [], [])
+    return root
+
+
+def test_ablation_table(tmp_path):
+    root = ablation_results(tmp_path / "r")
+    recs = load.load_results(root)
+    rows, notes = ablation.table(recs, load.load_metadata(root), ablation.read_manifest(root))
+    labels = set(rows["label"])
+    assert labels == {"authors", "paper", "authors + sensor.noise_sim=paper", "paper + trajectory.derivative=2"}
+    # paper + noise_sim=authors etc. were not run: said so, not silently dropped.
+    assert any(n.startswith("paper + sensor.noise_sim=authors: no paired trials") for n in notes)
+    assert any(n.startswith("authors + planner.greedy_time=nfabian") for n in notes)
+
+    def cell(label, baseline, metric="trace", t=30.0):
+        r = rows[(rows["label"] == label) & (rows["baseline"] == baseline) & (rows["metric"] == metric)
+                 & (rows["t"] == t)]
+        assert len(r) == 1
+        return r.iloc[0]
+
+    for label, offset in [("authors", -10.0), ("paper", -10.0), ("authors + sensor.noise_sim=paper", 10.0),
+                          ("paper + trajectory.derivative=2", -5.0)]:
+        c = cell(label, "coverage")
+        assert c["n"] == TRIALS and c["mean"] == pytest.approx(offset + NOISE.mean())
+        assert c["half"] == pytest.approx(t_half(NOISE), rel=1e-9)
+        assert cell(label, "random")["mean"] == pytest.approx(offset + 20 + NOISE.mean())
+    flipped = cell("authors + sensor.noise_sim=paper", "coverage")
+    assert (flipped["direction"], flipped["base_direction"], flipped["changed"]) == (1, -1, True)
+    kept = cell("paper + trajectory.derivative=2", "coverage")
+    assert (kept["direction"], kept["base_direction"], kept["changed"]) == (-1, -1, False)
+    assert not rows.loc[rows["key"] == "", "changed"].any()
+    text = ablation.markdown(rows, 0.95, notes)
+    line = next(x for x in text.splitlines() if x.startswith("| authors + sensor.noise_sim=paper | coverage |"))
+    assert "Tr(P) @30 s: < → >" in line and "| 5 |" in line
+    assert next(x for x in text.splitlines() if x.startswith("| authors | coverage |")).endswith("(base) |")
+
+
+def test_ablation_cli(tmp_path):
+    root = ablation_results(tmp_path / "r")
+    out = tmp_path / "ablation.md"
+    proc = subprocess.run([sys.executable, "-m", "analysis.ablation", "table", str(root), "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_text() in proc.stdout and "| authors | coverage |" in out.read_text()
+    (root / ablation.MANIFEST).unlink()
+    proc = subprocess.run([sys.executable, "-m", "analysis.ablation", "table", str(root)], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("error:") and ablation.MANIFEST in line
