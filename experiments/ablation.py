@@ -46,7 +46,12 @@ def main(argv: Sequence[str] | None = None, switches: Callable[[], list] = proto
         return 2
     results_dir, extra = args[0], args[1:]
     try:
-        runs, cmds, equal, checked = commands(results_dir, extra, switches())
+        found = switches()
+    except ImportError as err:  # ipp.protocol is the one list of the differences: nothing to ablate without it
+        print(f"error: the protocol switches (ipp.protocol.switches) are not available: {err}", file=sys.stderr)
+        return 2
+    try:
+        runs, cmds, equal, checked = commands(results_dir, extra, found)
     except ablation.InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -276,6 +276,14 @@ def test_driver_refuses_overrides_of_switches(capsys):
     assert line.startswith("error:") and "trajectory.derivative" in line
     assert driver().main(["res", "protocol=paper"], switches=lambda: SWITCHES) == 2
 
+    def unavailable():
+        raise ImportError("No module named 'ipp.protocol'")
+
+    capsys.readouterr()
+    assert driver().main(["res", "--dry-run"], switches=unavailable) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error: the protocol switches") and "ipp.protocol" in line
+
 
 def test_default_trials_are_30():
     runs = ablation.plan(SWITCHES)
