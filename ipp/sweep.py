@@ -235,7 +235,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
     started = time.perf_counter()
     streams = trial_streams(cfg.seed, cfg.trial)
     try:
-        scene = instantiate(cfg.scene)
+        scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
         truth = _call(cfg.field, streams["field"], scene=scene)
         prior = _call(cfg.prior, streams["prior"], scene=scene, cache=cfg.cache_dir)
         world = build_world(cfg, scene)
@@ -279,6 +279,7 @@ def _fallbacks(result) -> int:
 
 
 # -- pre-flight (ipp.preflight), then progress and summary ----------------------------------------------
+
 
 def _workers(config: DictConfig) -> str:
     """How the jobs run, for the first line: joblib's worker count, else the launcher's name."""
