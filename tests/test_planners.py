@@ -17,7 +17,7 @@ from ipp.priors import Prior, identity, mgp
 from ipp.scenes import CAMERA_MAX_RANGE, _grown_box, _scene
 
 FAST_IPP = {"iterations": 4}  # CMA-ES is the slow part; its full 45 iterations run in the claim sweep
-CMAES_ITERATIONS = 10  # measured: beats greedy on 7 of 8 replans (median x1.25; a sign-flipped CMA-ES 3 of 8, x0.93)
+CMAES_ITERATIONS = 20  # measured: beats greedy on 13 of 16 replans (median x1.23; a sign-flipped CMA-ES 4, x0.86)
 
 
 @pytest.fixture(scope="module")
@@ -96,13 +96,13 @@ def test_same_seed_gives_identical_records(tank_world, name):
 
 def test_cmaes_improves_the_greedy_objective_over_many_real_replans(tank_world):
     """CMA-ES (§IV-D.3) must find better trajectories than its greedy start on most replans: measured on real
-    replans from 8 library poses of the small tank, at 2 points of the mission clock. A broken optimiser
+    replans from 16 library poses of the small tank, at 2 points of the mission clock. A broken optimiser
     (wrong sign, decoding, bounds or ranking) would rarely beat the greedy plan; a sound one does on most."""
     gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
     planner = InformativePlanner(iterations=CMAES_ITERATIONS)
     library = tank_world.library
     greedy, optimized, flown = [], [], []
-    for k, index in enumerate(np.linspace(0, len(library) - 1, 8).astype(int)):
+    for k, index in enumerate(np.linspace(0, len(library) - 1, 16).astype(int)):
         elapsed = 0.0 if k % 2 == 0 else 47.0
         trajectory = planner.plan(tank_world, gmap, library.poses[index], elapsed, 120.0 - elapsed,
                                   np.random.default_rng(k))
@@ -111,7 +111,7 @@ def test_cmaes_improves_the_greedy_objective_over_many_real_replans(tank_world):
         flown.append(Objective(tank_world, gmap, elapsed, 120.0 - elapsed, planner.collision_weight)(trajectory))
         assert planner.report.evaluations == CMAES_ITERATIONS * 10  # pycma's default population for 9-D is 10
     greedy, optimized = np.array(greedy), np.array(optimized)
-    assert np.mean(optimized > greedy) >= 0.75, np.round(optimized / greedy, 3)
+    assert np.mean(optimized > greedy) >= 0.7, np.round(optimized / greedy, 3)
     assert np.median(optimized / greedy) >= 1.1, np.round(optimized / greedy, 3)
     assert all(f.collisions == 0 for f in flown)
 
