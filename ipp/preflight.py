@@ -159,7 +159,9 @@ def _check_kind(key: str, value, kind: type, nullable: bool) -> None:
 def _setting_kinds() -> dict[str, tuple[type, bool]]:
     """Kinds of the top-level settings (budget, trials, trajectory.*, library.*) from their defaults in
     ``conf/config.yaml``, the one place they are declared; a null default says nothing and is skipped."""
-    defaults = OmegaConf.create(resources.files("ipp.conf").joinpath("config.yaml").read_text())
+    conf = resources.files("ipp.conf")
+    defaults = OmegaConf.create(conf.joinpath("config.yaml").read_text())
+    defaults.library = OmegaConf.create(conf.joinpath("library", "shell.yaml").read_text())  # the default group
     found = {}
     for key, value in defaults.items():
         if key in ("defaults", "hydra"):
@@ -209,6 +211,10 @@ def _check_settings(cfg: DictConfig) -> None:
         raise InputError(f"n_jobs={checks.show(n_jobs)}, expected a positive number of worker processes "
                          "(-1: all CPUs)")
     library = cfg.library
+    from ipp.planners.base import LIBRARY_KINDS
+
+    if library.kind not in LIBRARY_KINDS:
+        raise InputError(f"library.kind={checks.show(library.kind)}, expected one of {', '.join(LIBRARY_KINDS)}")
     checks.positive("library.spacing", library.spacing, "m")
     checks.positive("library.yaw_spacing", library.yaw_spacing, "m")
     checks.count("library.n_yaws", library.n_yaws)
@@ -281,6 +287,12 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         if ("scene", scene_key) not in built:
             built[("scene", scene_key)] = step("scene", lambda: instantiate(cfg.scene, margin=cfg.sensor.max_range))
         scene = built[("scene", scene_key)]
+        from ipp.planners.base import require_ring
+
+        if cfg.library.kind == "lattice":
+            step("library", lambda: require_ring(scene, "lattice", "library=lattice"))
+        if cfg.planner.get("viewpoints") == "ring":
+            step("planner", lambda: require_ring(scene, "coverage_lattice", "planner.viewpoints=ring"))
         step("prior", lambda: _check_prior(cfg))
         field_key = ("field", scene_key, OmegaConf.to_yaml(cfg.field))
         if field_key not in built:

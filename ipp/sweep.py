@@ -154,7 +154,7 @@ def build_world(cfg: DictConfig, scene):
     limits = Limits(v_max=t.v_max, a_max=t.a_max, yaw_rate_max=math.radians(t.yaw_rate_max_deg))
     library = {"spacing": cfg.library.spacing, "band": tuple(cfg.library.band), "n_yaws": cfg.library.n_yaws}
     return World.build(scene, instantiate(cfg.sensor), cache=cfg.cache_dir, library=library,
-                       yaw_spacing=cfg.library.yaw_spacing, limits=limits,
+                       yaw_spacing=cfg.library.yaw_spacing, library_kind=cfg.library.kind, limits=limits,
                        coefficients=t.coefficients, derivative=t.derivative, time_rule=t.time_rule,
                        enforce_limits=t.enforce_limits)
 

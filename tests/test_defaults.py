@@ -108,10 +108,11 @@ def test_library_block_is_the_code_default():
     from ipp.viewpoints import build_library, build_yaw_table
 
     block = composed().library
-    found = mismatches(block, build_library, "library", keys={"yaw_spacing": None})
-    found += mismatches(block, World.build, "library", keys={"spacing": None, "band": None, "n_yaws": None})
+    found = mismatches(block, build_library, "library", keys={"yaw_spacing": None, "kind": None})
+    found += mismatches(block, World.build, "library", keys={"spacing": None, "band": None, "n_yaws": None,
+                                                             "kind": "library_kind"})
     found += mismatches(block, build_yaw_table, "library", keys={"yaw_spacing": "spacing", "spacing": None,
-                                                                 "band": None})
+                                                                 "band": None, "kind": None})
     assert not found, "\n".join(found)
 
 

@@ -213,7 +213,7 @@ def test_set_cover_sees_every_observable_facet(tank_world):
 
 def test_tank_coverage_flies_the_authors_32_viewpoint_spiral(tank_world):
     """Like the authors' sweep: 8 azimuths × heights 6/12/18/24 m, band by band from the start's height."""
-    route = CoveragePlanner().route(tank_world, tank_world.scene.start)
+    route = CoveragePlanner(viewpoints="ring").route(tank_world, tank_world.scene.start)
     lattice = set(np.round(tank_world.scene.info["coverage_lattice"]["heights"], 6))
     heights = route[1:, 2]
     assert len(route) == 33 and set(np.round(heights, 6)) == lattice
@@ -266,7 +266,8 @@ def test_two_opt_tour_against_brute_force_on_small_instances():
     (lambda: InformativePlanner(waypoints=1), "waypoints=1, expected at least 2"),
     (lambda: InformativePlanner(sigma=0.0), "sigma=0.0, expected a positive number"),
     (lambda: CoveragePlanner(order="zigzag"), "order='zigzag', expected one of auto, spiral, tour"),
-    (lambda: CoveragePlanner(candidates="all"), "candidates='all', expected one of auto, library"),
+    (lambda: CoveragePlanner(viewpoints="all"), "viewpoints='all', expected one of cover, budgeted, ring"),
+    (lambda: InformativePlanner(greedy_time="fast"), "greedy_time='fast', expected one of nfabian, authors"),
     (lambda: RandomPlanner(max_range=-1.0), "max_range=-1.0, expected a positive number"),
 ])
 def test_bad_planner_settings(make, message):

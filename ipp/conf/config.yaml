@@ -1,11 +1,12 @@
 # ipp sweep: `python -m ipp.sweep planner=ipp,coverage,random` runs every combination × `trials` trials.
-# Groups: scene/ field/ prior/ sensor/ planner/ experiment/. Every paper parameter is an override.
+# Groups: scene/ field/ prior/ sensor/ library/ planner/ experiment/. Every paper parameter is an override.
 defaults:
   - _self_
   - scene: cylinder
   - field: heat
   - prior: mgp
   - sensor: camera
+  - library: shell          # shell (any surface) | lattice (the scene's ring: the authors' 48 poses on the tank)
   - planner: ipp
   - experiment: null
   - override hydra/launcher: workers  # joblib, n_jobs processes; or local | slurm | ray_cluster (conf/hydra/launcher/)
@@ -28,12 +29,6 @@ trajectory:                # §IV-D.1
   v_max: 4.0               # m/s
   a_max: 3.0               # m/s²
   yaw_rate_max_deg: 90.0   # °/s
-
-library:                   # §IV-D.2 / §IV-E.1 viewpoint library
-  spacing: 4.0             # m between candidate viewpoints
-  band: [3.0, 5.0]         # m from the surface
-  n_yaws: 36               # yaw candidates for the best-yaw search
-  yaw_spacing: 1.5         # m between nodes of the best-yaw table used while optimising
 
 hydra:
   mode: MULTIRUN

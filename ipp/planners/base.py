@@ -14,19 +14,31 @@ from typing import Protocol
 import numpy as np
 
 from ipp.geometry import ESDF, UAV_RADIUS, line_of_sight_many
+from ipp.imaging import Imaging, next_measurement_offset  # noqa: F401 (the mission clock, re-exported)
 from ipp.mapping import GaussianMap, InformationGain
 from ipp.scenes import Scene
 from ipp.sensors import Camera
 from ipp.trajectory import ENFORCE_LIMITS, Limits, Trajectory, segment_times, wrap_angle
-from ipp.viewpoints import YAW_SPACING, Library, YawTable, build_library, build_yaw_table
+from ipp.viewpoints import N_YAWS, YAW_SPACING, Library, YawTable, build_library, build_yaw_table, lattice_library
 
 COLLISION_SPACING = 0.25  # m between trajectory samples the objective scores (half a voxel, §IV-D.4)
 FLIGHT_SPACING = 0.02  # m between the samples of the flight check (see World.clearances for the margin)
 REPAIR_ROUNDS = 4  # rounds of midpoint insertion before a colliding trajectory is replaced by straight segments
+LIBRARY_KINDS = ("shell", "lattice")
+"""``library.kind``: the scene-generic shell (:func:`ipp.viewpoints.build_library`) or the scene's ring lattice
+``scene.info["lattice"]`` (the authors' 48 poses on the tank, :func:`ipp.viewpoints.lattice_library`)."""
 
 
 class CollisionError(RuntimeError):
     """No collision-free trajectory could be made from a plan: the mission stops rather than fly it."""
+
+
+def require_ring(scene: Scene, key: str, setting: str) -> None:
+    """Raise a one-line ValueError naming ``setting`` if ``scene`` has no ring lattice ``scene.info[key]``
+    (``"lattice"`` for ``library=lattice``, ``"coverage_lattice"`` for ``planner.viewpoints=ring``)."""
+    if scene.info.get(key) is None:
+        raise ValueError(f"{setting}: scene {scene.name!r} has no ring lattice ({key}), expected scene=cylinder or "
+                         f"scene=file with scene.{key}={{center: [x, y], radius: , azimuths: , heights: [...]}}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,15 +57,28 @@ class World:
     time_rule: str = "authors"
     enforce_limits: bool = ENFORCE_LIMITS
     radius: float = UAV_RADIUS
+    imaging: Imaging = field(default_factory=Imaging)  # the mission's clock and image yaw (mission.*)
 
     @classmethod
     def build(cls, scene: Scene, camera: Camera | None = None, cache=None, library: dict | None = None,
-              yaw_spacing: float = YAW_SPACING, **settings) -> World:
-        """The world of ``scene``: ESDF, library and best-yaw table from the cache (built on a miss)."""
+              yaw_spacing: float = YAW_SPACING, library_kind: str = "shell", **settings) -> World:
+        """The world of ``scene``: ESDF, library and best-yaw table from the cache (built on a miss).
+
+        ``library_kind`` (:data:`LIBRARY_KINDS`): ``"shell"`` builds the library with ``library``'s settings
+        (spacing, band, n_yaws); ``"lattice"`` takes the scene's ring lattice (yaw facing the axis) as THE
+        library of every planner, ``library``'s spacing and band unused. The best-yaw table (``n_yaws`` yaws,
+        nodes ``yaw_spacing`` m apart) is built either way (CMA-ES needs a yaw at free positions)."""
         camera = Camera() if camera is None else camera
+        if library_kind not in LIBRARY_KINDS:
+            raise ValueError(f"library.kind={library_kind!r}, expected one of {', '.join(LIBRARY_KINDS)}")
         esdf = ESDF.build(scene, directory=cache)
-        lib = build_library(scene, camera, esdf, directory=cache, **(library or {}))
-        yaws = build_yaw_table(scene, camera, esdf, yaw_spacing, directory=cache)
+        if library_kind == "lattice":
+            require_ring(scene, "lattice", "library=lattice")
+            lib = lattice_library(scene, camera, "lattice", esdf)
+        else:
+            lib = build_library(scene, camera, esdf, directory=cache, **(library or {}))
+        n_yaws = (library or {}).get("n_yaws", N_YAWS)  # the same yaw grid as the library's best yaws
+        yaws = build_yaw_table(scene, camera, esdf, yaw_spacing, n_yaws, directory=cache)
         if len(lib) == 0:
             raise ValueError(f"scene {scene.name!r}: the viewpoint library is empty, expected poses that see "
                              "mapped facets (is the flight box too tight?)")
@@ -179,14 +204,6 @@ def _with_midpoints(waypoints: np.ndarray, segments: np.ndarray) -> np.ndarray:
     return np.insert(waypoints, segments + 1, middle, axis=0)
 
 
-def next_measurement_offset(elapsed: float, period: float) -> float:
-    """Seconds from ``elapsed`` to the next image of a clock that fires at 0, period, 2·period, ...
-
-    Strictly after ``elapsed``: the image at ``elapsed`` itself was taken at the end of the last trajectory.
-    """
-    return period * (math.floor(elapsed / period + 1e-9) + 1) - elapsed
-
-
 @dataclass(frozen=True)
 class Evaluation:
     """A trajectory's score (§IV-D.3–4): ``utility = gain / duration − w_coll · collisions``."""
@@ -211,13 +228,14 @@ class Objective:
                  collision_weight: float):
         self.world = world
         self.gain = InformationGain(gmap)
-        self.first_image = next_measurement_offset(elapsed, world.camera.period)
+        self.first_image = world.imaging.first_image(elapsed, world.camera.period)  # the mission's clock
         self.remaining = remaining
         self.collision_weight = collision_weight
 
     def images(self, trajectory: Trajectory) -> np.ndarray:
         """(M, 4) poses of the images taken along ``trajectory`` within the remaining budget."""
-        times, poses = trajectory.measurement_poses(self.world.camera.frequency, self.first_image)
+        times, poses = self.world.imaging.images(trajectory, self.world.camera.frequency, self.first_image,
+                                                 self.world.yaws)
         return poses[times <= self.remaining + 1e-9]
 
     def information(self, poses: np.ndarray) -> float:

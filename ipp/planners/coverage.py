@@ -1,8 +1,19 @@
-"""Coverage baseline (paper §V-A): viewpoints that together see every observable facet, flown in one
-sweep regardless of the map."""
+"""Coverage baseline (paper §V-A): viewpoints chosen once, regardless of the map, flown in one sweep.
+
+Three viewpoint sets (``planner.viewpoints``), the first two drawn from the same library as the ipp
+planner (``World.library``: the shell, or the ring with ``library=lattice``), so that any advantage of
+ipp over coverage comes from adaptivity, not from seeing more:
+
+- ``cover``: a greedy set cover of every mapped facet the library sees (:func:`set_cover`), toured;
+- ``budgeted``: the ⌊B·f⌋ viewpoints (as many as the budget B has images at f Hz after the start's) that
+  image the most mapped AREA (:func:`max_coverage`, greedy), toured;
+- ``ring``: every pose of the scene's sweep ring ``scene.info["coverage_lattice"]`` (the tank: the
+  authors' 32 poses, yaw facing the axis), in the authors' spiral order.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,13 +21,22 @@ from scipy.sparse.csgraph import shortest_path
 
 from ipp.geometry import line_of_sight_many
 from ipp.mapping import GaussianMap
-from ipp.planners.base import World
+from ipp.planners.base import World, require_ring
 from ipp.sensors import Views
 from ipp.trajectory import Trajectory
-from ipp.viewpoints import tank_lattice
+from ipp.viewpoints import lattice_library
 
 ORDERS = ("auto", "spiral", "tour")
-CANDIDATES = ("auto", "library")
+VIEWPOINTS = ("cover", "budgeted", "ring")
+
+
+def _mapped_sets(views: Views, mapped: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """Each pose's mapped facets (list of index arrays) and the (F,) mask of mapped facets any pose sees."""
+    sets = [np.unique(facets[mapped[facets]]) for facets in views.split()]
+    observable = np.zeros(len(mapped), dtype=bool)
+    for facets in sets:
+        observable[facets] = True
+    return sets, observable
 
 
 def set_cover(views: Views, mapped: np.ndarray) -> tuple[np.ndarray, int]:
@@ -24,10 +44,7 @@ def set_cover(views: Views, mapped: np.ndarray) -> tuple[np.ndarray, int]:
     mapped facets no pose sees). Each step takes the pose that sees the most still-uncovered mapped
     facets (ties: lowest index).
     """
-    sets = [facets[mapped[facets]] for facets in views.split()]
-    observable = np.zeros(len(mapped), dtype=bool)
-    for facets in sets:
-        observable[facets] = True
+    sets, observable = _mapped_sets(views, mapped)
     uncovered, chosen = observable.copy(), []
     while uncovered.any():
         gains = np.array([np.count_nonzero(uncovered[facets]) for facets in sets])
@@ -35,6 +52,38 @@ def set_cover(views: Views, mapped: np.ndarray) -> tuple[np.ndarray, int]:
         chosen.append(best)
         uncovered[sets[best]] = False
     return np.array(chosen, dtype=np.int64), int(np.count_nonzero(mapped & ~observable))
+
+
+def max_coverage(views: Views, mapped: np.ndarray, areas: np.ndarray, count: int) -> np.ndarray:
+    """Greedy weighted max-coverage: up to ``count`` pose indices whose views together see the largest
+    mapped area (``areas`` (F,) m²). Each step takes the pose adding the most still-unseen mapped area
+    (ties: lowest index); it stops early once every mapped facet the poses can see is seen (more poses add
+    nothing), so fewer than ``count`` come back only then. Greedy reaches at least (1 − 1/e) of the
+    optimum (Nemhauser, Wolsey & Fisher 1978); exact on instances such as tests/test_coverage.py's.
+    """
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+        raise ValueError(f"max_coverage: count={count!r}, expected a non-negative integer")
+    areas = np.asarray(areas, dtype=float)
+    if areas.shape != mapped.shape or not (np.isfinite(areas).all() and (areas >= 0).all()):
+        raise ValueError(f"max_coverage: areas of shape {areas.shape}, expected {mapped.shape} finite areas >= 0")
+    sets, observable = _mapped_sets(views, mapped)
+    unseen, chosen = np.where(observable, areas, 0.0), []
+    while len(chosen) < count and unseen.any():
+        gains = np.array([unseen[facets].sum() for facets in sets])
+        best = int(np.argmax(gains))
+        if not gains[best] > 0:
+            break  # only zero-area facets left: nothing more to image
+        chosen.append(best)
+        unseen[sets[best]] = 0.0
+    return np.array(chosen, dtype=np.int64)
+
+
+def unseen_by(views: Views, chosen: np.ndarray, mapped: np.ndarray) -> int:
+    """Number of mapped facets that none of the poses ``chosen`` sees."""
+    seen = np.zeros(len(mapped), dtype=bool)
+    for pose in chosen:
+        seen[views[int(pose)][0]] = True
+    return int(np.count_nonzero(mapped & ~seen))
 
 
 def spiral_order(positions: np.ndarray, centre: np.ndarray, start: np.ndarray, band: float) -> np.ndarray:
@@ -103,68 +152,96 @@ def _path(predecessors: np.ndarray, a: int, b: int) -> list[int]:
 
 @dataclass
 class CoveragePlanner:
-    """Coverage planner (paper §V-A): greedy set cover of candidate viewpoints, ordered as a ``spiral``
-    sweep (height bands of ``band`` m, azimuth order) or a short ``tour`` (nearest neighbour + 2-opt on
-    collision-free path lengths, for a general mesh), flown as one polynomial trajectory; if the budget
-    outlasts the sweep it starts again from where it ended.
+    """Coverage planner (paper §V-A): the ``viewpoints`` set (module docstring: ``cover``, ``budgeted``,
+    ``ring``), ordered as a ``spiral`` sweep (height bands of ``band`` m from the start's height, azimuth
+    order about the ring's axis or the box's centre) or a short ``tour`` (nearest neighbour + 2-opt on
+    collision-free path lengths), flown as one polynomial trajectory with detours through library poses
+    where two consecutive viewpoints are not in line of sight; if the budget outlasts the sweep it starts
+    again from where it ended. ``order="auto"``: the spiral for ``ring`` (the authors'), else the tour.
 
-    ``candidates="auto"`` uses the scene's own sweep lattice where it has one (the tank: the authors' 8
-    azimuths × heights 6/12/18/24 m, ``scene.info["coverage_lattice"]``) and the viewpoint library
-    otherwise; ``"library"`` always the library. ``order="auto"`` takes the scene's preference
-    (``scene.info["coverage_order"]``: the tank's is the spiral), else the tour."""
+    ``budgeted`` needs the mission budget B: it is ``elapsed + remaining`` of :meth:`plan` (the same at
+    every call; at the first, elapsed = 0 and B = remaining), so the set has ⌊B·f⌋ viewpoints (f the
+    camera's frequency; fewer only if that many already see every mapped facet the library sees).
 
+    ``unobservable`` (the records' ``unobservable_facets``): mapped facets the chosen viewpoints can never
+    see (for ``cover``: those the whole library cannot see).
+    """
+
+    viewpoints: str = "cover"
     order: str = "auto"
     band: float = 6.0
-    candidates: str = "auto"
     name: str = "coverage"
     unobservable: int = field(default=0, init=False)
     notes: list[str] = field(default_factory=list, init=False, repr=False)  # the last plan's fallbacks
 
     def __post_init__(self):
+        if self.viewpoints not in VIEWPOINTS:
+            raise ValueError(f"coverage planner: viewpoints={self.viewpoints!r}, expected one of "
+                             f"{', '.join(VIEWPOINTS)}")
         if self.order not in ORDERS:
             raise ValueError(f"coverage planner: order={self.order!r}, expected one of {', '.join(ORDERS)}")
-        if self.candidates not in CANDIDATES:
-            raise ValueError(f"coverage planner: candidates={self.candidates!r}, expected one of "
-                             f"{', '.join(CANDIDATES)}")
         if not self.band > 0:
             raise ValueError(f"coverage planner: band={self.band!r}, expected a positive height in m")
 
-    def viewpoints(self, world: World) -> tuple[np.ndarray, Views]:
-        """Candidate poses (K, 4) with their views: the scene's sweep lattice or the library."""
-        lattice = world.scene.info.get("coverage_lattice") if self.candidates == "auto" else None
-        if lattice is None:
-            return world.library.poses, world.library.views
-        poses = world.with_best_yaw(tank_lattice(**lattice))
-        return poses, world.camera.views(world.scene, poses)
+    def choose(self, world: World, budget: float) -> tuple[np.ndarray, np.ndarray]:
+        """The viewpoint set of ``self.viewpoints`` for a mission of ``budget`` s: (poses (K, 4), the centre
+        (2,) the spiral turns about). Sets ``self.unobservable``."""
+        scene, centre = world.scene, world.scene.box.mean(axis=0)[:2]
+        if self.viewpoints == "ring":
+            require_ring(scene, "coverage_lattice", "planner.viewpoints=ring")
+            ring = lattice_library(scene, world.camera, "coverage_lattice", world.esdf)
+            chosen = np.arange(len(ring))
+            self.unobservable = unseen_by(ring.views, chosen, scene.mapped)
+            return ring.poses, np.asarray(scene.info["coverage_lattice"].get("center", centre), dtype=float)
+        views = world.library.views
+        if self.viewpoints == "cover":
+            chosen, _ = set_cover(views, scene.mapped)
+        else:
+            if not (math.isfinite(budget) and budget > 0):
+                raise ValueError(f"coverage planner: budget={budget!r} (elapsed + remaining), expected a positive "
+                                 "flight time in s")
+            count = int(math.floor(budget * world.camera.frequency + 1e-9))
+            if count == 0:
+                raise ValueError(f"coverage planner: viewpoints='budgeted' with budget={budget!r} s has no image "
+                                 f"after the start's, expected a budget of at least 1/f = {world.camera.period:g} s")
+            chosen = max_coverage(views, scene.mapped, scene.areas, count)
+        self.unobservable = unseen_by(views, chosen, scene.mapped)
+        return world.library.poses[chosen], centre
 
-    def route(self, world: World, start: np.ndarray) -> np.ndarray:
-        """Waypoints (n, 4): the start, then the cover's viewpoints in sweep order, with collision-free
-        detours through library poses where two consecutive ones are not in line of sight."""
-        candidates, views = self.viewpoints(world)
-        chosen, self.unobservable = set_cover(views, world.scene.mapped)
-        # Graph nodes: 0 = the start, 1..K the candidates, then the library poses (for detours only).
+    def route(self, world: World, start: np.ndarray, budget: float = math.inf) -> np.ndarray:
+        """Waypoints (n, 4): the start, then the chosen viewpoints in sweep order (:meth:`choose`), with
+        collision-free detours through library poses where two consecutive ones are not in line of sight.
+        ``budget`` (s) is the mission's, needed by ``budgeted`` only."""
+        candidates, centre = self.choose(world, budget)
+        # Graph nodes: 0 = the start, 1..K the viewpoints, then the library poses (for detours only).
         poses = np.vstack([start, candidates, world.library.poses])
         lengths, predecessors = sight_graph(world, poses)
-        order = world.scene.info.get("coverage_order", "tour") if self.order == "auto" else self.order
+        order = ("spiral" if self.viewpoints == "ring" else "tour") if self.order == "auto" else self.order
         if order == "spiral":
-            centre = world.scene.box.mean(axis=0)[:2]
-            sequence = chosen[spiral_order(candidates[chosen, :3], centre, start, self.band)] + 1
+            sequence = spiral_order(candidates[:, :3], centre, start, self.band) + 1
         else:
-            nodes = np.concatenate([[0], chosen + 1])
+            nodes = np.arange(len(candidates) + 1)
             sequence = nodes[tour_order(lengths[np.ix_(nodes, nodes)])]
         route, here = [0], 0
+        skipped = 0
         for node in sequence:
             detour = _path(predecessors, here, int(node))
             if detour:  # unreachable viewpoints are skipped rather than flown into
                 route.extend(detour)
                 here = int(node)
+            else:
+                skipped += 1
+        if skipped:
+            self.notes.append(f"coverage: {skipped} of {len(sequence)} viewpoints unreachable from "
+                              f"{np.round(start, 2).tolist()} without a collision, skipped")
         return poses[route]
 
     def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
-        route = self.route(world, np.asarray(start, dtype=float))
+        self.notes = []
+        route = self.route(world, np.asarray(start, dtype=float), elapsed + remaining)
         if len(route) < 2:
             raise RuntimeError(f"coverage planner: no viewpoint reachable from {np.round(start, 2)}")
         trajectory, note = world.safe_trajectory(route)
-        self.notes = [note] if note else []
+        self.notes += [note] if note else []
         return trajectory

@@ -13,6 +13,10 @@ from ipp.mapping import GaussianMap
 from ipp.planners.base import Evaluation, Objective, World
 from ipp.trajectory import Trajectory
 
+GREEDY_TIMES = ("nfabian", "authors")
+"""The greedy's TIME(c_prev, c) (Alg. 1): ``nfabian`` max(the world's rest-to-rest segment time, 1/f);
+``authors`` max(d / v_max, 1/f), d the straight distance (the authors' code: max(d / v_max, 5 s))."""
+
 
 @dataclass
 class PlanReport:
@@ -33,7 +37,8 @@ class InformativePlanner:
     """Informative path planning (paper §IV-D, Alg. 1 + continuous optimisation).
 
     Settings: ``waypoints`` N control waypoints including the start (paper: 4); ``max_range`` of the
-    greedy's candidates (authors: 16 m); CMA-ES ``iterations`` (45), ``sigma`` (5 m per axis),
+    greedy's candidates (authors: 12 m in the Fig. 4 commit, 16 m later); ``greedy_time`` the greedy's TIME
+    (:data:`GREEDY_TIMES`); CMA-ES ``iterations`` (45), ``sigma`` (5 m per axis),
     ``population`` (None: pycma's default, 10 for 9-D); ``optimize_yaw`` adds the waypoints' yaws to the
     search (else they come from the best-yaw library); ``collision_weight`` w_coll per colliding sample;
     ``optimize=False`` flies the greedy plan (ablation).
@@ -47,6 +52,7 @@ class InformativePlanner:
     optimize_yaw: bool = False
     collision_weight: float = 100.0
     optimize: bool = True
+    greedy_time: str = "nfabian"
     name: str = "ipp"
     report: PlanReport = field(default_factory=PlanReport, repr=False)
     notes: list[str] = field(default_factory=list, init=False, repr=False)  # the last plan's fallbacks
@@ -57,6 +63,9 @@ class InformativePlanner:
         for label in ("max_range", "sigma"):
             if not getattr(self, label) > 0:
                 raise ValueError(f"ipp planner: {label}={getattr(self, label)!r}, expected a positive number")
+        if self.greedy_time not in GREEDY_TIMES:
+            raise ValueError(f"ipp planner: greedy_time={self.greedy_time!r}, expected one of "
+                             f"{', '.join(GREEDY_TIMES)}")
         if self.iterations < 0:
             raise ValueError(f"ipp planner: iterations={self.iterations!r}, expected >= 0")
         if self.population is not None and not self.population >= 2:  # 0 would silently mean pycma's default
@@ -76,7 +85,6 @@ class InformativePlanner:
         """
         library, views = world.library, world.library.views
         noise = world.camera.noise_var(views.distances)
-        period = world.camera.period
         chosen_facets, chosen_noise = np.empty(0, np.int64), np.empty(0)
         base_gain, route = 0.0, [np.asarray(start, dtype=float)]
         for _ in range(self.waypoints - 1):
@@ -84,7 +92,7 @@ class InformativePlanner:
             if len(candidates) == 0:
                 break
             scores = np.empty(len(candidates))
-            times = np.maximum(world.travel_time(route[-1], library.poses[candidates]), period)
+            times = self.greedy_times(world, route[-1], library.poses[candidates])
             for k, c in enumerate(candidates):
                 span = slice(views.indptr[c], views.indptr[c + 1])
                 gain = objective.gain(np.concatenate([chosen_facets, views.facets[span]]),
@@ -97,6 +105,16 @@ class InformativePlanner:
             base_gain = objective.gain(chosen_facets, chosen_noise)
             route.append(library.poses[best])
         return np.array(route)
+
+    def greedy_times(self, world: World, start: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """(K,) Alg. 1's TIME from pose ``start`` (4,) to each of ``ends`` (K, 4), never below one camera
+        period 1/f (a viewpoint reached sooner still waits for its image): ``greedy_time`` selects the
+        world's segment-time rule (yaw included) or the authors' d / v_max."""
+        if self.greedy_time == "authors":
+            travel = np.linalg.norm(ends[:, :3] - start[:3], axis=1) / world.limits.v_max
+        else:
+            travel = world.travel_time(start, ends)
+        return np.maximum(travel, world.camera.period)
 
     # -- continuous optimisation ----------------------------------------------------------------------
 
