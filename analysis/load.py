@@ -41,6 +41,10 @@ NOT_SETTINGS = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_
 """Top-level config keys that are not settings: ipp.sweep.HASH_EXCLUDED (which trial, where, how to run it),
 plus the seed, which with the trial index identifies a trial's random draws (trials of several seeds form one
 sample; pairing matches on both)."""
+RESTATED = ("options",)
+"""Top-level config nodes whose recorded leaves restate settings of a group (ipp.sweep.OPTIONS: a trial records
+``options.greedy_time`` only when its ``planner.greedy_time`` reads it, with the same value): left out of the pair
+keys, where they would keep ipp (options.greedy_time) from pairing with coverage (options.viewpoints)."""
 PAIR_DIMENSIONS = ("planner", "prior")
 """Paired comparisons vary one of these; column ``pair_<dimension>`` hashes a trial's settings without that
 config group's keys, so two trials may pair only when it is equal (their settings differ only there)."""
@@ -48,7 +52,8 @@ config group's keys, so two trials may pair only when it is equal (their setting
 STR_COLUMNS = ["experiment", "scene", "field", "prior", "planner", "config_hash", "code_version", "setting",
                *(f"pair_{d}" for d in PAIR_DIMENSIONS)]
 INT_COLUMNS = ["trial", "seed", "n_seen", "replan"]
-FLOAT_COLUMNS = ["t", "trace", "rmse", "nll", "x", "y", "z", "yaw", "path_length", "clearance", "plan_s", "fallbacks"]
+FLOAT_COLUMNS = ["t", "trace", "rmse", "nll", "x", "y", "z", "yaw", "observed_fraction", "path_length", "clearance",
+                 "plan_s", "fallbacks"]
 REQUIRED = [*CHOICES, "trial", "seed", "t", "trace", "rmse"]
 
 META_KEY = b"ipp"
@@ -153,8 +158,8 @@ def _digest(flat: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _without(flat: dict[str, str], group: str) -> dict[str, str]:
-    return {k: v for k, v in flat.items() if k != group and not k.startswith(f"{group}.")}
+def _without(flat: dict[str, str], *groups: str) -> dict[str, str]:
+    return {k: v for k, v in flat.items() if not any(k == g or k.startswith(f"{g}.") for g in groups)}
 
 
 def _show(value: str | None) -> str:
@@ -196,7 +201,7 @@ def _read(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
     df["fallbacks"] = float(fallbacks) if fallbacks is not None else np.nan
     df["setting"] = _digest(flat)
     for dimension in PAIR_DIMENSIONS:
-        df[f"pair_{dimension}"] = _digest(_without(flat, dimension))
+        df[f"pair_{dimension}"] = _digest(_without(flat, dimension, *RESTATED))
     # A stable sort keeps the writer's order among equal times: "last record with t <= g" stays well defined.
     return plain_dtypes(df.sort_values("t", kind="stable").reset_index(drop=True)), flat
 

@@ -1,5 +1,10 @@
 """The receding-horizon mission (paper §IV-A): plan → fly the whole trajectory, imaging every 1/f s →
-fuse each noisy image → replan from where it ended, until the flight-time budget is spent."""
+fuse each noisy image → replan from where it ended, until the flight-time budget is spent.
+
+Switches (config keys; the paper's behaviour is the default, the authors' code the alternative):
+``mission.clock`` / ``mission.yaw`` (when and with which yaw images are taken: ``World.imaging``, see
+:mod:`ipp.imaging`; the planners' objective reads the same) and ``metrics.trace`` (:data:`TRACES`: Tr(P) over
+the mapped facets, or over all facets including the unobservable bottom, as the authors' figures)."""
 
 from __future__ import annotations
 
@@ -9,12 +14,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ipp.mapping import GaussianMap
-from ipp.planners.base import Planner, World, next_measurement_offset
+from ipp.planners.base import Planner, World
 from ipp.priors import Prior
 from ipp.trajectory import Trajectory
 
 MIN_PROGRESS = 1e-6  # s: a plan shorter than this ends the mission (nothing left to fly)
 PATH_STEP = 0.5  # s between samples of the flown path kept for the figures
+TRACES = ("mapped", "all")  # metrics.trace: Tr(P) over the mapped facets (ours) | all facets (the authors')
 
 
 @dataclass
@@ -57,34 +63,44 @@ def _arc_lengths(trajectory: Trajectory, times: np.ndarray, until: float) -> np.
 
 def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray, budget: float,
                 noise_rng: np.random.Generator, planner_rng: np.random.Generator,
-                start: np.ndarray | None = None) -> MissionResult:
+                start: np.ndarray | None = None, trace: str = "mapped") -> MissionResult:
     """Fly one mission; one record per image (the first at the start pose, t = 0).
 
-    Each record: ``t`` (s), pose ``x, y, z, yaw``, ``n_seen`` facets imaged, the map's ``trace``, ``rmse``
-    and ``nll`` after fusing it, cumulative ``path_length`` (m), ``clearance`` (m, of the trajectory being
-    flown), ``plan_s`` (wall time of the replan that produced that trajectory; 0 at the start) and
-    ``replan`` (its index). The last trajectory is cut at the budget.
+    Each record: ``t`` (s), image pose ``x, y, z, yaw`` (the yaw as ``world.imaging`` orients the camera),
+    ``n_seen`` facets imaged, ``observed_fraction`` (of the mapped facets imaged at least once so far), the map's
+    ``trace`` (``trace="mapped"``: Tr(P) over the mapped facets; ``"all"``: over every facet), ``rmse`` and
+    ``nll`` after fusing it, cumulative ``path_length`` (m), ``clearance`` (m, of the trajectory being flown),
+    ``plan_s`` (wall time of the replan that produced that trajectory; 0 at the start) and ``replan`` (its
+    index). Images follow ``world.imaging`` (:mod:`ipp.imaging`: the clock and the image yaw). The last
+    trajectory is cut at the budget.
     """
     if not budget > 0:
         raise ValueError(f"budget={budget!r}, expected a positive flight time in s")
-    camera, scene = world.camera, world.scene
+    if trace not in TRACES:
+        raise ValueError(f"metrics.trace={trace!r}, expected one of {', '.join(TRACES)}")
+    camera, scene, imaging = world.camera, world.scene, world.imaging
     gmap = GaussianMap.from_prior(prior, scene.mapped)
     pose = default_start(world) if start is None else np.asarray(start, dtype=float)
     records: list[dict] = []
     snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
     path: list[np.ndarray] = []
     notes: list[str] = []
+    observed = np.zeros(scene.n_facets, dtype=bool)  # facets imaged at least once so far
+    n_mapped = int(np.count_nonzero(scene.mapped))
 
     def image(t: float, at: np.ndarray, path: float, clearance: float, plan_s: float, replan: int) -> None:
         reading = camera.measure(scene, truth, at, noise_rng)
         gmap.fuse(reading.facets, reading.values, reading.variances)
+        observed[reading.facets] = True
         records.append({"t": t, "x": at[0], "y": at[1], "z": at[2], "yaw": at[3], "n_seen": len(reading),
-                        "trace": gmap.trace(), "rmse": gmap.rmse(truth), "nll": gmap.nll(truth),
+                        "observed_fraction": np.count_nonzero(observed & scene.mapped) / max(n_mapped, 1),
+                        "trace": gmap.trace() if trace == "mapped" else float(np.trace(gmap.cov)),
+                        "rmse": gmap.rmse(truth), "nll": gmap.nll(truth),
                         "path_length": path, "clearance": clearance, "plan_s": plan_s, "replan": replan})
         if not snapshots or t <= budget / 2 + 1e-9:
             snapshots["middle" if snapshots else "start"] = (t, gmap.mean.copy(), gmap.variance)
 
-    image(0.0, pose, 0.0, float(world.esdf(pose[:3])[0]), 0.0, 0)
+    image(0.0, imaging.oriented(pose, world.yaws)[0], 0.0, float(world.esdf(pose[:3])[0]), 0.0, 0)
     elapsed, flown, replan = 0.0, 0.0, 0
     while budget - elapsed > MIN_PROGRESS:
         replan += 1
@@ -100,7 +116,8 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         until = min(trajectory.duration, budget - elapsed)  # the last trajectory is cut at B
         if until <= MIN_PROGRESS:
             break
-        times, poses = trajectory.measurement_poses(camera.frequency, next_measurement_offset(elapsed, camera.period))
+        times, poses = imaging.images(trajectory, camera.frequency, imaging.first_image(elapsed, camera.period),
+                                      world.yaws)
         keep = times <= until + 1e-9
         times, poses = times[keep], poses[keep]
         *lengths, flown_here = _arc_lengths(trajectory, np.append(times, until), until)  # one sampling pass

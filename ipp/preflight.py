@@ -280,6 +280,9 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         step("sensor", lambda: instantiate(cfg.sensor))
         step("trajectory", lambda: _check_trajectory(cfg))
         step("planner", lambda: instantiate(cfg.planner))
+        from ipp.sweep import mission_settings  # here: ipp.sweep imports this module
+
+        step("mission", lambda: mission_settings(cfg))  # mission.clock, mission.yaw, metrics.trace
         for name, folder in (("results_dir", cfg.results_dir), ("cache_dir", cache_dir(cfg.cache_dir))):
             if ("folder", name, str(folder)) not in built:
                 built[("folder", name, str(folder))] = step(name, lambda n=name, f=folder: _check_writable(n, f))
@@ -296,10 +299,10 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         step("prior", lambda: _check_prior(cfg))
         field_key = ("field", scene_key, OmegaConf.to_yaml(cfg.field))
         if field_key not in built:
-            from ipp.sweep import _call, trial_streams  # here: ipp.sweep imports this module
+            from ipp.sweep import _call, component, trial_streams  # here: ipp.sweep imports this module
 
             stream = trial_streams(cfg.seed, 0)["field"]
-            built[field_key] = step("field", lambda: _call(cfg.field, stream, scene=scene))
+            built[field_key] = step("field", lambda: _call(component(cfg, "field"), stream, scene=scene))
     except InputError:
         raise
     except (ValueError, TypeError, HydraException, OmegaConfBaseException) as error:

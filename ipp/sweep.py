@@ -26,6 +26,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -54,7 +55,15 @@ STREAMS = ("field", "prior", "noise", "planner")
 the same field and measurement noise in trial i (common random numbers)."""
 
 HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale")  # which, where, how:
-# not what is computed (analysis.load.NOT_SETTINGS mirrors it)
+# not what is computed (analysis.load.NOT_SETTINGS mirrors it). The protocol group (conf/protocol/) records no
+# name or node of its own: it only sets leaves, so equal leaves are equal configurations whatever set them.
+SWEEP_KEYS = {"field": ("fixed",)}
+"""Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
+field for every trial); :func:`component` removes them before instantiating. The one list of such keys."""
+OPTIONS = "options"
+"""Top-level node of settings of one option of a group (``options.greedy_time`` for planner=ipp), taken by that
+option's yaml as ``${options.<key>}``, so that one override composes with every option of the group."""
+_OPTION_REFERENCE = re.compile(r"\$\{" + OPTIONS + r"\.(\w+)\}")
 PACKAGES = ("ipp", "numpy", "scipy", "trimesh", "embreex", "pygeodesic", "cma", "hydra-core", "pandas",
             "pyarrow", "joblib")
 PROGRESS_ENV = "IPP_SWEEP_PROGRESS"
@@ -64,18 +73,57 @@ STALE_NOTE = ("{n} complete trials are from another code version (ipp source cha
               "rerun_stale=true reruns them")
 
 
-def trial_streams(seed: int, trial: int) -> dict[str, np.random.Generator]:
-    """The trial's named generators (:data:`STREAMS`), independent of planner and prior."""
+def trial_streams(seed: int, trial: int, fixed_field: bool = False) -> dict[str, np.random.Generator]:
+    """The trial's named generators (:data:`STREAMS`), independent of planner and prior. ``fixed_field``
+    (``field.fixed``): the field stream comes from SeedSequence([seed]) alone, the same field in every trial."""
+    if not isinstance(fixed_field, bool):
+        raise TypeError(f"field.fixed={fixed_field!r}, expected true or false")
     children = np.random.SeedSequence([int(seed), int(trial)]).spawn(len(STREAMS))
-    return {name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)}
+    streams = {name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)}
+    if fixed_field:
+        streams["field"] = np.random.default_rng(np.random.SeedSequence([int(seed)]))
+    return streams
+
+
+def recorded_config(cfg: DictConfig) -> dict:
+    """The resolved configuration a trial records and hashes: every leaf, except the :data:`OPTIONS` leaves that
+    none of its other settings refers to (a coverage trial's ``options.greedy_time``). So a switch of an option
+    this trial does not use leaves it equal (reused on resume), and the trial records only the options it ran."""
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    if OPTIONS in plain:
+        raw = OmegaConf.to_container(cfg, resolve=False)
+        raw.pop(OPTIONS)
+        used = set(_OPTION_REFERENCE.findall(json.dumps(raw, default=str)))
+        plain[OPTIONS] = {key: value for key, value in plain[OPTIONS].items() if key in used}
+    return plain
 
 
 def config_hash(cfg: DictConfig) -> str:
-    """SHA-256 of the resolved configuration without the trial index and where things are written."""
-    plain = OmegaConf.to_container(cfg, resolve=True)
+    """SHA-256 of :func:`recorded_config` without the trial index and where things are written."""
+    plain = recorded_config(cfg)
     for key in HASH_EXCLUDED:
         plain.pop(key, None)
     return hashlib.sha256(json.dumps(plain, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def component(cfg: DictConfig, group: str) -> DictConfig:
+    """``cfg[group]`` resolved, without the keys the sweep reads itself (:data:`SWEEP_KEYS`): what its
+    ``_target_`` is called with."""
+    plain = OmegaConf.to_container(cfg[group], resolve=True)
+    for key in SWEEP_KEYS.get(group, ()):
+        plain.pop(key, None)
+    return OmegaConf.create(plain)
+
+
+def mission_settings(cfg: DictConfig):
+    """``(World.imaging, run_mission's trace)`` from ``mission.*`` and ``metrics.trace``, validated (ValueError
+    naming the key)."""
+    from ipp.imaging import Imaging
+    from ipp.mission import TRACES
+
+    if cfg.metrics.trace not in TRACES:
+        raise ValueError(f"metrics.trace={cfg.metrics.trace!r}, expected one of {', '.join(TRACES)}")
+    return Imaging(**OmegaConf.to_container(cfg.mission, resolve=True)), str(cfg.metrics.trace)
 
 
 def _choices() -> dict[str, str]:
@@ -153,7 +201,8 @@ def build_world(cfg: DictConfig, scene):
     t = cfg.trajectory
     limits = Limits(v_max=t.v_max, a_max=t.a_max, yaw_rate_max=math.radians(t.yaw_rate_max_deg))
     library = {"spacing": cfg.library.spacing, "band": tuple(cfg.library.band), "n_yaws": cfg.library.n_yaws}
-    return World.build(scene, instantiate(cfg.sensor), cache=cfg.cache_dir, library=library,
+    imaging, _ = mission_settings(cfg)
+    return World.build(scene, instantiate(cfg.sensor), cache=cfg.cache_dir, library=library, imaging=imaging,
                        yaw_spacing=cfg.library.yaw_spacing, library_kind=cfg.library.kind, limits=limits,
                        coefficients=t.coefficients, derivative=t.derivative, time_rule=t.time_rule,
                        enforce_limits=t.enforce_limits)
@@ -233,14 +282,15 @@ def run_trial(cfg: DictConfig) -> Outcome:
         if not cfg.get("rerun_stale", False):
             return kept._replace(status="stale")
     started = time.perf_counter()
-    streams = trial_streams(cfg.seed, cfg.trial)
     try:
+        streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
         scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
-        truth = _call(cfg.field, streams["field"], scene=scene)
+        truth = _call(component(cfg, "field"), streams["field"], scene=scene)
         prior = _call(cfg.prior, streams["prior"], scene=scene, cache=cfg.cache_dir)
         world = build_world(cfg, scene)
         planner = instantiate(cfg.planner)
-        result = run_mission(world, planner, prior, truth, float(cfg.budget), streams["noise"], streams["planner"])
+        result = run_mission(world, planner, prior, truth, float(cfg.budget), streams["noise"], streams["planner"],
+                             trace=mission_settings(cfg)[1])
         kill_point("trial", stem)
         health = _covariance_health(result.final_map.cov)
         if not health["covariance_ok"]:
@@ -252,7 +302,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
             print(f"[ipp] warning: trial {stem}: {fallbacks} planner fallback(s), recorded as fallbacks="
                   f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
         table = records.trial_table(result.records, _labels(cfg, scene.name, digest))
-        meta = {"config": OmegaConf.to_container(cfg, resolve=True), "config_hash": digest,
+        meta = {"config": recorded_config(cfg), "config_hash": digest,
                 "code_version": version, "git_sha": _git_sha(),
                 "versions": _versions(), "prior_min_eigenvalue": prior.min_eigenvalue,
                 "prior_correction": prior.correction, "status": "ok", "budget": float(cfg.budget),

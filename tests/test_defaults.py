@@ -78,9 +78,35 @@ def options(group: str) -> list[str]:
 
 @pytest.mark.parametrize(("group", "option"), [(g, o) for g in GROUPS for o in options(g)])
 def test_every_group_value_is_its_targets_default(group, option):
+    from ipp.sweep import SWEEP_KEYS
+
     node = composed(f"{group}={option}")[group]
-    found = mismatches(node, get_object(node._target_), group)
+    # keys the sweep reads itself (field.fixed) are not the target's: ipp.sweep.SWEEP_KEYS, the one list of them
+    found = mismatches(node, get_object(node._target_), group, keys=dict.fromkeys(SWEEP_KEYS.get(group, ())))
     assert not found, f"{group}={option}: conf and code disagree:\n" + "\n".join(found)
+
+
+def test_sweep_level_keys_are_in_every_option_and_not_taken_by_any_target():
+    """``SWEEP_KEYS`` is exact: each such key is in every option's node (config.yaml merges it) with the
+    default the sweep assumes, and no option's target takes it (else the sweep would hide a real parameter)."""
+    from ipp.sweep import SWEEP_KEYS
+
+    for group, keys in SWEEP_KEYS.items():
+        for option in options(group):
+            node = composed(f"{group}={option}")[group]
+            parameters = inspect.signature(get_object(node._target_)).parameters
+            for key in keys:
+                assert key in node and key not in parameters, (group, option, key)
+    assert composed().field.fixed is False
+
+
+def test_mission_and_metrics_blocks_are_the_code_defaults():
+    from ipp.imaging import Imaging
+    from ipp.mission import run_mission
+
+    found = mismatches(composed().mission, Imaging, "mission")
+    found += mismatches(composed().metrics, run_mission, "metrics")
+    assert not found, "\n".join(found)
 
 
 def test_trajectory_block_is_the_code_default():

@@ -15,7 +15,7 @@ from hydra import compose, initialize_config_module
 from hydra.utils import instantiate
 
 from ipp.records import COLUMNS, read_metadata
-from ipp.sweep import _call, config_hash, trial_streams
+from ipp.sweep import _call, component, config_hash, trial_streams
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "ipp" / "conf"
@@ -42,8 +42,10 @@ def sweep(results, *overrides, cwd=ROOT, check=True, source=ROOT):
 
 def test_config_groups_are_the_documented_ones():
     assert options("scene") == ["airliner", "cylinder", "file"]
-    assert options("field") == ["csv", "heat"]
-    assert options("prior") == ["identity", "lbmatern", "mgp", "spd"]
+    assert options("field") == ["csv", "heat", "thermal"]
+    assert options("library") == ["lattice", "shell"]
+    assert options("protocol") == ["authors", "paper"]
+    assert options("prior") == ["identity", "lbmatern", "matern_euclidean", "mgp", "spd"]
     assert options("planner") == ["coverage", "ipp", "random"]
     assert options("experiment") == ["airliner", "planners", "priors", "smoke"]
     assert (ROOT / "conf").resolve() == CONF  # the top-level conf/ is the packaged one
@@ -61,7 +63,7 @@ def test_scene_sensor_field_and_prior_configs_instantiate(tmp_path):
     camera = instantiate(cfg.sensor)
     assert scene.name == "cylinder" and camera.frequency == 0.2 and cfg.budget == 120.0
     streams = trial_streams(0, 0)
-    truth = _call(cfg.field, streams["field"], scene=scene)
+    truth = _call(component(cfg, "field"), streams["field"], scene=scene)
     assert truth.shape == (scene.n_facets,) and truth.max() == 1.0
     traces = []
     for prior in options("prior"):
@@ -214,7 +216,8 @@ def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):
     # and the planners' settings differ only under planner.*, so ipp pairs with each baseline, once per trial.
     assert summary["config"].isna().all()
     diffs = summary[summary["baseline"].notna()]
-    assert set(diffs["baseline"]) == {"coverage", "random"} and (diffs["n"] == 2).all()
+    trials = pd.read_parquet(results).trial.nunique()  # 2, or 3 after test_rerun_resumes_without_duplicating
+    assert set(diffs["baseline"]) == {"coverage", "random"} and (diffs["n"] == trials).all()
     assert (summary.loc[summary["baseline"].isna(), "fallbacks"] >= 0).all()
     notebook = nbformat.read(ROOT / "analysis" / "explore.ipynb", as_version=4)
     os.environ["IPP_RESULTS"] = str(results)

@@ -1,5 +1,5 @@
 # ipp sweep: `python -m ipp.sweep planner=ipp,coverage,random` runs every combination × `trials` trials.
-# Groups: scene/ field/ prior/ sensor/ library/ planner/ experiment/. Every paper parameter is an override.
+# Groups: scene/ field/ prior/ sensor/ library/ planner/ protocol/ experiment/. Every paper parameter is an override.
 defaults:
   - _self_
   - scene: cylinder
@@ -8,6 +8,7 @@ defaults:
   - sensor: camera
   - library: shell          # shell (any surface) | lattice (the scene's ring: the authors' 48 poses on the tank)
   - planner: ipp
+  - protocol: paper         # paper (its text) | authors (their code): every difference, conf/protocol/
   - experiment: null
   - override hydra/launcher: workers  # joblib, n_jobs processes; or local | slurm | ray_cluster (conf/hydra/launcher/)
 
@@ -20,6 +21,25 @@ results_dir: results       # one Parquet file per trial lands here
 cache_dir: null            # scene precomputations; null = $IPP_CACHE_DIR or ~/.cache/ipp
 n_jobs: 2                  # joblib worker processes (one BLAS thread each; hydra/launcher=workers)
 rerun_stale: false         # true: rerun complete trials recorded by another code version (not hashed)
+
+mission:                   # how the camera images (ipp.imaging); planners score the same images
+  clock: continuous        # continuous: one clock, an image every 1/f s from t = 0 | per_trajectory (authors): each
+                           # trajectory imaged from its own t = 0 (one extra image per replan, the start twice)
+  yaw: trajectory          # trajectory: the trajectory's yaw at the image | best_per_image (authors): the best yaw there
+
+metrics:
+  trace: mapped            # Tr(P) over the mapped facets | all (authors): every facet, the unobservable bottom too
+
+field:                     # merged into the field group's node; read by the sweep, not passed to the field function
+  fixed: false             # true (authors): one field for every trial, drawn from the seed alone, not (seed, trial)
+
+options:                   # a setting of ONE option of a group, here so that one override (or the protocol) reaches
+                           # it in a sweep over every option: that option's yaml takes it by interpolation; a trial
+                           # records only the options its own settings use (ipp.sweep.recorded_config)
+  max_range: 16.0          # m: planner=ipp and planner=random candidates (planner.max_range; authors 12)
+  greedy_time: nfabian     # planner=ipp: Alg. 1 TIME (planner.greedy_time)
+  viewpoints: cover        # planner=coverage: its viewpoint set (planner.viewpoints)
+  spd_method: wishart      # prior=spd: how the random SPD matrix is drawn (prior.method)
 
 trajectory:                # §IV-D.1
   coefficients: 12         # k per segment

@@ -1,0 +1,25 @@
+# @package _global_
+# The paper's protocol (its text): the default. Every key here is a switch: authors.yaml sets the same keys to
+# what the authors' published code ran (docs: DESIGN.md "What the authors' code actually ran"); one key at a time
+# is an override (`protocol=authors mission.clock=continuous`). ipp.protocol.switches() reads the two files.
+# Keep the two files' keys equal, and these values equal to the defaults of the groups and config.yaml
+# (tests/test_protocol.py: `~protocol` composes to the same configuration).
+sensor:
+  noise_sim: paper          # simulated noise std = √(a(1 − e^(−bd))) (§IV-C)
+mission:
+  clock: continuous         # one camera clock over the mission
+  yaw: trajectory           # images take the trajectory's yaw
+trajectory:
+  derivative: 4             # minimum snap (§IV-D.1)
+  enforce_limits: true      # segment times stretched to respect v_max / a_max
+library:
+  kind: shell               # the shell library around any surface (§IV-D.2)
+options:
+  max_range: 16.0           # m, greedy / random candidates
+  greedy_time: nfabian      # Alg. 1 TIME = max(segment time, 1/f)
+  viewpoints: cover         # coverage: set cover of what the library sees
+  spd_method: wishart       # prior=spd: Wishart G Gᵀ
+metrics:
+  trace: mapped             # Tr(P) over the mapped facets
+field:
+  fixed: false              # a field per trial

@@ -1,0 +1,79 @@
+"""``protocol=paper|authors``: the paper's text or the authors' published code, every difference a switch.
+
+The config group ``conf/protocol/`` has two files, ``paper.yaml`` (the default) and ``authors.yaml``, that set the
+same leaves (``# @package _global_``) to each protocol's value; they are the one source of the differences:
+:func:`switches` reads them. The group comes after the others in the defaults list, so its values win over the
+groups' and an override on the command line wins over it: ``protocol=authors mission.clock=continuous`` is the
+authors' protocol with the paper's clock.
+
+How every switch composes with every option of the groups and is identified in the records:
+
+- Each switch is a leaf present in every composed configuration: ``sensor.noise_sim``, ``mission.*``,
+  ``trajectory.*``, ``metrics.trace``, ``field.fixed`` (config.yaml merges ``fixed`` into every field's node; the
+  sweep reads it and removes it before calling the field, :data:`ipp.sweep.SWEEP_KEYS`), and ``library.kind``
+  (``library.kind=lattice`` is ``library=lattice``: that group file is the shell's with ``kind`` changed).
+- A setting of ONE option of a group (ipp's ``greedy_time``, ipp's and random's ``max_range``, coverage's
+  ``viewpoints``, spd's ``method``) is switched through config.yaml's top-level ``options`` node, which that
+  option's yaml reads by interpolation (``greedy_time: ${options.greedy_time}``). So ``options.greedy_time=authors
+  planner=ipp,coverage,random`` composes for every planner, and a plain ``planner.greedy_time=...`` still works
+  for planner=ipp alone.
+- A trial records (and hashes) only the ``options`` leaves its own settings refer to
+  (:func:`ipp.sweep.recorded_config`): a coverage trial records no ``options.greedy_time``, so switching it leaves
+  the coverage trial's configuration equal and a resumed sweep reuses it; an analysis reading the switch from the
+  records finds it absent (the trial is the same under either value).
+- The protocol records no name or node of its own (it only sets leaves), so equal leaves are equal
+  configurations: ``protocol=authors`` has the same config hash as ``protocol=paper`` with every switch set to the
+  authors' value by hand.
+
+Settings of the authors' runs that are not switches here: 90 % bands on a 5 s grid are analysis options
+(``python -m analysis.figures --level 0.9 --step 5``); the airliner's Euclidean Matérn prior
+(``prior=matern_euclidean``) and start (``scene.start=``) are a scene's own settings. ``library.kind=lattice`` and
+``options.viewpoints=ring`` need a scene with ring lattices (the tank, or ``scene=file`` with ``scene.lattice`` /
+``scene.coverage_lattice``), so ``protocol=authors`` runs on those.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from omegaconf import DictConfig, OmegaConf
+
+PROTOCOLS = ("paper", "authors")
+"""The options of the ``protocol`` config group (conf/protocol/<name>.yaml); ``paper`` is the default."""
+
+
+def leaves(name: str) -> dict[str, object]:
+    """The dotted leaves (``mission.clock`` → value) that conf/protocol/<name>.yaml sets, in file order."""
+    if name not in PROTOCOLS:
+        raise ValueError(f"protocol={name!r}, expected one of {', '.join(PROTOCOLS)}")
+    text = resources.files("ipp.conf").joinpath("protocol", f"{name}.yaml").read_text()
+    found: dict[str, object] = {}
+
+    def walk(node, prefix: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, DictConfig):
+                walk(value, f"{prefix}{key}.")
+            else:
+                found[f"{prefix}{key}"] = OmegaConf.to_container(OmegaConf.create({"v": value}))["v"]
+
+    walk(OmegaConf.create(text), "")
+    return found
+
+
+def switches() -> list[tuple[str, object, object]]:
+    """``(override key, paper value, authors value)`` of every leaf where the two protocol files differ, in
+    paper.yaml's order. Raises ValueError when the files do not set the same keys (a switch without a value on
+    one side could not be switched back)."""
+    paper, authors = leaves("paper"), leaves("authors")
+    if set(paper) != set(authors):
+        only = sorted(set(paper) ^ set(authors))
+        raise ValueError(f"conf/protocol: paper.yaml and authors.yaml set different keys ({', '.join(only)}), "
+                         "expected the same keys in both")
+    return [(key, paper[key], authors[key]) for key in paper if not _same(paper[key], authors[key])]
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal as settings: a bool never equals a number."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return type(a) is type(b) and a == b
+    return a == b

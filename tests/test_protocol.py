@@ -1,0 +1,265 @@
+"""protocol=paper|authors and its switches (issue 13, items 1, 2 and 5): every switch composes with every planner
+and prior, runs a trial and changes the config hash where it changes what runs; the authors' protocol is every
+switch applied by hand; the mission switches do what the authors' code did, checked against independent
+recounts (clock: image times from the flown trajectories; yaw: the best-yaw table; trace: the covariance's
+trace; observed_fraction: Camera.visible at the recorded poses)."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hydra import compose, initialize_config_module
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from analysis.ablation import override_value
+from ipp import sweep
+from ipp.imaging import Imaging
+from ipp.mission import run_mission
+from ipp.planners import RandomPlanner
+from ipp.planners.base import Objective
+from ipp.priors import mgp
+from ipp.protocol import leaves, switches
+from ipp.records import read_metadata
+
+PLANNERS = ("ipp", "coverage", "random")
+TINY = ("scene.facets=400", "budget=10", "planner.iterations=2")  # iterations: ipp only (others get it removed)
+USERS = {"options.max_range": {"ipp", "random"}, "options.greedy_time": {"ipp"}, "options.viewpoints": {"coverage"},
+         "options.spd_method": {"spd"}}
+"""Which planner or prior uses each `options` switch (the others leave the configuration equal)."""
+
+
+@functools.cache
+def _composed(overrides: tuple[str, ...]):
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def composed(*overrides: str):
+    """The composed configuration (a copy: cached, composing is most of this file's time)."""
+    return _composed(overrides).copy()
+
+
+def tiny(planner: str, *overrides: str) -> list[str]:
+    return [f"planner={planner}", *(o for o in TINY if planner == "ipp" or not o.startswith("planner.")), *overrides]
+
+
+def flat(node, prefix: str = "") -> dict:
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict) and value:
+            out.update(flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_switches_are_exactly_the_leaves_where_the_composed_protocols_differ():
+    keys = [key for key, _, _ in switches()]
+    assert len(keys) == len(set(keys)) == 12 and set(leaves("paper")) == set(leaves("authors"))
+    for planner in PLANNERS:
+        for prior in ("mgp", "spd"):
+            raw = [flat(OmegaConf.to_container(composed(f"protocol={p}", f"planner={planner}", f"prior={prior}")))
+                   for p in ("paper", "authors")]
+            assert {k for k in raw[0] if raw[0][k] != raw[1].get(k)} == set(keys), (planner, prior)
+            # resolved, a leaf also differs where an option's yaml reads a switched `options` leaf
+            paper, authors = (flat(sweep.recorded_config(composed(f"protocol={p}", f"planner={planner}",
+                                                                   f"prior={prior}"))) for p in ("paper", "authors"))
+            for key in (k for k in paper if paper[k] != authors[k] and k not in keys):
+                assert raw[0][key] in {f"${{{k}}}" for k in keys}, key
+
+
+def test_paper_protocol_is_the_default_configuration():
+    """paper.yaml only restates the groups' and config.yaml's defaults: removing the group changes nothing."""
+    for planner in PLANNERS:
+        assert sweep.config_hash(composed("~protocol", f"planner={planner}")) == sweep.config_hash(
+            composed(f"planner={planner}"))
+    assert sweep.config_hash(composed("prior=spd", "~protocol")) == sweep.config_hash(composed("prior=spd"))
+
+
+@pytest.mark.parametrize("planner", PLANNERS)
+def test_authors_protocol_is_every_switch_by_hand(planner):
+    by_hand = [f"{key}={override_value(authors)}" for key, _, authors in switches()]
+    back = [f"{key}={override_value(paper)}" for key, paper, _ in switches()]
+    for prior in ("mgp", "spd"):
+        base = [f"planner={planner}", f"prior={prior}"]
+        assert sweep.config_hash(composed("protocol=authors", *base)) == sweep.config_hash(composed(*base, *by_hand))
+        assert sweep.config_hash(composed("protocol=authors", *base, *back)) == sweep.config_hash(composed(*base))
+    assert sweep.config_hash(composed("protocol=authors", f"planner={planner}")) != sweep.config_hash(
+        composed(f"planner={planner}"))
+
+
+@pytest.mark.parametrize(("key", "paper", "authors"), switches())
+def test_every_switch_composes_with_every_planner_and_prior_and_changes_the_hash_where_used(key, paper, authors):
+    changed, pairs = set(), {(planner, prior) for planner in PLANNERS for prior in ("mgp", "spd")}
+    for planner, prior in pairs:
+        base = (f"planner={planner}", f"prior={prior}")
+        cfg = composed(*base, f"{key}={override_value(authors)}")
+        if sweep.config_hash(cfg) != sweep.config_hash(composed(*base)):
+            changed.add((planner, prior))
+            assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), key) == authors
+        else:  # an option of another planner or prior: not recorded, the trial is reused
+            assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), key) is None
+    users = USERS.get(key, {*PLANNERS, "mgp", "spd"})
+    assert changed == {pair for pair in pairs if users & set(pair)}
+
+
+def _trial(tmp_path, *overrides):
+    cfg = composed(*overrides, f"results_dir={tmp_path}", "trials=1")
+    assert sweep.run_trial(cfg).status == "ok"
+    (path,) = [p for p in tmp_path.glob("*.parquet") if sweep.config_hash(cfg)[:10] in p.name]
+    return cfg, path
+
+
+@pytest.mark.parametrize(("key", "paper", "authors"), switches())
+def test_every_switch_runs_a_smoke_trial(key, paper, authors, tmp_path):
+    user = sorted(USERS.get(key, {"random"}))[0]
+    planner, prior = (user, "mgp") if user in PLANNERS else ("random", user)
+    value = override_value(authors)
+    cfg, path = _trial(tmp_path, *tiny(planner, f"prior={prior}", f"{key}={value}"))
+    recorded = OmegaConf.create(read_metadata(path)["config"])
+    assert OmegaConf.select(recorded, key) == authors
+    assert len(pd.read_parquet(path)) >= 2
+
+
+@pytest.mark.parametrize("planner", PLANNERS)
+def test_authors_protocol_runs_with_every_planner(planner, tmp_path):
+    _, path = _trial(tmp_path, *tiny(planner, "protocol=authors"))
+    table = pd.read_parquet(path)
+    assert (table.t == 0).sum() == 2  # per_trajectory: the start pose imaged twice at t = 0
+
+
+# -- the mission switches on a small tank ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tank():
+    cfg = composed("scene.facets=400")
+    scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)
+    return cfg, scene, sweep.build_world(cfg, scene)
+
+
+def _world(tank, **imaging):
+    import dataclasses
+
+    return dataclasses.replace(tank[2], imaging=Imaging(**imaging))
+
+
+class Recorded(RandomPlanner):
+    """The random planner, remembering (elapsed, duration) of every trajectory it returns."""
+
+    def plan(self, world, gmap, start, elapsed, remaining, rng):
+        trajectory = super().plan(world, gmap, start, elapsed, remaining, rng)
+        self.flown.append((elapsed, trajectory.duration, trajectory))
+        return trajectory
+
+
+def _mission(world, budget=30.0, **kwargs):
+    planner = Recorded()
+    planner.flown = []
+    scene = world.scene
+    truth = np.linspace(0.0, 1.0, scene.n_facets)
+    result = run_mission(world, planner, mgp(scene), truth, budget, np.random.default_rng(1),
+                         np.random.default_rng(2), **kwargs)
+    assert result.fallbacks == 0  # flown as planned
+    return pd.DataFrame(result.records), planner.flown, result
+
+
+@pytest.mark.parametrize("clock", ["continuous", "per_trajectory"])
+def test_clock_image_times_from_the_flown_trajectories(tank, clock):
+    world = _world(tank, clock=clock)
+    budget, period = 30.0, world.camera.period
+    records, flown, _ = _mission(world, budget)
+    assert len(flown) >= 2
+    expected = [0.0]
+    for elapsed, duration, _ in flown:
+        until = min(duration, budget - elapsed)
+        if clock == "per_trajectory":  # each trajectory from its own t = 0, its start included
+            expected += [elapsed + k * period for k in range(int(math.floor(until / period + 1e-9)) + 1)]
+        else:  # one clock: the ticks k·T in (elapsed, elapsed + until]
+            ticks = np.arange(0.0, budget + period, period)
+            expected += [t for t in ticks if elapsed + 1e-9 < t <= elapsed + until + 1e-9]
+    np.testing.assert_allclose(records.t, expected, atol=1e-9)
+    assert (records.t == 0).sum() == (2 if clock == "per_trajectory" else 1)
+    if clock == "per_trajectory":  # one image per replan at the start of its trajectory
+        firsts = records.groupby("replan").head(1).iloc[1:]
+        assert len(firsts) == len(flown)
+        starts = np.array([trajectory.sample(0.0).position for _, _, trajectory in flown])
+        np.testing.assert_allclose(firsts[["x", "y", "z"]].to_numpy(), starts, atol=1e-9)
+        np.testing.assert_allclose(firsts.t, [elapsed for elapsed, _, _ in flown], atol=1e-9)
+
+
+def test_objective_uses_the_missions_clock_and_yaw(tank):
+    cfg, scene, world = tank
+    from ipp.mapping import GaussianMap
+
+    gmap = GaussianMap.from_prior(mgp(scene), scene.mapped)
+    continuous = Objective(world, gmap, 7.3, 60.0, 100.0)
+    assert continuous.first_image == pytest.approx(10.0 - 7.3)
+    authors = Objective(_world(tank, clock="per_trajectory", yaw="best_per_image"), gmap, 7.3, 60.0, 100.0)
+    assert authors.first_image == 0.0
+    trajectory = world.trajectory(world.library.poses[:3])
+    poses = authors.images(trajectory)
+    np.testing.assert_array_equal(poses[:, 3], world.yaws(poses[:, :3]))
+    period, duration = world.camera.period, trajectory.duration
+    assert len(poses) == math.floor(duration / period + 1e-9) + 1  # from the trajectory's own t = 0
+    assert len(continuous.images(trajectory)) == max(0, math.floor((duration - 2.7) / period + 1e-9) + 1)
+
+
+def test_best_per_image_yaw_is_the_best_yaw_table_at_every_image(tank):
+    world = _world(tank, yaw="best_per_image")
+    records, _, _ = _mission(world, 20.0)
+    positions = records[["x", "y", "z"]].to_numpy()
+    np.testing.assert_array_equal(records.yaw, world.yaws(positions))
+    plain, flown, _ = _mission(_world(tank), 20.0)  # the trajectory's yaw: not the table's everywhere
+    assert not np.allclose(plain.yaw, world.yaws(plain[["x", "y", "z"]].to_numpy()))
+
+
+def test_trace_all_is_the_full_covariance_trace(tank):
+    world = tank[2]
+    mapped = world.scene.mapped
+    assert not mapped.all()  # the tank's bottom is unmapped: the two traces differ
+    every, _, result = _mission(world, 10.0, trace="all")
+    cov = result.final_map.cov
+    assert every.trace.iloc[-1] == pytest.approx(np.trace(cov), rel=1e-12)
+    ours, _, result = _mission(world, 10.0)
+    assert ours.trace.iloc[-1] == pytest.approx(np.diagonal(result.final_map.cov)[mapped].sum(), rel=1e-12)
+    assert every.trace.iloc[-1] > ours.trace.iloc[-1] + 1.0
+    with pytest.raises(ValueError, match="metrics.trace='some'"):
+        run_mission(world, RandomPlanner(), mgp(world.scene), np.zeros(world.scene.n_facets), 5.0,
+                    np.random.default_rng(0), np.random.default_rng(0), trace="some")
+
+
+def test_observed_fraction_is_a_recount_of_the_imaged_facets(tank):
+    world = _world(tank, yaw="best_per_image")  # the recorded yaw is the image's
+    records, _, _ = _mission(world, 30.0)
+    mapped = world.scene.mapped
+    seen = np.zeros(world.scene.n_facets, dtype=bool)
+    recount = []
+    for pose in records[["x", "y", "z", "yaw"]].to_numpy():
+        seen[world.camera.visible(world.scene, pose)] = True
+        recount.append(np.count_nonzero(seen & mapped) / np.count_nonzero(mapped))
+    np.testing.assert_allclose(records.observed_fraction, recount, rtol=0, atol=1e-15)
+    assert (np.diff(records.observed_fraction) >= 0).all()
+    assert 0 < records.observed_fraction.iloc[0] <= records.observed_fraction.iloc[-1] <= 1
+
+
+def test_field_fixed_draws_one_field_for_every_trial(tmp_path):
+    truths = {}
+    for fixed in (True, False):
+        for trial in (0, 1):
+            cfg = composed(*tiny("random"), "budget=5", f"field.fixed={str(fixed).lower()}", f"trial={trial}",
+                           f"results_dir={tmp_path}")
+            assert sweep.run_trial(cfg).status == "ok"
+            stem = sweep.trial_stem(cfg, sweep.config_hash(cfg))
+            truths[fixed, trial] = pd.read_parquet(tmp_path / "_aux" / f"{stem}.maps.parquet").truth.to_numpy()
+    np.testing.assert_array_equal(truths[True, 0], truths[True, 1])
+    assert not np.array_equal(truths[False, 0], truths[False, 1])
+    fixed, free = sweep.trial_streams(0, 1, fixed_field=True), sweep.trial_streams(0, 1)
+    assert fixed["noise"].random() == free["noise"].random()  # only the field stream changes
+    with pytest.raises(TypeError, match="field.fixed='yes'"):
+        sweep.trial_streams(0, 1, fixed_field="yes")
