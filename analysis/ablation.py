@@ -347,12 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = markdown(rows, args.level, notes)
     print(text, end="")
     if args.out is not None:
-        try:
-            claims.write_atomic(args.out, text)
-        except OSError as err:
-            print(f"error: --out {args.out}: cannot write ({err.strerror or err})", file=sys.stderr)
-            return 2
-        print(f"wrote {args.out}")
+        return claims.write_output("--out", args.out, text)
     return 0
 
 

@@ -297,6 +297,17 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+def write_output(option: str, path: Path, text: str) -> int:
+    """Write a CLI's output file atomically and say so; 0, or 2 with one ``error:`` line naming ``option``."""
+    try:
+        write_atomic(path, text)
+    except OSError as err:
+        print(f"error: {option} {path}: cannot write ({err.strerror or err})", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
 # --- CLI ----------------------------------------------------------------------------------------------------
 
 
@@ -330,12 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(line)
     print(footer(table, undefined))
     if args.json is not None:
-        try:
-            write_atomic(args.json, json.dumps(to_json(table), indent=1) + "\n")
-        except OSError as err:
-            print(f"error: --json {args.json}: cannot write ({err.strerror or err})", file=sys.stderr)
-            return 2
-        print(f"wrote {args.json}")
+        return write_output("--json", args.json, json.dumps(to_json(table), indent=1) + "\n")
     return 0
 
 
