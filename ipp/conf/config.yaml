@@ -38,7 +38,7 @@ options:                   # a setting of ONE option of a group, here so that on
                            # records only the options its own settings use (ipp.sweep.recorded_config)
   max_range: 16.0          # m: planner=ipp and planner=random candidates (planner.max_range; authors 12)
   greedy_time: nfabian     # planner=ipp: Alg. 1 TIME (planner.greedy_time)
-  viewpoints: cover        # planner=coverage: its viewpoint set (planner.viewpoints)
+  viewpoints: budgeted     # planner=coverage: its viewpoint set (planner.viewpoints; measured best, README)
   spd_method: wishart      # prior=spd: how the random SPD matrix is drawn (prior.method)
 
 trajectory:                # §IV-D.1

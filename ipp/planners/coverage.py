@@ -159,6 +159,9 @@ class CoveragePlanner:
     where two consecutive viewpoints are not in line of sight; if the budget outlasts the sweep it starts
     again from where it ended. ``order="auto"``: the spiral for ``ring`` (the authors'), else the tour.
 
+    Default ``budgeted``: the lowest mean Tr(P) and RMSE over the budget of the three on the tank (120 s) and
+    the airliner (240 s; it has no ring), 30 trials each (README, "Coverage variants").
+
     ``budgeted`` needs the mission budget B: it is ``elapsed + remaining`` of :meth:`plan` (the same at
     every call; at the first, elapsed = 0 and B = remaining), so the set has ⌊B·f⌋ viewpoints (f the
     camera's frequency; fewer only if that many already see every mapped facet the library sees).
@@ -167,7 +170,7 @@ class CoveragePlanner:
     see (for ``cover``: those the whole library cannot see).
     """
 
-    viewpoints: str = "cover"
+    viewpoints: str = "budgeted"
     order: str = "auto"
     band: float = 6.0
     name: str = "coverage"

@@ -17,7 +17,7 @@ library:
 options:
   max_range: 16.0           # m, greedy / random candidates
   greedy_time: nfabian      # Alg. 1 TIME = max(segment time, 1/f)
-  viewpoints: cover         # coverage: set cover of what the library sees
+  viewpoints: budgeted      # coverage: the floor(B·f) viewpoints imaging the most area (measured best)
   spd_method: wishart       # prior=spd: Wishart G Gᵀ
 metrics:
   trace: mapped             # Tr(P) over the mapped facets
