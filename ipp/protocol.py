@@ -11,7 +11,10 @@ How every switch composes with every option of the groups and is identified in t
 - Each switch is a leaf present in every composed configuration: ``sensor.noise_sim``, ``mission.*``,
   ``trajectory.*``, ``metrics.trace``, ``field.fixed`` (config.yaml merges ``fixed`` into every field's node; the
   sweep reads it and removes it before calling the field, :data:`ipp.sweep.SWEEP_KEYS`), and ``library.kind``
-  (``library.kind=lattice`` is ``library=lattice``: that group file is the shell's with ``kind`` changed).
+  (``library.kind=lattice`` is ``library=lattice``: that group file is the shell's with ``kind`` changed). The
+  authors' file picks the library group's option (``override /library: lattice``) instead of setting the leaf,
+  so that ``library=lattice`` on the command line still wins over ``protocol=paper``; :func:`leaves` reads it as
+  the leaf ``library.kind``.
 - A setting of ONE option of a group (ipp's ``greedy_time``, ipp's and random's ``max_range``, coverage's
   ``viewpoints``, spd's ``method``) is switched through config.yaml's top-level ``options`` node, which that
   option's yaml reads by interpolation (``greedy_time: ${options.greedy_time}``). So ``options.greedy_time=authors
@@ -40,14 +43,32 @@ from omegaconf import DictConfig, OmegaConf
 
 PROTOCOLS = ("paper", "authors")
 """The options of the ``protocol`` config group (conf/protocol/<name>.yaml); ``paper`` is the default."""
+SWITCHED_GROUPS = ("library",)
+"""Groups a protocol switches by choosing their option (``override /library: lattice``), not by setting leaves."""
+
+
+def _read(name: str) -> DictConfig:
+    return OmegaConf.create(resources.files("ipp.conf").joinpath(name).read_text())
 
 
 def leaves(name: str) -> dict[str, object]:
-    """The dotted leaves (``mission.clock`` → value) that conf/protocol/<name>.yaml sets, in file order."""
+    """The dotted leaves (``mission.clock`` → value) that conf/protocol/<name>.yaml sets, in file order.
+
+    A group the file switches with ``defaults: [override /G: O]`` (``library``: a leaf set directly would beat a
+    ``library=`` override on the command line) counts as the leaf ``G.kind`` = O, which every option of such a
+    group records (conf/library/*.yaml); a protocol that does not switch the group has config.yaml's default
+    option there."""
     if name not in PROTOCOLS:
         raise ValueError(f"protocol={name!r}, expected one of {', '.join(PROTOCOLS)}")
-    text = resources.files("ipp.conf").joinpath("protocol", f"{name}.yaml").read_text()
-    found: dict[str, object] = {}
+    node = _read(f"protocol/{name}.yaml")
+    found = {f"{group}.kind": option for group, option in _default_choices(SWITCHED_GROUPS).items()}
+    for entry in node.get("defaults", []):
+        for key, option in entry.items():
+            group = str(key).removeprefix("override ").lstrip("/")
+            if group not in SWITCHED_GROUPS:
+                raise ValueError(f"conf/protocol/{name}.yaml: overrides group {group!r}, expected one of "
+                                 f"{', '.join(SWITCHED_GROUPS)} (groups whose options record a 'kind' leaf)")
+            found[f"{group}.kind"] = str(option)
 
     def walk(node, prefix: str) -> None:
         for key, value in node.items():
@@ -56,8 +77,17 @@ def leaves(name: str) -> dict[str, object]:
             else:
                 found[f"{prefix}{key}"] = OmegaConf.to_container(OmegaConf.create({"v": value}))["v"]
 
-    walk(OmegaConf.create(text), "")
+    walk(OmegaConf.masked_copy(node, [k for k in node if k != "defaults"]), "")
     return found
+
+
+def _default_choices(groups: tuple[str, ...]) -> dict[str, str]:
+    """config.yaml's default option of each of ``groups`` (its defaults list)."""
+    choices = {}
+    for entry in _read("config.yaml")["defaults"]:
+        if isinstance(entry, DictConfig):
+            choices.update({str(k): str(v) for k, v in entry.items() if str(k) in groups})
+    return choices
 
 
 def switches() -> list[tuple[str, object, object]]:

@@ -4,6 +4,8 @@
 # Analysis options that are not part of a trial: `python -m analysis.figures --level 0.9 --step 5` (90 % bands,
 # tinv(0.95); zero-order hold on a 5 s grid). The airliner's Euclidean Matérn prior is `prior=matern_euclidean`
 # and its start `scene.start=[...]`: a scene's own settings, not switched here.
+defaults:
+  - override /library: lattice   # the scene's ring lattice (tank: 48 poses, r 10 m, 8 azimuths × heights 4:4:24)
 sensor:
   noise_sim: authors        # simulated std = the variance a(1 − e^(−bd)) (R = the variance in both)
 mission:
@@ -12,8 +14,6 @@ mission:
 trajectory:
   derivative: 2             # minimum acceleration
   enforce_limits: false     # Nfabian times, no limit check
-library:
-  kind: lattice             # the scene's ring lattice (tank: 48 poses, r 10 m, 8 azimuths × heights 4:4:24)
 options:
   max_range: 12.0           # m (the Fig. 4 script's commit; 16 later)
   greedy_time: authors      # TIME = max(d / v_max, 5 s)

@@ -3,6 +3,8 @@
 # what the authors' published code ran (docs: DESIGN.md "What the authors' code actually ran"); one key at a time
 # is an override (`protocol=authors mission.clock=continuous`). ipp.protocol.switches() reads the two files.
 # Keep the two files' keys equal, and these values equal to the defaults of the groups and config.yaml
+# The library group is switched by authors.yaml's `override /library: lattice` (so `library=lattice` on the command
+# line still wins here); ipp.protocol.leaves reads it as library.kind.
 # (tests/test_protocol.py: `~protocol` composes to the same configuration).
 sensor:
   noise_sim: paper          # simulated noise std = √(a(1 − e^(−bd))) (§IV-C)
@@ -12,8 +14,6 @@ mission:
 trajectory:
   derivative: 4             # minimum snap (§IV-D.1)
   enforce_limits: true      # segment times stretched to respect v_max / a_max
-library:
-  kind: shell               # the shell library around any surface (§IV-D.2)
 options:
   max_range: 16.0           # m, greedy / random candidates
   greedy_time: nfabian      # Alg. 1 TIME = max(segment time, 1/f)
