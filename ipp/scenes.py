@@ -329,7 +329,7 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
                 "heights": tuple(float(h) for h in height * np.array(fractions))}
 
     return _scene("cylinder", mesh, mapped, box, start=start, radius=radius, height=height,
-                  dome_height=dome_height, coverage_order="spiral", lattice=ring([0.2, 0.4, 0.6, 0.8, 1.0, 1.2]),
+                  dome_height=dome_height, lattice=ring([0.2, 0.4, 0.6, 0.8, 1.0, 1.2]),
                   coverage_lattice=ring([0.3, 0.6, 0.9, 1.2]))
 
 
