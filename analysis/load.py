@@ -37,7 +37,7 @@ CHOICES = ["experiment", "scene", "field", "prior", "planner"]
 GROUP = [*CHOICES, "config"]
 """Columns that identify a group of trials that differ only by seed/trial (one curve in a figure): the choices
 and the label of their settings (see the module docstring)."""
-NOT_SETTINGS = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "seed")
+NOT_SETTINGS = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records", "seed")
 """Top-level config keys that are not settings: ipp.sweep.HASH_EXCLUDED (which trial, where, how to run it),
 plus the seed, which with the trial index identifies a trial's random draws (trials of several seeds form one
 sample; pairing matches on both)."""

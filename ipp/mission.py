@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ipp.frames import Frames
 from ipp.mapping import GaussianMap
 from ipp.planners.base import Planner, World
 from ipp.priors import Prior
@@ -27,7 +28,8 @@ TRACES = ("mapped", "all")  # metrics.trace: Tr(P) over the mapped facets (ours)
 class MissionResult:
     """One mission: ``records`` (one dict per image, see :func:`run_mission`), map ``snapshots`` after the
     first image, the image nearest mid-budget and the last (label → (t, mean (F,), variance (F,))), the
-    flown ``path`` (K, 5) ``[t, x, y, z, yaw]`` every 0.5 s, and the final map.
+    flown ``path`` (K, 5) ``[t, x, y, z, yaw]`` every 0.5 s, the final map, and ``frames``
+    (:class:`ipp.frames.Frames`: per image the facets it saw and the map mean / variance after it, float32).
 
     ``planner_notes`` has one line per fallback of the mission ("replan k: ..."; a collision repair or
     replacement, CMA-ES abandoned for the greedy plan) and ``fallbacks`` counts them."""
@@ -38,6 +40,7 @@ class MissionResult:
     final_map: GaussianMap
     planner_notes: list[str] = field(default_factory=list)
     fallbacks: int = 0
+    frames: Frames = field(default_factory=Frames)
 
     def __post_init__(self):
         if self.fallbacks != len(self.planner_notes):
@@ -87,11 +90,13 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
     notes: list[str] = []
     observed = np.zeros(scene.n_facets, dtype=bool)  # facets imaged at least once so far
     n_mapped = int(np.count_nonzero(scene.mapped))
+    frames = Frames()
 
     def image(t: float, at: np.ndarray, path: float, clearance: float, plan_s: float, replan: int) -> None:
         reading = camera.measure(scene, truth, at, noise_rng)
         gmap.fuse(reading.facets, reading.values, reading.variances)
         observed[reading.facets] = True
+        frames.add(t, reading.facets, gmap)
         records.append({"t": t, "x": at[0], "y": at[1], "z": at[2], "yaw": at[3], "n_seen": len(reading),
                         "observed_fraction": np.count_nonzero(observed & scene.mapped) / max(n_mapped, 1),
                         "trace": gmap.trace() if trace == "mapped" else float(np.trace(gmap.cov)),
@@ -133,4 +138,4 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
     path.append(np.array([[elapsed, *pose]]))
     snapshots.setdefault("middle", snapshots["start"])
     snapshots["end"] = (records[-1]["t"], gmap.mean.copy(), gmap.variance)
-    return MissionResult(records, snapshots, np.vstack(path), gmap, notes, len(notes))
+    return MissionResult(records, snapshots, np.vstack(path), gmap, notes, len(notes), frames)

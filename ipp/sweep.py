@@ -48,14 +48,15 @@ from threadpoolctl import threadpool_limits
 
 from ipp import records
 from ipp.cache import kill_point
+from ipp.frames import frame_cap
 from ipp.preflight import InputError, abort, preflight
 
 STREAMS = ("field", "prior", "noise", "planner")
 """Named random streams of a trial, spawned from SeedSequence([seed, trial]): every planner and prior sees
 the same field and measurement noise in trial i (common random numbers)."""
 
-HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale")  # which, where, how:
-# not what is computed (analysis.load.NOT_SETTINGS mirrors it). The protocol group (conf/protocol/) records no
+HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records")  # which, where,
+# how (records: what _aux/ keeps for the viewer): not what is computed (analysis.load.NOT_SETTINGS mirrors it). The protocol group (conf/protocol/) records no
 # name or node of its own: it only sets leaves, so equal leaves are equal configurations whatever set them.
 SWEEP_KEYS = {"field": ("fixed",)}
 """Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
@@ -232,7 +233,12 @@ def _covariance_health(cov: np.ndarray) -> dict:
             "covariance_ok": bool(symmetry <= bound and positive)}
 
 
-def _write_aux(results_dir: Path, stem: str, scene, truth, result) -> None:
+def _write_aux(results_dir: Path, stem: str, scene, truth, result, frames_cap: int | None = None) -> None:
+    """The trial's ``_aux/`` files (layout: :mod:`ipp.records`): the mesh once per scene, the legacy three
+    snapshots (``maps``), the flown path and, from ``result.frames`` (:class:`ipp.frames.Frames`), ``frames``
+    (per facet: float32 ``mean_KKK`` / ``var_KKK`` after at most ``frames_cap`` images evenly spaced in time;
+    metadata ``times`` of every image, ``kept`` image indices) and ``seen`` (the ragged facets seen: one row per
+    (image, facet), sorted by image)."""
     import pandas as pd
 
     aux = results_dir / "_aux"
@@ -248,6 +254,18 @@ def _write_aux(results_dir: Path, stem: str, scene, truth, result) -> None:
                                                                          "scene_key": scene.key})
     path = pd.DataFrame(result.path, columns=["t", "x", "y", "z", "yaw"])
     records.write_table(aux / f"{stem}.path.parquet", path, {})
+    frames = getattr(result, "frames", None)
+    if frames is not None and len(frames):
+        kept = frames.spaced(frames_cap if frames_cap is not None else len(frames))
+        columns = {"facet": np.arange(scene.n_facets, dtype=np.int32)}
+        for k in kept:
+            columns[f"mean_{k:03d}"], columns[f"var_{k:03d}"] = frames.mean[k], frames.variance[k]
+        records.write_table(aux / f"{stem}.frames.parquet", pd.DataFrame(columns),
+                            {"times": frames.times, "kept": kept.tolist(), "scene_key": scene.key})
+        seen, offsets = frames.ragged()
+        image = np.repeat(np.arange(len(frames), dtype=np.int32), np.diff(offsets))
+        records.write_table(aux / f"{stem}.seen.parquet", pd.DataFrame({"image": image, "facet": seen}),
+                            {"times": frames.times})
 
 
 class Outcome(NamedTuple):
@@ -308,7 +326,8 @@ def run_trial(cfg: DictConfig) -> Outcome:
                 "prior_correction": prior.correction, "status": "ok", "budget": float(cfg.budget),
                 "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
                 "fallbacks": fallbacks, **health, "wall_s": time.perf_counter() - started}
-        _write_aux(results_dir, stem, scene, truth, result)
+        _write_aux(results_dir, stem, scene, truth, result,
+                   frame_cap(cfg.records.frames, cfg.records.frames_mb, scene.n_facets))
         records.write_table(target, table, meta)  # last: its presence means the trial is complete
         failure.unlink(missing_ok=True)
         return Outcome("ok" if existing is None else "rerun", fallbacks)
@@ -394,15 +413,25 @@ def _checked(config: DictConfig) -> int:
     return total
 
 
+def _check_records(config: DictConfig) -> None:
+    """``records.frames`` / ``records.frames_mb`` checked before anything runs (bad input: one line, exit 2)."""
+    try:
+        frame_cap(config.records.frames, config.records.frames_mb, 1)
+    except ValueError as error:
+        abort(InputError(str(error)))
+
+
 class SweepProgress(Callback):
     """Checks the whole sweep's input before any job runs (:func:`preflight`), counts its jobs, prints where
     results went and how to draw the figures at the end, and makes the command exit non-zero when a trial
     failed."""
 
     def on_run_start(self, config: DictConfig, **kwargs) -> None:  # hydra.mode=RUN: one job, same checks
+        _check_records(config)
         _checked(config)
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        _check_records(config)
         total = _checked(config)  # before anything is written under results_dir
         results_dir = Path(config.results_dir).expanduser().absolute()
         removed = sum(records.remove_stale_temporaries(folder) for folder in

@@ -21,6 +21,9 @@ results_dir: results       # one Parquet file per trial lands here
 cache_dir: null            # scene precomputations; null = $IPP_CACHE_DIR or ~/.cache/ipp
 n_jobs: 2                  # joblib worker processes (one BLAS thread each; hydra/launcher=workers)
 rerun_stale: false         # true: rerun complete trials recorded by another code version (not hashed)
+records:                   # what a trial keeps in _aux/ for the viewer (not hashed: changes no result)
+  frames: all              # map frames (mean + variance, float32) per trial: all images | N evenly spaced in time
+  frames_mb: 32            # at most this many MB of frames per trial (8 bytes per facet and frame): 100k facets -> 40
 
 mission:                   # how the camera images (ipp.imaging); planners score the same images
   clock: continuous        # continuous: one clock, an image every 1/f s from t = 0 | per_trajectory (authors): each
