@@ -185,12 +185,15 @@ def trial_values(
     return pd.DataFrame(rows)
 
 
-def summarise(values: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+def summarise(values: pd.DataFrame, level: float = 0.95, robust: bool = False) -> pd.DataFrame:
     """Mean ± CI half-width of the per-trial scalars per group.
 
-    values: output of `trial_values`. Returns GROUP + metric, stat, t, n, mean, std, half.
+    values: output of `trial_values`. Returns GROUP + metric, stat, t, n, mean, std, half; with ``robust`` also
+    iqm, boot_lo, boot_hi (:func:`iqm`, :func:`stratified_bootstrap_ci` of the mean, strata = seeds).
     """
-    return _agg(values, [*GROUP, "metric", "stat", "t"], "value", level)
+    by = [*GROUP, "metric", "stat", "t"]
+    out = _agg(values, by, "value", level)
+    return out.merge(_robust(values, by, level), on=by, how="left") if robust else out
 
 
 def paired_differences(
@@ -199,9 +202,11 @@ def paired_differences(
     baselines: Sequence[str] = ("coverage", "random"),
     level: float = 0.95,
     by: str = "planner",
+    robust: bool = False,
 ) -> pd.DataFrame:
     """Per-trial differences reference − baseline (two values of `by`), matched one-to-one on `match_columns(by)`
-    (+ metric, stat, t), then mean ± CI per pair of groups.
+    (+ metric, stat, t), then mean ± CI per pair of groups; with ``robust`` also iqm, boot_lo, boot_hi of the
+    differences and p_improve, p_lo, p_hi (:func:`probability_of_improvement`, P(reference < baseline)).
 
     values: output of `trial_values`. Returns GROUP (with `by` = reference, `config` its label), baseline,
     baseline_config, metric, stat, t, n (pairs), mean, std, half; empty when no baseline has matching trials.
@@ -229,9 +234,106 @@ def paired_differences(
             frames.append(pairs.rename(columns={"config_ref": "config", "config_base": "baseline_config"})
                           .assign(**{by: reference, "baseline": base}))
     cols = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t"]
+    extra = ["iqm", "boot_lo", "boot_hi", "p_improve", "p_lo", "p_hi"] if robust else []
     if not frames:
-        return pd.DataFrame(columns=[*cols, "n", "mean", "std", "half"])
-    return _agg(pd.concat(frames, ignore_index=True), cols, "value", level)
+        return pd.DataFrame(columns=[*cols, "n", "mean", "std", "half", *extra])
+    pairs = pd.concat(frames, ignore_index=True)
+    out = _agg(pairs, cols, "value", level)
+    if robust:
+        out = out.merge(_robust(pairs, cols, level), on=cols, how="left")
+        out = out.merge(probability_of_improvement(pairs, cols, level), on=cols, how="left")
+    return out
+
+
+# --- robust statistics: stratified bootstrap, interquartile mean, probability of improvement ---------------
+
+BOOTSTRAP_SEED = 20210309
+"""Seed of every bootstrap here (the paper's arXiv date): each CI draws from a fresh
+``np.random.default_rng(BOOTSTRAP_SEED)``, so a cell's interval does not depend on which other cells were
+computed, and reruns give the same numbers."""
+BOOTSTRAP_RESAMPLES = 9999
+STRATUM = "seed"
+"""Bootstrap strata: trials are resampled within their seed (a sample of several seeds keeps each seed's share)."""
+
+
+def bootstrap_rng() -> np.random.Generator:
+    """The generator of one bootstrap CI, seeded from :data:`BOOTSTRAP_SEED`."""
+    return np.random.default_rng(BOOTSTRAP_SEED)
+
+
+def _pooled_mean(*samples, axis=-1):
+    """Mean over all strata pooled (each stratum's sum over the total count): the statistic of a stratified
+    bootstrap of the mean; vectorised over leading axes as ``scipy.stats.bootstrap`` calls it."""
+    return sum(np.sum(s, axis=axis) for s in samples) / sum(s.shape[axis] for s in samples)
+
+
+def stratified_bootstrap_ci(x: Sequence[float], strata: Sequence | None = None, level: float = 0.95,
+                            rng: np.random.Generator | None = None, statistic=None,
+                            n_resamples: int = BOOTSTRAP_RESAMPLES, method: str = "BCa") -> tuple[float, float]:
+    """CI of ``statistic`` (default: the pooled mean) of x (n,) by a bootstrap that resamples within each stratum
+    (``strata`` (n,) labels, e.g. the seeds; None: one stratum) — ``scipy.stats.bootstrap`` with one sample per
+    stratum, resampled independently (``paired=False``).
+
+    ``rng`` defaults to :func:`bootstrap_rng`. Non-finite x are dropped. Returns (lo, hi); (NaN, NaN) when n < 2;
+    (v, v) when every value equals v (no spread to resample). ``statistic(*samples, axis)`` gets the strata."""
+    x = np.asarray(x, dtype="float64")
+    labels = np.zeros(len(x), dtype="int64") if strata is None else np.asarray(strata)
+    if labels.shape != x.shape:
+        raise ValueError(f"strata has shape {labels.shape}, expected one label per value {x.shape}")
+    finite = np.isfinite(x)
+    x, labels = x[finite], labels[finite]
+    if len(x) < 2:
+        return float("nan"), float("nan")
+    if np.all(x == x[0]):
+        return float(x[0]), float(x[0])
+    samples = tuple(x[labels == label] for label in pd.unique(labels))
+    # BCa's jackknife needs >= 2 values per stratum; a stratum of one falls back to the percentile interval.
+    method = method if min(len(s) for s in samples) >= 2 else "percentile"
+    result = sps.bootstrap(samples, statistic or _pooled_mean, n_resamples=n_resamples, confidence_level=level,
+                           method=method, vectorized=True, paired=False, rng=rng or bootstrap_rng())
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def iqm(x: Sequence[float]) -> float:
+    """Interquartile mean: the mean of x (NaNs dropped) without its lowest and highest int(n/4) values
+    (``scipy.stats.trim_mean(x, 0.25)``, as rliable's IQM). NaN for no values."""
+    x = np.asarray(x, dtype="float64")
+    x = x[np.isfinite(x)]
+    return float(sps.trim_mean(x, 0.25)) if len(x) else float("nan")
+
+
+def improvement_scores(reference: Sequence[float], rival: Sequence[float]) -> np.ndarray:
+    """(n,) per paired trial: 1 where the reference is lower (better: every metric here is lower-better), 1/2 on a
+    tie, 0 where it is higher. Their mean is the probability of improvement P(reference < rival)."""
+    reference, rival = np.asarray(reference, dtype="float64"), np.asarray(rival, dtype="float64")
+    if reference.shape != rival.shape:
+        raise ValueError(f"reference {reference.shape} and rival {rival.shape}: expected one value each per pair")
+    return np.where(reference < rival, 1.0, np.where(reference == rival, 0.5, 0.0))
+
+
+def _robust(df: pd.DataFrame, by: list[str], level: float) -> pd.DataFrame:
+    """IQM and stratified bootstrap CI (boot_lo, boot_hi) of `value` per `by` (strata: :data:`STRATUM`)."""
+    rows = []
+    for key, g in df.groupby(by, sort=True):
+        strata = g[STRATUM].to_numpy() if STRATUM in g else None
+        lo, hi = stratified_bootstrap_ci(g["value"].to_numpy(), strata, level)
+        rows.append({**dict(zip(by, key, strict=True)), "iqm": iqm(g["value"]), "boot_lo": lo, "boot_hi": hi})
+    return pd.DataFrame(rows, columns=[*by, "iqm", "boot_lo", "boot_hi"])
+
+
+def probability_of_improvement(pairs: pd.DataFrame, by: list[str], level: float) -> pd.DataFrame:
+    """P(reference < rival) per `by` from paired rows (value_ref, value_base): the mean of
+    :func:`improvement_scores`, with its stratified bootstrap CI (p_lo, p_hi; percentile method, the scores being
+    0 / ½ / 1)."""
+    rows = []
+    for key, g in pairs.groupby(by, sort=True):
+        ok = g["value_ref"].notna() & g["value_base"].notna()
+        scores = improvement_scores(g.loc[ok, "value_ref"], g.loc[ok, "value_base"])
+        strata = g.loc[ok, STRATUM].to_numpy() if STRATUM in g else None
+        lo, hi = stratified_bootstrap_ci(scores, strata, level, method="percentile")
+        rows.append({**dict(zip(by, key, strict=True)), "p_improve": float(scores.mean()) if len(scores) else np.nan,
+                     "p_lo": lo, "p_hi": hi})
+    return pd.DataFrame(rows, columns=[*by, "p_improve", "p_lo", "p_hi"])
 
 
 def fallback_counts(records: pd.DataFrame) -> pd.DataFrame:
@@ -246,7 +348,7 @@ def fallback_counts(records: pd.DataFrame) -> pd.DataFrame:
 
 
 SUMMARY_COLUMNS = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t", "n", "mean", "half", "std", "level",
-                   "fallbacks", "fallback_trials"]
+                   "fallbacks", "fallback_trials", "iqm", "boot_lo", "boot_hi", "p_improve", "p_lo", "p_hi"]
 
 
 def summary_table(
@@ -261,13 +363,16 @@ def summary_table(
     baseline ""), then the paired differences reference − baseline (baseline = its name).
 
     Returns SUMMARY_COLUMNS; `half` is the CI half-width at `level` (NaN for n < 2); `fallbacks` and
-    `fallback_trials` (`fallback_counts`, on the group rows only; NaN on paired rows and where not recorded).
+    `fallback_trials` (`fallback_counts`, on the group rows only; NaN on paired rows and where not recorded);
+    `iqm`, `boot_lo`, `boot_hi` (interquartile mean, stratified bootstrap CI of the mean at `level`) on every row;
+    `p_improve`, `p_lo`, `p_hi` (probability that the reference is lower than the baseline, per paired trial, and
+    its bootstrap CI) on the paired rows.
     """
     values = trial_values(records, times, metrics)
-    absolute = summarise(values, level).assign(baseline="", baseline_config="")
+    absolute = summarise(values, level, robust=True).assign(baseline="", baseline_config="")
     if "fallbacks" in records:
         absolute = absolute.merge(fallback_counts(records), on=GROUP, how="left")
-    diffs = paired_differences(values, reference, baselines, level)
+    diffs = paired_differences(values, reference, baselines, level, robust=True)
     parts = [absolute] + ([diffs] if len(diffs) else [])
     out = pd.concat(parts, ignore_index=True).assign(level=level).reindex(columns=SUMMARY_COLUMNS)
     out["n"] = out["n"].astype("int64")
@@ -294,7 +399,22 @@ def _fallback_cell(total: float, trials: float) -> str:
     return f"{total:.0f} in {trials:.0f} trials" if total else "0"
 
 
-def _markdown(df: pd.DataFrame, index: list[str], diff: bool) -> str:
+def _robust_cell(row: pd.Series) -> str:
+    """IQM [bootstrap lo, hi] (+ P(better) on paired rows), or "–"."""
+    if not np.isfinite(row.get("iqm", np.nan)):
+        return "–"
+    text = f"{row['iqm']:.4g}"
+    if np.isfinite(row["boot_lo"]):
+        text += f" [{row['boot_lo']:.4g}, {row['boot_hi']:.4g}]"
+    if np.isfinite(row.get("p_improve", np.nan)):
+        text += f" P={row['p_improve']:.2f}" + (f" [{row['p_lo']:.2f}, {row['p_hi']:.2f}]"
+                                                 if np.isfinite(row["p_lo"]) else "")
+    return text
+
+
+def _markdown(df: pd.DataFrame, index: list[str], diff: bool, robust: bool = False) -> str:
+    """One table: a row per group (or pair of groups), a column per (metric, stat, t); cells mean ± CI, or with
+    ``robust`` :func:`_robust_cell`."""
     df = df.copy()
     for col in ("config", "baseline_config"):
         if col in df:
@@ -302,13 +422,16 @@ def _markdown(df: pd.DataFrame, index: list[str], diff: bool) -> str:
     # The settings labels only where some group has one (a single-setting sweep keeps the old table).
     index = [c for c in index if c not in ("config", "baseline_config") or (df[c] != "").any()]
     df = df.assign(col=[_column(m, s, t, diff) for m, s, t in zip(df["metric"], df["stat"], df["t"], strict=True)])
-    df = df.assign(cell=[_cell(m, h, n) for m, h, n in zip(df["mean"], df["half"], df["n"], strict=True)])
+    if robust:
+        df = df.assign(cell=[_robust_cell(r) for _, r in df.iterrows()])
+    else:
+        df = df.assign(cell=[_cell(m, h, n) for m, h, n in zip(df["mean"], df["half"], df["n"], strict=True)])
     order = list(dict.fromkeys(df.sort_values(["metric", "stat", "t"], ascending=[False, False, True])["col"]))
     wide = df.pivot_table(index=index, columns="col", values="cell", aggfunc="first", sort=True)[order]
     n = df.groupby(index, sort=True)["n"].max().rename("n")
     wide = wide.join(n)
     head = [*index, "n", *order]
-    if not diff and "fallbacks" in df:
+    if not diff and not robust and "fallbacks" in df:
         first = df.groupby(index, sort=True)[["fallbacks", "fallback_trials"]].first()
         wide["fallbacks"] = [_fallback_cell(a, b) for a, b in zip(first["fallbacks"], first["fallback_trials"],
                                                                    strict=True)]
@@ -326,6 +449,7 @@ def summary_markdown(summary: pd.DataFrame) -> str:
     text = [f"Mean ± {level:.0%} CI half-width (Student t, n − 1 dof); area = time-average over [0, T] / value at "
             "t = 0. Paired rows: per-trial planner − baseline (< 0: planner lower)."]
     is_diff = summary["baseline"].fillna("") != ""
+    robust = "iqm" in summary and summary["iqm"].notna().any()
     for (experiment, scene), part in summary.groupby(["experiment", "scene"], sort=True):
         diff = is_diff[part.index]
         text += ["", f"### {experiment} · {scene}", "",
@@ -333,4 +457,12 @@ def summary_markdown(summary: pd.DataFrame) -> str:
         if diff.any():
             index = ["field", "prior", "planner", "config", "baseline", "baseline_config"]
             text += ["", _markdown(part[diff], index, diff=True)]
+        if robust:
+            text += ["", f"Robust: interquartile mean [stratified bootstrap {level:.0%} CI of the mean (BCa, "
+                     f"{BOOTSTRAP_RESAMPLES} resamples within each seed, seed {BOOTSTRAP_SEED})]; paired rows: "
+                     "IQM of the differences and P = probability of improvement P(planner < baseline) per paired "
+                     "trial [percentile bootstrap CI].", "",
+                     _markdown(part[~diff], ["field", "prior", "planner", "config"], False, robust=True)]
+            if diff.any():
+                text += ["", _markdown(part[diff], index, diff=True, robust=True)]
     return "\n".join(text) + "\n"
