@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ipp.frames import Frames
-from ipp.mapping import GaussianMap
+from ipp.map import SurfaceMap, from_prior
 from ipp.planners.base import Planner, World
 from ipp.priors import Prior
 from ipp.trajectory import Trajectory
@@ -37,7 +37,7 @@ class MissionResult:
     records: list[dict]
     snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]]
     path: np.ndarray
-    final_map: GaussianMap
+    final_map: SurfaceMap
     planner_notes: list[str] = field(default_factory=list)
     fallbacks: int = 0
     frames: Frames = field(default_factory=Frames)
@@ -82,7 +82,7 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
     if trace not in TRACES:
         raise ValueError(f"metrics.trace={trace!r}, expected one of {', '.join(TRACES)}")
     camera, scene, imaging = world.camera, world.scene, world.imaging
-    gmap = GaussianMap.from_prior(prior, scene.mapped)
+    gmap = from_prior(prior, scene.mapped)  # the backend the prior is for (ipp.map)
     pose = default_start(world) if start is None else np.asarray(start, dtype=float)
     records: list[dict] = []
     snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
@@ -99,7 +99,7 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
         frames.add(t, reading.facets, gmap)
         records.append({"t": t, "x": at[0], "y": at[1], "z": at[2], "yaw": at[3], "n_seen": len(reading),
                         "observed_fraction": np.count_nonzero(observed & scene.mapped) / max(n_mapped, 1),
-                        "trace": gmap.trace() if trace == "mapped" else float(np.trace(gmap.cov)),
+                        "trace": gmap.trace() if trace == "mapped" else gmap.trace_all(),
                         "rmse": gmap.rmse(truth), "nll": gmap.nll(truth),
                         "path_length": path, "clearance": clearance, "plan_s": plan_s, "replan": replan})
         if not snapshots or t <= budget / 2 + 1e-9:

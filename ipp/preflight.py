@@ -180,7 +180,7 @@ def _check_kinds(cfg: DictConfig) -> None:
     below 180°) are the components' to check."""
     for key, (kind, nullable) in _setting_kinds().items():
         _check_kind(key, OmegaConf.select(cfg, key), kind, nullable)
-    for group in ("scene", "field", "prior", "sensor", "planner"):
+    for group in ("scene", "field", "prior", "map", "sensor", "planner"):
         node = cfg[group]
         try:
             hints = typing.get_type_hints(get_object(node._target_))
@@ -270,7 +270,7 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         label = name
         return make()
 
-    for group in ("scene", "field", "prior", "sensor", "planner"):
+    for group in ("scene", "field", "prior", "map", "sensor", "planner"):
         for key in cfg[group]:
             if OmegaConf.is_missing(cfg[group], key):
                 raise InputError(_unset(f"{group}.{key}"))
@@ -280,6 +280,7 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         step("sensor", lambda: instantiate(cfg.sensor))
         step("trajectory", lambda: _check_trajectory(cfg))
         step("planner", lambda: instantiate(cfg.planner))
+        step("map", lambda: instantiate(cfg.map))  # ipp.map.MapSettings checks kind, rank, planning
         from ipp.sweep import mission_settings  # here: ipp.sweep imports this module
 
         step("mission", lambda: mission_settings(cfg))  # mission.clock, mission.yaw, metrics.trace

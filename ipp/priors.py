@@ -26,6 +26,7 @@ import scipy.spatial.distance as ssd
 
 from ipp.cache import cached, content_hash
 from ipp.geodesic import facet_distances, geodesic_key
+from ipp.map.dense import check_dense_size
 from ipp.scenes import Scene
 
 # The one definition of each default; conf/prior/*.yaml carries the same decimals (tests/test_defaults.py).
@@ -83,10 +84,14 @@ def nearest_psd(matrix: np.ndarray) -> tuple[np.ndarray, float, float]:
     return repaired, float(eigenvalues[0]), float(np.sqrt(np.sum(eigenvalues[negative] ** 2)))
 
 
-def _check_hyper(name: str, variance: float, lengthscale: float) -> None:
+def _check_hyper(name: str, variance: float, lengthscale: float, scene: Scene | None = None) -> None:
+    """Raise a one-line ValueError for a bad hyperparameter, or for a ``scene`` too big for an F×F prior (the
+    dense map's limit, checked before anything F×F is computed; ``map=lowrank`` builds its own priors)."""
     for label, value in (("variance", variance), ("lengthscale", lengthscale)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name}: {label}={value!r}, expected a positive number")
+    if scene is not None:  # last: pre-flight's stand-in scene stops the call at its first use
+        check_dense_size(scene.n_facets)
 
 
 def _constant_mean(scene: Scene, mean: float) -> np.ndarray:
@@ -123,7 +128,7 @@ def mgp(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCA
     The repaired matrix is cached on disk (its eigendecomposition is the costly part), and its trace beside
     it for :func:`identity` and :func:`spd`.
     """
-    _check_hyper("mgp", variance, lengthscale)
+    _check_hyper("mgp", variance, lengthscale, scene)
     key = _mgp_key(scene, variance, lengthscale)
     entry = _mgp_entry(scene, variance, lengthscale, key, cache)
     prior = Prior("mgp", _constant_mean(scene, mean), entry["cov"], float(entry["min_eigenvalue"]),
@@ -135,7 +140,7 @@ def mgp(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCA
 def mgp_trace(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, cache=None) -> float:
     """Tr of the scene's mGP prior with these hyperparameters (§V-B), from its scalar cache entry; on a miss
     from the cached mGP covariance, built (geodesics, PSD repair) only if that is missing too."""
-    _check_hyper("mgp", variance, lengthscale)
+    _check_hyper("mgp", variance, lengthscale, scene)
     key = _mgp_key(scene, variance, lengthscale)
     return _trace_entry(key, lambda: np.trace(_mgp_entry(scene, variance, lengthscale, key, cache)["cov"]), cache)
 
@@ -143,7 +148,7 @@ def mgp_trace(scene: Scene, variance: float = VARIANCE, lengthscale: float = LEN
 def _target_trace(name: str, scene: Scene, trace: float | None, variance: float, lengthscale: float,
                   cache) -> float:
     """The trace to match: given, or that of the scene's mGP prior with ``variance`` and ``lengthscale``."""
-    _check_hyper(name, variance, lengthscale)  # also when a trace is given: a bad setting is never silent
+    _check_hyper(name, variance, lengthscale, scene)  # also when a trace is given: a bad setting is never silent
     if trace is None:
         return mgp_trace(scene, variance, lengthscale, cache=cache)
     if isinstance(trace, bool) or not (np.isfinite(trace) and trace > 0):
@@ -207,7 +212,7 @@ def matern_euclidean(scene: Scene, variance: float = VARIANCE, lengthscale: floa
     hyperparameters and kept as a scalar cache entry; the F×F matrix itself is cheaper to rebuild than to
     load, so it is not cached); one below ``-PSD_RTOL · F · variance`` (beyond round-off) raises.
     """
-    _check_hyper("matern_euclidean", variance, lengthscale)
+    _check_hyper("matern_euclidean", variance, lengthscale, scene)
     centers = scene.centers
     cov = matern32(ssd.squareform(ssd.pdist(centers)), variance, lengthscale)
     cov = 0.5 * (cov + cov.T)
@@ -244,7 +249,7 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
     variance is ``variance``. PSD by construction (a sum of outer products with positive weights), of rank
     ``eigenpairs``; no repair is needed.
     """
-    _check_hyper("lbmatern", variance, lengthscale)
+    _check_hyper("lbmatern", variance, lengthscale, scene)
     if not nu > 0:
         raise ValueError(f"lbmatern: nu={nu!r}, expected a positive smoothness")
     if isinstance(eigenpairs, bool) or not isinstance(eigenpairs, (int, np.integer)) or eigenpairs < 1:

@@ -41,7 +41,7 @@ META_KEY = b"ipp"
 DIGEST_KEY = b"ipp_sha256"
 """SHA-256 of what Parquet's page checksums do not cover: column names and types, row count and the other
 schema metadata (ours and pandas')."""
-COLUMNS = ("experiment", "scene", "field", "prior", "planner", "trial", "seed", "config_hash", "t", "trace",
+COLUMNS = ("experiment", "scene", "field", "prior", "map", "planner", "trial", "seed", "config_hash", "t", "trace",
            "rmse", "nll", "x", "y", "z", "yaw", "n_seen", "observed_fraction", "path_length", "clearance", "plan_s",
            "replan")
 """Columns of a trial's records, one row per image (see :func:`ipp.mission.run_mission` for their meaning)."""

@@ -37,7 +37,6 @@ from typing import NamedTuple
 
 import hydra
 import numpy as np
-import scipy.linalg as sla
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
@@ -48,6 +47,7 @@ from threadpoolctl import threadpool_limits
 
 from ipp import records
 from ipp.cache import kill_point
+from ipp.map import build_prior
 from ipp.frames import frame_cap
 from ipp.preflight import InputError, abort, preflight
 
@@ -69,7 +69,6 @@ PACKAGES = ("ipp", "numpy", "scipy", "trimesh", "embreex", "pygeodesic", "cma", 
             "pyarrow", "joblib")
 PROGRESS_ENV = "IPP_SWEEP_PROGRESS"
 EXIT_FAILED = 1  # some trial failed (see results_dir/_failed/), or an internal error
-PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_TOLERANCE × trace
 STALE_NOTE = ("{n} complete trials are from another code version (ipp source changed since they ran): kept; "
               "rerun_stale=true reruns them")
 
@@ -138,8 +137,9 @@ def _choices() -> dict[str, str]:
 def _labels(cfg: DictConfig, scene_name: str, digest: str) -> dict:
     choices = _choices()
     target = {group: str(cfg[group]["_target_"]).rsplit(".", 1)[-1] for group in ("field", "prior", "planner")}
+    target["map"] = str(cfg.map.kind)  # the map group's option is its kind (conf/map/)
     return {"experiment": cfg.experiment_name, "scene": scene_name,
-            **{group: choices.get(group, target[group]) for group in ("field", "prior", "planner")},
+            **{group: choices.get(group, target[group]) for group in ("field", "prior", "map", "planner")},
             "trial": int(cfg.trial), "seed": int(cfg.seed), "config_hash": digest}
 
 
@@ -207,30 +207,6 @@ def build_world(cfg: DictConfig, scene):
                        yaw_spacing=cfg.library.yaw_spacing, library_kind=cfg.library.kind, limits=limits,
                        coefficients=t.coefficients, derivative=t.derivative, time_rule=t.time_rule,
                        enforce_limits=t.enforce_limits)
-
-
-def _covariance_health(cov: np.ndarray) -> dict:
-    """Symmetry error of the final covariance and whether it is symmetric PSD within ``PSD_TOLERANCE × trace``
-    (``covariance_ok``; a trial whose map is not is flagged, not hidden).
-
-    PSD is decided by a Cholesky factorisation of ``P + bound·I`` (it succeeds iff every eigenvalue exceeds
-    −bound; a sixth of the cost of all eigenvalues). Only a failing map pays for ``final_min_eigenvalue``, the
-    diagnostic; a healthy one records None there.
-    """
-    symmetry = float(np.abs(cov - cov.T).max())
-    trace = float(np.trace(cov))
-    bound = PSD_TOLERANCE * max(abs(trace), np.finfo(float).tiny)
-    finite = bool(np.isfinite(cov).all())
-    shifted = cov.copy()  # one F×F temporary, factorised in place
-    shifted.flat[:: len(cov) + 1] += bound
-    try:
-        sla.cholesky(shifted, lower=True, overwrite_a=True, check_finite=False)
-        positive = finite
-    except np.linalg.LinAlgError:
-        positive = False
-    smallest = None if positive else (float(np.linalg.eigvalsh(cov)[0]) if finite else math.nan)
-    return {"final_symmetry_error": symmetry, "final_min_eigenvalue": smallest, "final_trace": trace,
-            "covariance_ok": bool(symmetry <= bound and positive)}
 
 
 def _write_aux(results_dir: Path, stem: str, scene, truth, result, frames_cap: int | None = None) -> None:
@@ -304,13 +280,16 @@ def run_trial(cfg: DictConfig) -> Outcome:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
         scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
         truth = _call(component(cfg, "field"), streams["field"], scene=scene)
-        prior = _call(cfg.prior, streams["prior"], scene=scene, cache=cfg.cache_dir)
+        map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
+        prior = build_prior(map_settings, scene, lambda: _call(cfg.prior, streams["prior"], scene=scene,
+                                                               cache=cfg.cache_dir),
+                            str(cfg.prior._target_), OmegaConf.to_container(cfg.prior, resolve=True), cfg.cache_dir)
         world = build_world(cfg, scene)
         planner = instantiate(cfg.planner)
         result = run_mission(world, planner, prior, truth, float(cfg.budget), streams["noise"], streams["planner"],
                              trace=mission_settings(cfg)[1])
         kill_point("trial", stem)
-        health = _covariance_health(result.final_map.cov)
+        health = result.final_map.health()  # the backend's own check (ipp.map)
         if not health["covariance_ok"]:
             print(f"[ipp] warning: trial {stem}: final covariance not symmetric PSD (symmetry error "
                   f"{health['final_symmetry_error']:.3g}, min eigenvalue {health['final_min_eigenvalue']}, "
@@ -323,7 +302,8 @@ def run_trial(cfg: DictConfig) -> Outcome:
         meta = {"config": recorded_config(cfg), "config_hash": digest,
                 "code_version": version, "git_sha": _git_sha(),
                 "versions": _versions(), "prior_min_eigenvalue": prior.min_eigenvalue,
-                "prior_correction": prior.correction, "status": "ok", "budget": float(cfg.budget),
+                "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
+                "status": "ok", "budget": float(cfg.budget),
                 "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
                 "fallbacks": fallbacks, **health, "wall_s": time.perf_counter() - started}
         _write_aux(results_dir, stem, scene, truth, result,

@@ -64,7 +64,7 @@ def _fake_planning(facets: int, repeats: int) -> dict:
 def test_both_sequential_references_equal_the_fast_gain_on_cma_candidates(tank300_world):
     """The quick mode's objective workload: CMA-ES candidates of a real replan, scored by the fast gain, by
     Eq. 4 written out densely and by the package's own update; all three agree to 1e-9."""
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
     from ipp.planners import Objective
 
     world, prior = tank300_world
@@ -181,7 +181,7 @@ def test_benchmarks_run_every_blas_on_one_thread():
               "from threadpoolctl import threadpool_info\n"
               "from ipp.bench import one_blas_thread\n"
               "with one_blas_thread():\n"
-              "    import ipp.mapping\n"
+              "    import ipp.map.dense\n"
               "    print(json.dumps([i['num_threads'] for i in threadpool_info()\n"
               "                      if i['internal_api'] == 'openblas']))\n")
     env = {key: value for key, value in os.environ.items() if not key.endswith("_NUM_THREADS")}

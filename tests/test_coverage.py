@@ -10,7 +10,7 @@ import trimesh
 from hydra import compose, initialize_config_module
 
 from ipp.fields import heat
-from ipp.mapping import GaussianMap
+from ipp.map import GaussianMap
 from ipp.mission import run_mission
 from ipp.planners import CoveragePlanner, InformativePlanner, Objective, RandomPlanner, World
 from ipp.planners.coverage import max_coverage

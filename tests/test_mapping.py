@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from ipp.mapping import GaussianMap, InformationGain
+from ipp.map.dense import GaussianMap, InformationGain
 from ipp.priors import matern32, nearest_psd
 
 
@@ -144,7 +144,7 @@ def sequential_kalman_gain(cov, mapped, facets, noise_var):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_fast_information_gain_equals_sequential_kalman(seed):
-    from ipp.mapping import InformationGain
+    from ipp.map.dense import InformationGain
 
     rng = np.random.default_rng(seed)
     mean, cov = random_prior(rng, n=60)
@@ -159,7 +159,7 @@ def test_fast_information_gain_equals_sequential_kalman(seed):
 
 
 def test_merge_repeats_adds_precisions():
-    from ipp.mapping import merge_repeats
+    from ipp.map.dense import merge_repeats
 
     facets, variances = merge_repeats([3, 1, 3, 3], [0.1, 0.2, 0.2, 0.4])
     np.testing.assert_array_equal(facets, [1, 3])
@@ -167,7 +167,7 @@ def test_merge_repeats_adds_precisions():
 
 
 def test_information_gain_of_nothing_is_zero():
-    from ipp.mapping import InformationGain
+    from ipp.map.dense import InformationGain
 
     assert InformationGain(GaussianMap(np.zeros(3), np.eye(3)))([], []) == 0.0
 
@@ -175,7 +175,7 @@ def test_information_gain_of_nothing_is_zero():
 def test_information_gain_reuses_its_buffers_without_mixing_candidates():
     """Candidates of shrinking and growing size through one instance's reused gather buffers give exactly
     what a fresh instance gives each of them."""
-    from ipp.mapping import InformationGain
+    from ipp.map.dense import InformationGain
 
     rng = np.random.default_rng(3)
     mean, cov = random_prior(rng, n=80)
@@ -190,7 +190,7 @@ def test_rfp_layout_is_lapacks():
     entries are their flat positions, for even and odd sizes; and where the diagonal lands."""
     from scipy.linalg.lapack import dtrttf
 
-    from ipp.mapping import rfp_diagonal, rfp_layout
+    from ipp.map.dense import rfp_diagonal, rfp_layout
 
     for n in range(1, 42):
         positions = np.arange(n * n, dtype=np.float64).reshape(n, n)
@@ -202,7 +202,7 @@ def test_rfp_layout_is_lapacks():
 
 @pytest.mark.parametrize("facet", [-1, 3])
 def test_information_gain_rejects_a_facet_outside_the_map(facet):
-    from ipp.mapping import InformationGain
+    from ipp.map.dense import InformationGain
 
     with pytest.raises(IndexError, match=rf"facet index {facet} out of range, expected 0\.\.2"):
         InformationGain(GaussianMap(np.zeros(3), np.eye(3)))([0, facet], [0.1, 0.1])
@@ -231,7 +231,7 @@ def test_cov_squared_is_kept_equal_to_P_W_P_through_fusions(n):
 
 def test_fast_gain_on_a_fused_map_equals_sequential_kalman():
     """The gain read from the incrementally maintained Q, after several fusions, against the naive loop."""
-    from ipp.mapping import InformationGain
+    from ipp.map.dense import InformationGain
 
     rng = np.random.default_rng(11)
     mean, cov = random_prior(rng, n=300)
@@ -258,7 +258,7 @@ def test_copy_carries_an_independent_cov_squared():
 
 def test_symmetric_product_in_row_blocks_equals_the_dense_update():
     """The rank-2m update of Q in blocks of SYR2K_ROWS rows (m = 600 > 256: three blocks) against numpy."""
-    from ipp.mapping import _mirror_upper, _subtract_symmetric_product
+    from ipp.map.dense import _mirror_upper, _subtract_symmetric_product
 
     rng = np.random.default_rng(2)
     _, matrix = random_prior(rng, n=300)
@@ -274,7 +274,7 @@ def test_large_rank_update_does_not_crash_blas():
     killing 16k-facet missions at their first fusion after a replan; the blocked update must survive it."""
     from threadpoolctl import threadpool_limits
 
-    from ipp.mapping import _subtract_symmetric_product
+    from ipp.map.dense import _subtract_symmetric_product
 
     matrix = np.zeros((12000, 12000))
     rng = np.random.default_rng(0)
@@ -388,7 +388,7 @@ def test_mapped_mask_must_have_one_entry_per_facet():
 def test_blas_helpers_refuse_a_target_they_would_update_a_copy_of(bad):
     """The rank-k helpers write into the matrix only if BLAS can: any other target is an error, never a
     silently lost update (also for a caller that swaps ``GaussianMap.cov`` after construction)."""
-    from ipp.mapping import _gram, _subtract_symmetric_product
+    from ipp.map.dense import _gram, _subtract_symmetric_product
 
     rng = np.random.default_rng(1)
     good = np.eye(6)
@@ -408,7 +408,7 @@ def test_blas_helpers_refuse_a_target_they_would_update_a_copy_of(bad):
 
 def test_blas_helpers_check_that_blas_really_wrote_in_place(monkeypatch):
     """Should scipy's wrapper ever hand back a copy for a target it accepted, the helpers say so."""
-    import ipp.mapping as mapping
+    import ipp.map.dense as mapping
 
     real = mapping.dsyr2k
     monkeypatch.setattr(mapping, "dsyr2k", lambda *args, **kwargs: real(*args, **kwargs).copy(order="F"))

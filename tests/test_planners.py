@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from ipp.fields import heat
-from ipp.mapping import GaussianMap
+from ipp.map import GaussianMap
 from ipp.mission import run_mission
 from ipp.planners import PLANNERS, CoveragePlanner, InformativePlanner, Objective, RandomPlanner, World
 from ipp.planners.base import COLLISION_SPACING

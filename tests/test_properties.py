@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from ipp.mapping import GaussianMap
+from ipp.map import GaussianMap
 from ipp.scenes import Scene, cylinder_tank
 from ipp.sensors import Camera
 from ipp.trajectory import Limits, Trajectory, wrap_angle

@@ -195,7 +195,7 @@ def test_clock_image_times_from_the_flown_trajectories(tank, clock):
 
 def test_objective_uses_the_missions_clock_and_yaw(tank):
     cfg, scene, world = tank
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
 
     gmap = GaussianMap.from_prior(mgp(scene), scene.mapped)
     continuous = Objective(world, gmap, 7.3, 60.0, 100.0)

@@ -343,7 +343,8 @@ def test_every_trial_records_a_healthy_final_covariance(baseline):
                                             ("negative eigenvalue", False), ("asymmetric", False), ("NaN", False)])
 def test_covariance_health_flags_what_is_not_symmetric_psd(damage, ok):
     """The Cholesky PSD check against eigenvalues constructed on purpose, at either side of the tolerance."""
-    from ipp.sweep import PSD_TOLERANCE, _covariance_health
+    from ipp.map import PSD_TOLERANCE
+    from ipp.map import covariance_health as _covariance_health
 
     rng = np.random.default_rng(0)
     basis, _ = np.linalg.qr(rng.standard_normal((50, 50)))
@@ -412,7 +413,7 @@ def _break_cmaes(failure: str, monkeypatch) -> None:
                                      "NaN objective everywhere"])
 def test_cmaes_failures_fly_the_greedy_plan_and_are_recorded(failure, tank_world, monkeypatch):
     from ipp.fields import heat
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
     from ipp.mission import default_start, run_mission
     from ipp.planners import InformativePlanner, Objective
 

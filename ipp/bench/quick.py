@@ -16,7 +16,7 @@ from ipp.bench.workload import candidate_trajectories, eq4_gain, fused_gain, vis
 def foundation(facets: int, repeats: int) -> dict:
     """Tank geodesics + mGP prior cold and from cache; one 300-facet fusion into the tank map."""
     from ipp.geodesic import facet_distances
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
     from ipp.priors import mgp
     from ipp.scenes import cylinder_tank
 
@@ -98,7 +98,7 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
     """Objective: the fast gain vs the sequential references on the same CMA-ES candidate trajectories
     (visibility computed once for both); greedy, replan and one trial per planner."""
     from ipp.fields import heat
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
     from ipp.mission import run_mission
     from ipp.planners import PLANNERS, InformativePlanner, Objective, World
     from ipp.priors import mgp

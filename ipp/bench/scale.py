@@ -23,9 +23,9 @@ NEEDS = {"prior": ("geodesics",), "library": ("esdf",), "yaw_table": ("esdf",), 
 GEODESIC_SAMPLE = 24  # sources timed at every size; MMP from one source is one independent propagation
 OBJECTIVE_TRAJECTORIES, REFERENCE_TRAJECTORIES = 20, 3
 PROFILE_GROUPS = {  # share of the trial's time: (function name, file it is defined in)
-    "pwp": ("_gram", "ipp/mapping.py"),  # P W P formation, on the first replan (GaussianMap.cov_squared)
-    "fusion": ("fuse", "ipp/mapping.py"),
-    "gain": ("__call__", "ipp/mapping.py"),  # InformationGain.__call__
+    "pwp": ("_gram", "ipp/map/dense.py"),  # P W P formation, on the first replan (GaussianMap.cov_squared)
+    "fusion": ("fuse", "ipp/map/dense.py"),
+    "gain": ("__call__", "ipp/map/dense.py"),  # InformationGain.__call__
     "visibility": ("views", "ipp/sensors.py"),  # Camera.views
     "trajectories": ("through", "ipp/trajectory.py"),
     "collision": ("__call__", "ipp/geometry.py"),  # ESDF.__call__
@@ -208,7 +208,7 @@ def _world_and_prior(scene, options):
 
 def _world_and_map(scene, options):
     """The world and a fresh map of the mGP prior (the prior itself dropped: one F×F fewer in the peak)."""
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
 
     world, prior = _world_and_prior(scene, options)
     return world, GaussianMap.from_prior(prior, scene.mapped)

@@ -64,7 +64,7 @@ def eq4_gain(gmap, views, noise) -> float:
 def fused_gain(gmap, views, noise) -> float:
     """The same sequential method with this package's own update (``GaussianMap.fuse_covariance``: syrk on
     one triangle, mirrored) on a copy of the mean and covariance only."""
-    from ipp.mapping import GaussianMap
+    from ipp.map import GaussianMap
 
     posterior = GaussianMap(gmap.mean, gmap.cov, gmap.mapped)
     for image in range(len(views.indptr) - 1):

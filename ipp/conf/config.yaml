@@ -5,6 +5,7 @@ defaults:
   - scene: cylinder
   - field: heat
   - prior: mgp
+  - map: dense              # dense (F×F, paper) | lowrank (P = Φ C Φᵀ, large meshes): conf/map/, README "Large meshes"
   - sensor: camera
   - library: shell          # shell (any surface) | lattice (the scene's ring: the authors' 48 poses on the tank)
   - planner: ipp

@@ -15,7 +15,7 @@ import numpy as np
 
 from ipp.geometry import ESDF, UAV_RADIUS, line_of_sight_many
 from ipp.imaging import Imaging, next_measurement_offset  # noqa: F401 (the mission clock, re-exported)
-from ipp.mapping import GaussianMap, InformationGain
+from ipp.map import SurfaceMap, information_gain
 from ipp.scenes import Scene
 from ipp.sensors import Camera
 from ipp.trajectory import ENFORCE_LIMITS, Limits, Trajectory, segment_times, wrap_angle
@@ -224,10 +224,10 @@ class Objective:
     (the box faces and the ground are obstacles in the ESDF, so leaving the box is a collision too).
     """
 
-    def __init__(self, world: World, gmap: GaussianMap, elapsed: float, remaining: float,
+    def __init__(self, world: World, gmap: SurfaceMap, elapsed: float, remaining: float,
                  collision_weight: float):
         self.world = world
-        self.gain = InformationGain(gmap)
+        self.gain = information_gain(gmap)  # the backend's fast form (ipp.map)
         self.first_image = world.imaging.first_image(elapsed, world.camera.period)  # the mission's clock
         self.remaining = remaining
         self.collision_weight = collision_weight
@@ -281,5 +281,5 @@ class Planner(Protocol):
     name: str
     notes: list[str]
 
-    def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
+    def plan(self, world: World, gmap: SurfaceMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory: ...

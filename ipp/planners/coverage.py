@@ -20,7 +20,7 @@ import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
 from ipp.geometry import line_of_sight_many
-from ipp.mapping import GaussianMap
+from ipp.map import SurfaceMap
 from ipp.planners.base import World, require_ring
 from ipp.sensors import Views
 from ipp.trajectory import Trajectory
@@ -239,7 +239,7 @@ class CoveragePlanner:
                               f"{np.round(start, 2).tolist()} without a collision, skipped")
         return poses[route]
 
-    def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
+    def plan(self, world: World, gmap: SurfaceMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
         self.notes = []
         route = self.route(world, np.asarray(start, dtype=float), elapsed + remaining)

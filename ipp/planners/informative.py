@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import cma
 import numpy as np
 
-from ipp.mapping import GaussianMap
+from ipp.map import SurfaceMap
 from ipp.planners.base import Evaluation, Objective, World
 from ipp.trajectory import Trajectory
 
@@ -170,7 +170,7 @@ class InformativePlanner:
             raise FloatingPointError(f"CMA-ES found no finite objective in {evaluations} evaluations")
         return self._decode(world, start, best_x), best_eval, evaluations
 
-    def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
+    def plan(self, world: World, gmap: SurfaceMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
         """Greedy waypoints (Alg. 1), made safe to fly (:meth:`World.safe_trajectory`), then CMA-ES; flies
         the CMA-ES plan if it scores higher AND passes the flight check, else the greedy one. Every

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ipp.mapping import GaussianMap
+from ipp.map import SurfaceMap
 from ipp.planners.base import World
 from ipp.trajectory import Trajectory
 
@@ -28,7 +28,7 @@ class RandomPlanner:
         if not self.max_range > 0:
             raise ValueError(f"random planner: max_range={self.max_range!r}, expected a positive number")
 
-    def plan(self, world: World, gmap: GaussianMap, start: np.ndarray, elapsed: float, remaining: float,
+    def plan(self, world: World, gmap: SurfaceMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
         route = [np.asarray(start, dtype=float)]
         for _ in range(self.waypoints - 1):

@@ -1,4 +1,5 @@
-"""The Gaussian surface map: mean and covariance over facets, Kalman fusion (paper §IV-B, Eq. 3–4).
+"""The dense map backend (``map=dense``): mean and F×F covariance over facets, Kalman fusion (paper §IV-B,
+Eq. 3–4).
 
 ``fuse`` is the only mutator: it updates the map in place, because the covariance is a dense F×F matrix
 and a copy per measurement would double the memory traffic. Planners never call it; they work on
@@ -10,6 +11,7 @@ the flops of general products, and the matrices stay exactly symmetric.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -159,6 +161,57 @@ class GaussianMap:
         variance = np.maximum(np.diagonal(self.cov)[self.mapped], np.finfo(float).tiny)
         error = (self.mean - truth)[self.mapped]
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
+
+    # -- the backend interface of ipp.map (beyond the attributes and methods above) --------------------
+
+    def trace_all(self) -> float:
+        """Tr(P) over every facet, the unmapped ones too (``metrics.trace=all``, the authors')."""
+        return float(np.trace(self.cov))
+
+    def information_gain(self) -> InformationGain:
+        """The fast information gain (Eq. 5) on this map as it is now (see :class:`InformationGain`)."""
+        return InformationGain(self)
+
+    def health(self) -> dict:
+        """:func:`covariance_health` of the covariance: what a trial records about its final map."""
+        return covariance_health(self.cov)
+
+
+PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_TOLERANCE × trace
+MAX_FACETS = 20_000
+"""Most facets the dense backend takes: its F×F covariance is 3.2 GB at 20k facets, and the planner keeps two
+(P and P W P); ``map=lowrank`` has no such limit."""
+
+
+def check_dense_size(n_facets: int) -> None:
+    """Raise a one-line ValueError if ``n_facets`` is more than the dense backend takes (:data:`MAX_FACETS`)."""
+    if n_facets > MAX_FACETS:
+        raise ValueError(f"map=dense: {n_facets} facets, expected at most {MAX_FACETS} (the covariance is dense "
+                         "F×F); use map=lowrank")
+
+
+def covariance_health(cov: np.ndarray) -> dict:
+    """Symmetry error of the final covariance and whether it is symmetric PSD within ``PSD_TOLERANCE × trace``
+    (``covariance_ok``; a trial whose map is not is flagged, not hidden).
+
+    PSD is decided by a Cholesky factorisation of ``P + bound·I`` (it succeeds iff every eigenvalue exceeds
+    −bound; a sixth of the cost of all eigenvalues). Only a failing map pays for ``final_min_eigenvalue``, the
+    diagnostic; a healthy one records None there.
+    """
+    symmetry = float(np.abs(cov - cov.T).max())
+    trace = float(np.trace(cov))
+    bound = PSD_TOLERANCE * max(abs(trace), np.finfo(float).tiny)
+    finite = bool(np.isfinite(cov).all())
+    shifted = cov.copy()  # one F×F temporary, factorised in place
+    shifted.flat[:: len(cov) + 1] += bound
+    try:
+        sla.cholesky(shifted, lower=True, overwrite_a=True, check_finite=False)
+        positive = finite
+    except np.linalg.LinAlgError:
+        positive = False
+    smallest = None if positive else (float(np.linalg.eigvalsh(cov)[0]) if finite else math.nan)
+    return {"final_symmetry_error": symmetry, "final_min_eigenvalue": smallest, "final_trace": trace,
+            "covariance_ok": bool(symmetry <= bound and positive)}
 
 
 def _real_array(name: str, value, ndim: int) -> np.ndarray:
