@@ -20,6 +20,25 @@ does not matter), so this is paid once per mesh.
 Disconnected meshes: facets in different connected components (sharing no vertex path) are at infinite
 geodesic distance, stored as ``np.inf``; the Matérn kernel of ``inf`` is 0, i.e. uncorrelated, which is the
 intended prior for separate parts.
+
+Methods (``geodesic.method`` in the config, the ``method`` argument here):
+
+- ``exact``: MMP as above.
+- ``heat``: the heat method (Crane, Weischedel & Wardetzky 2013) of ``potpourri3d``, on the same
+  centroid-refined mesh (so sources and targets are the same points as for ``exact``), with its intrinsic
+  Delaunay ("robust") Laplacian, which the refinement's obtuse 30-30-120 triangles need (without it the mean
+  error on the tank doubles). One sparse factorisation per mesh, then two solves per source: ~3 ms per
+  source at 2k facets vs ~65–180 ms for MMP, 27 ms at 16k, 0.16 s at 100k. Approximate: rows are not
+  symmetric, :func:`facet_distances` averages D and Dᵀ. Error against MMP, measured (README, "Geodesics
+  at scale"): mean ~1 % relative, largest at neighbouring facets.
+- ``auto`` (default): ``exact`` up to :data:`AUTO_EXACT_MAX_FACETS` facets, ``heat`` above: the paper's
+  tank and airliner keep their exact distances (and cache entries), and larger meshes stop paying MMP's
+  ~F^2.6 (58 min at 8k facets, 7 h at 16k) for distances a Matérn kernel of 3.7 m length scale barely
+  distinguishes from 1 %-accurate ones.
+
+A full F×F matrix needs 8·F² bytes: :func:`facet_distances` refuses more than
+:data:`MATRIX_MAX_FACETS` facets; :func:`distances_from` (rows from a few landmark facets) has no such
+limit.
 """
 
 from __future__ import annotations
@@ -39,7 +58,16 @@ from ipp.scenes import Scene
 log = logging.getLogger(__name__)
 
 ALGORITHM = "mmp-centroid-v1"
-"""Part of the cache key: change it whenever the method changes, so stale entries are not reused."""
+"""Part of the exact method's cache key: change it whenever the method changes, so stale entries are not reused."""
+HEAT_ALGORITHM = "heat-potpourri3d-robust-centroid-v1"
+"""The heat method's part of the cache key (as :data:`ALGORITHM` for the exact one)."""
+METHODS = ("exact", "heat", "auto")
+AUTO_EXACT_MAX_FACETS = 4000
+"""``method="auto"``: exact MMP up to this many facets (the paper's tank, 2224, and airliner, 3616, keep their
+exact distances), the heat method above."""
+MATRIX_MAX_FACETS = 20_000
+"""Largest mesh whose full F×F distance matrix :func:`facet_distances` builds (3.2 GB of float64 at 20k,
+and the symmetrisation holds two more)."""
 
 _UNREACHED = 1e99  # Kirsanov's GEODESIC_INF is 1e100; anything this large means "not reached"
 PARALLEL_MIN_FACETS = 1000  # below this, starting worker processes costs more than the propagations
@@ -49,12 +77,25 @@ class GeodesicError(RuntimeError):
     """The exact geodesic solver failed on this mesh (e.g. degenerate or non-manifold faces)."""
 
 
-def geodesic_key(scene: Scene) -> str:
-    """Cache key of the scene's geodesic distances: its geometry (``Scene.geometry_key``) and :data:`ALGORITHM`."""
-    return content_hash(scene.geometry_key, ALGORITHM)
+def resolve_method(method: str, n_facets: int) -> str:
+    """The concrete method (``exact`` or ``heat``) of ``method`` (:data:`METHODS`) on a mesh of ``n_facets``;
+    a one-line ValueError for anything else."""
+    if method not in METHODS:
+        raise ValueError(f"geodesic.method={method!r}, expected one of {', '.join(METHODS)}")
+    if method == "auto":
+        return "exact" if n_facets <= AUTO_EXACT_MAX_FACETS else "heat"
+    return method
 
 
-def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs: int | None = None) -> np.ndarray:
+def geodesic_key(scene: Scene, method: str = "auto") -> str:
+    """Cache key of the scene's geodesic distances: its geometry (``Scene.geometry_key``) and the resolved
+    method's algorithm (:data:`ALGORITHM` for exact MMP, :data:`HEAT_ALGORITHM` for the heat method)."""
+    algorithm = ALGORITHM if resolve_method(method, scene.n_facets) == "exact" else HEAT_ALGORITHM
+    return content_hash(scene.geometry_key, algorithm)
+
+
+def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs: int | None = None,
+                    method: str = "auto") -> np.ndarray:
     """Geodesic distance d_g between facet centres (paper Eq. 1), computed once per mesh and cached.
 
     Args:
@@ -62,41 +103,55 @@ def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs
         cache: cache folder (default ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``, see :func:`ipp.cache.cache_dir`).
         n_jobs: processes for a cold computation (default: :func:`ipp.cache.available_cpus` if the mesh has
             more than :data:`PARALLEL_MIN_FACETS` facets, else 1).
+        method: ``exact`` | ``heat`` | ``auto`` (module docstring).
 
     Returns:
         (F, F) float64, metres: symmetric, zero diagonal, non-negative; ``np.inf`` between facets in
-        different connected components.
+        different connected components. The heat method's entry is stored as float32 (its error is ~1 %,
+        float32 rounds at 1e-7) and returned as float64.
     """
+    method = resolve_method(method, scene.n_facets)
+    if scene.n_facets > MATRIX_MAX_FACETS:
+        raise ValueError(f"facet_distances: {scene.n_facets} facets, expected at most {MATRIX_MAX_FACETS} for a "
+                         f"full F×F matrix ({8 * scene.n_facets**2 / 1e9:.0f} GB); use distances_from (landmark rows)")
     if n_jobs is None:
         n_jobs = available_cpus() if scene.n_facets > PARALLEL_MIN_FACETS else 1
-    arrays = cached("geodesic", geodesic_key(scene), lambda: _compute(scene, n_jobs), directory=cache,
-                    keys=("distances",))
-    return arrays["distances"]
+    arrays = cached("geodesic", geodesic_key(scene, method), lambda: _compute(scene, n_jobs, method),
+                    directory=cache, keys=("distances",))
+    return np.asarray(arrays["distances"], dtype=np.float64)
 
 
-def distances_from(scene: Scene, sources: np.ndarray, n_jobs: int = 1) -> np.ndarray:
+def distances_from(scene: Scene, sources: np.ndarray, n_jobs: int = 1, method: str = "auto") -> np.ndarray:
     """Uncached d_g (Eq. 1) rows: from the centres of facets ``sources`` (S,) to all F facet centres.
 
-    ``n_jobs`` > 1 splits the sources over that many worker processes (each builds its own solver).
+    ``n_jobs`` > 1 splits the sources over that many worker processes (each builds its own solver: with the
+    heat method that is a sparse factorisation, ~1.4 s at 16k facets, ~30 s at 100k, so give each worker
+    many sources). ``method``: ``exact`` | ``heat`` | ``auto`` (module docstring).
 
     Returns:
-        (S, F) float64, metres, not symmetrised (row i is one MMP propagation from ``sources[i]``);
-        ``np.inf`` for facets in another connected component.
+        (S, F) float64, metres, not symmetrised (row i is one MMP propagation or one heat-method solve from
+        ``sources[i]``); ``np.inf`` for facets in another connected component.
     """
+    method = resolve_method(method, scene.n_facets)
     sources = np.asarray(sources, dtype=np.int64).reshape(-1)
+    if len(sources) and not (sources.min() >= 0 and sources.max() < scene.n_facets):
+        bad = sources[(sources < 0) | (sources >= scene.n_facets)][0]
+        raise ValueError(f"distances_from: source facet {bad}, expected 0..{scene.n_facets - 1}")
     if n_jobs > 1 and len(sources) > 1:
         from joblib import Parallel, delayed
 
-        # a few chunks per worker even out the per-source cost; "loky" explicitly, since inside a sweep's
-        # worker joblib would otherwise fall back to threads, which this GIL-holding solver cannot use
-        chunks = np.array_split(sources, min(len(sources), 4 * n_jobs))
+        # exact: a few chunks per worker even out the per-source cost; heat: one chunk per worker, since
+        # each chunk pays the factorisation. "loky" explicitly, since inside a sweep's worker joblib would
+        # otherwise fall back to threads, which these GIL-holding solvers cannot use.
+        chunks = np.array_split(sources, min(len(sources), (4 if method == "exact" else 1) * n_jobs))
         rows = Parallel(n_jobs=n_jobs, backend="loky")(
-            delayed(_distances_from)(scene.vertices, scene.faces, chunk) for chunk in chunks)
+            delayed(_distances_from)(scene.vertices, scene.faces, chunk, method) for chunk in chunks)
         return np.vstack(rows)
-    return _distances_from(scene.vertices, scene.faces, sources)
+    return _distances_from(scene.vertices, scene.faces, sources, method)
 
 
-def _distances_from(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray) -> np.ndarray:
+def _distances_from(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray,
+                    method: str = "exact") -> np.ndarray:
     """:func:`distances_from` in this process, from the mesh arrays (cheap to send to a worker)."""
     n_facets = len(faces)
     rows = np.full((len(sources), n_facets), np.inf)
@@ -106,22 +161,45 @@ def _distances_from(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray
         wanted = np.flatnonzero(local[sources] >= 0)
         if len(wanted) == 0:
             continue
-        solver, centre_ids = _refined_solver(vertices, faces[facets])
-        rows[np.ix_(wanted, facets)] = _rows(solver, centre_ids, local[sources[wanted]])
+        if method == "exact":
+            solver, centre_ids = _refined_solver(vertices, faces[facets])
+            rows[np.ix_(wanted, facets)] = _rows(solver, centre_ids, local[sources[wanted]])
+        else:
+            rows[np.ix_(wanted, facets)] = _heat_rows(vertices, faces[facets], local[sources[wanted]])
     return rows
 
 
-def _compute(scene: Scene, n_jobs: int = 1) -> dict[str, np.ndarray]:
+def _heat_rows(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """(len(sources), F) heat-method distances from the centres ``sources`` (local facet indices) to all
+    centres of one connected component ``faces``, on its centroid-refined mesh."""
+    import potpourri3d
+
+    points, refined, centre_ids = refine_at_centroids(vertices, faces)
+    solver = potpourri3d.MeshHeatMethodDistanceSolver(points, refined)  # use_robust: intrinsic Delaunay
+    rows = np.empty((len(sources), len(centre_ids)))
+    for row, source in enumerate(sources):
+        rows[row] = solver.compute_distance(int(centre_ids[source]))[centre_ids]
+    if not np.all(np.isfinite(rows)):
+        raise GeodesicError("the heat method returned non-finite distances (degenerate faces?)")
+    # the heat method's distance is only approximately zero at its source; the exact one is
+    rows[np.arange(len(sources)), sources] = 0.0
+    return np.maximum(rows, 0.0)
+
+
+def _compute(scene: Scene, n_jobs: int = 1, method: str = "exact") -> dict[str, np.ndarray]:
     start = time.perf_counter()
-    distances = distances_from(scene, np.arange(scene.n_facets), n_jobs=n_jobs)
-    # MMP is exact, so D and Dᵀ agree to rounding; averaging removes that last asymmetry.
+    distances = distances_from(scene, np.arange(scene.n_facets), n_jobs=n_jobs, method=method)
+    # MMP is exact, so D and Dᵀ agree to rounding; averaging removes that last asymmetry. The heat
+    # method's rows are approximate and its asymmetry is its error's size (recorded as max_asymmetry).
     with np.errstate(invalid="ignore"):  # inf - inf between components; masked out below
         gap = np.abs(distances - distances.T)
     asymmetry = float(np.max(gap, where=np.isfinite(distances), initial=0.0))
     distances = 0.5 * (distances + distances.T)
     np.fill_diagonal(distances, 0.0)
-    log.info("geodesic distances for %d facets in %.1f s on %d processes (max |D - D^T| = %.2e m)",
-             scene.n_facets, time.perf_counter() - start, n_jobs, asymmetry)
+    log.info("%s geodesic distances for %d facets in %.1f s on %d processes (max |D - D^T| = %.2e m)",
+             method, scene.n_facets, time.perf_counter() - start, n_jobs, asymmetry)
+    if method == "heat":
+        distances = distances.astype(np.float32)
     return {"distances": distances, "max_asymmetry": np.float64(asymmetry)}
 
 

@@ -19,9 +19,10 @@ import trimesh
 from ipp import checks
 from ipp.cache import content_hash
 
-MAX_FACETS = 20_000
-"""Largest mesh accepted: the map's covariance is a dense F×F float64 matrix (20k facets = 3.2 GB, and
-planning holds a few of them at once on a 24 GB machine)."""
+MAX_FACETS = 2_000_000
+"""Largest mesh a scene accepts: a sanity cap (2M facets ≈ 100 MB of faces and ~1 GB of derived per-facet
+arrays), not the map's limit. The dense map's F×F covariance has its own, much lower limit (the map
+backend states it); ``map=lowrank`` takes any scene up to this size."""
 
 CAMERA_MAX_RANGE = 8.0
 """m, the default camera's maximal range (``ipp.sensors.Camera.max_range``, paper §V): the default ``margin``
@@ -214,12 +215,28 @@ def _stitch(inner: np.ndarray, outer: np.ndarray, inner_angles: np.ndarray, oute
     return np.array(faces, dtype=np.int64)
 
 
-def _tank_mesh(radius: float, height: float, dome_height: float, edge: float) -> trimesh.Trimesh:
-    """Near-equilateral tank: staggered rows on the side, concentric rings on the bottom and dome."""
+def _tank_grid(radius: float, height: float, edge: float) -> tuple[int, int, int, list[int]]:
+    """The tank mesh's layout for edge length ``edge``: points per side row, side rows, cap rings, and the
+    point count of cap ring k = 1..n_rings (ring 0 is the centre)."""
     n_theta = max(6, round(2 * np.pi * radius / edge))
     row_step = edge * np.sqrt(3) / 2
     n_rows = max(1, round(height / row_step))
     n_rings = max(1, round(radius / row_step))
+    counts = [max(6, round(n_theta * k / n_rings)) if k < n_rings else n_theta for k in range(1, n_rings + 1)]
+    return n_theta, n_rows, n_rings, counts
+
+
+def _tank_face_count(radius: float, height: float, edge: float) -> int:
+    """Faces :func:`_tank_mesh` makes, without building it: a stitch between rings of m and n points makes
+    m + n triangles, the centre fan as many as ring 1 has points; two caps."""
+    n_theta, n_rows, _, counts = _tank_grid(radius, height, edge)
+    cap = counts[0] + sum(a + b for a, b in zip(counts[:-1], counts[1:], strict=True))
+    return 2 * n_theta * n_rows + 2 * cap
+
+
+def _tank_mesh(radius: float, height: float, dome_height: float, edge: float) -> trimesh.Trimesh:
+    """Near-equilateral tank: staggered rows on the side, concentric rings on the bottom and dome."""
+    n_theta, n_rows, n_rings, counts = _tank_grid(radius, height, edge)
     vertices: list[np.ndarray] = []
     faces: list[np.ndarray] = []
 
@@ -235,7 +252,7 @@ def _tank_mesh(radius: float, height: float, dome_height: float, edge: float) ->
         rings.append(add(np.array([[0.0, 0.0, centre_z]])))
         angles.append(np.array([0.0]))
         for k in range(1, n_rings + 1):
-            count = max(6, round(n_theta * k / n_rings)) if k < n_rings else n_theta
+            count = counts[k - 1]
             offset = boundary_offset if k == n_rings else 0.5 * (k % 2)
             theta = _ring(count, offset)
             rho, z = z_of_fraction(k / n_rings)
@@ -306,13 +323,13 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
             raise SceneError(f"cylinder_tank: {label}={value!r}, expected a positive length in metres")
     if dome_height >= radius:
         raise SceneError(f"cylinder_tank: dome_height={dome_height!r}, expected less than radius={radius!r}")
-    if not 100 <= facets <= MAX_FACETS:
-        raise SceneError(f"cylinder_tank: facets={facets!r}, expected 100..{MAX_FACETS}")
+    if isinstance(facets, bool) or not isinstance(facets, (int, np.integer)) or not 100 <= facets <= MAX_FACETS:
+        raise SceneError(f"cylinder_tank: facets={facets!r}, expected an integer in 100..{MAX_FACETS}")
     total_area = 2 * np.pi * radius * height + np.pi * radius**2 + np.pi * (radius**2 + dome_height**2)
     ideal_edge = np.sqrt(4 * total_area / (np.sqrt(3) * facets))
-    # The count is a step function of the edge length: take the closest over a fine scan.
-    best = min((abs(len(_tank_mesh(radius, height, dome_height, e).faces) - facets), e)
-               for e in ideal_edge * np.linspace(0.9, 1.1, 41))
+    # The count is a step function of the edge length: take the closest over a fine scan (counted, not
+    # built: building 41 meshes took 20 s at 100k facets).
+    best = min((abs(_tank_face_count(radius, height, e) - facets), e) for e in ideal_edge * np.linspace(0.9, 1.1, 41))
     mesh = _tank_mesh(radius, height, dome_height, best[1])
     mapped = ~((mesh.face_normals[:, 2] < -0.99) & (mesh.triangles_center[:, 2] < 1e-9))
     # The paper's box for the default tank (x, y in [-14, 14], z in [2, 30]): 8 m (the camera's range)
@@ -433,7 +450,7 @@ def from_file(path: str | Path, scale: float = 1.0, unmapped_below: float | None
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) > MAX_FACETS:
         raise SceneError(f"mesh file {str(path)!r} has {len(mesh.faces)} facets, expected at most "
-                         f"{MAX_FACETS} (the map's covariance is dense F×F); decimate the mesh first")
+                         f"{MAX_FACETS} (the scenes' sanity cap); decimate the mesh first")
     trimesh.repair.fix_normals(mesh)  # consistent winding, outward where the volume is closed
     if not mesh.is_watertight:
         warnings.warn(f"mesh file {str(path)!r} is not watertight: ESDF sign and occlusion treat its holes "

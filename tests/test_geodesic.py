@@ -292,7 +292,7 @@ def test_the_geodesic_pool_is_sized_by_the_affinity_mask(tmp_path, monkeypatch):
     scene = cylinder_tank(facets=geodesic.PARALLEL_MIN_FACETS + 200)  # large enough to go parallel
     seen = []
 
-    def record(scene, n_jobs=1):
+    def record(scene, n_jobs=1, method="exact"):
         seen.append(n_jobs)
         return {"distances": np.zeros((scene.n_facets, scene.n_facets))}
 

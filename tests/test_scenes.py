@@ -15,7 +15,7 @@ def aspect_ratios(scene):
     return edges.max(axis=1) / altitude / (2 / np.sqrt(3))
 
 
-@pytest.mark.parametrize("target", [400, 1000, 2190, 4000])
+@pytest.mark.parametrize("target", [400, 1000, 2190, 4000, 200_000])
 def test_tank_facet_count_within_ten_percent(target):
     assert abs(cylinder_tank(facets=target).n_facets - target) <= 0.1 * target
 
@@ -119,7 +119,7 @@ def test_the_sweep_builds_the_scene_with_the_cameras_range(tmp_path, monkeypatch
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"radius": 0}, "radius=0, expected a positive length"),
     ({"dome_height": 7}, "dome_height=7, expected less than radius"),
-    ({"facets": 50}, "facets=50, expected 100"),
+    ({"facets": 50}, "facets=50, expected an integer in 100"),
 ])
 def test_tank_bad_arguments(kwargs, message):
     with pytest.raises(SceneError, match=message):
@@ -198,12 +198,32 @@ def test_from_file_bad_input(tmp_path, make, message):
         from_file(make(tmp_path))
 
 
-def test_from_file_rejects_too_many_facets(tmp_path):
-    sphere = trimesh.creation.icosphere(subdivisions=6)  # 81920 faces
-    assert len(sphere.faces) > MAX_FACETS
+def test_from_file_takes_more_than_the_dense_limit_and_rejects_beyond_the_sanity_cap(tmp_path, monkeypatch):
+    """Scenes accept far more than the dense map's ~20k facets (``map=lowrank`` takes them); only the scenes'
+    sanity cap (2M) refuses, in one line naming the count (checked with the cap lowered: no 2M-facet file)."""
+    import ipp.scenes as scenes
+
+    assert MAX_FACETS >= 2_000_000
+    sphere = trimesh.creation.icosphere(subdivisions=6)  # 81920 faces: 4x the old dense-only limit
     sphere.export(tmp_path / "big.stl")
-    with pytest.raises(SceneError, match=f"81920 facets, expected at most {MAX_FACETS}"):
+    assert from_file(tmp_path / "big.stl").n_facets == 81920
+    monkeypatch.setattr(scenes, "MAX_FACETS", 50_000)
+    with pytest.raises(SceneError, match="81920 facets, expected at most 50000 .the scenes' sanity cap"):
         from_file(tmp_path / "big.stl")
+
+
+@pytest.mark.parametrize("facets", [99, 2_000_001, 2190.5, True])
+def test_tank_rejects_facet_counts_out_of_range(facets):
+    with pytest.raises(SceneError, match=f"facets={facets!r}, expected an integer in 100..2000000"):
+        cylinder_tank(facets=facets)
+
+
+def test_tank_facet_count_without_building_equals_the_built_mesh():
+    """cylinder_tank scans edge lengths by counting faces (_tank_face_count) instead of building 41 meshes."""
+    from ipp.scenes import _tank_face_count, _tank_mesh
+
+    for edge in np.geomspace(0.3, 4.0, 12):
+        assert len(_tank_mesh(6.0, 20.0, 1.2, edge).faces) == _tank_face_count(6.0, 20.0, edge)
 
 
 def test_from_file_rejects_bad_scale(tmp_path):
