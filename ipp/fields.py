@@ -6,8 +6,11 @@
 - :func:`thermal`: the same shell in the sun on cool ground (sun-facing side warm, cold base, a few
   sources): broad gradients like a real thermal study of a tank or an aircraft.
 - :func:`from_csv`: a thermal FEA export (``x,y,z,value`` point cloud) mapped onto the facets.
+- :func:`gp`: a draw from the mesh GP itself (the mGP or Laplace–Beltrami Matérn prior with a chosen length
+  scale), so that a mis-specified prior is testable (issue 16).
 
-All are min-max normalised to [0, 1] as the paper does (unless asked not to).
+All but :func:`gp` are min-max normalised to [0, 1] as the paper does (unless asked not to); :func:`gp` is not
+by default, so that it is an exact draw of the prior family with known σ_f², l and mean.
 """
 
 from __future__ import annotations
@@ -211,4 +214,43 @@ def from_csv(scene: Scene, path: str | Path, scale: float = 1.0, normalized: boo
         raise FieldError(f"field file {str(path)!r}: a facet centre is {distances.max():.3g} m from the "
                          f"nearest point, expected at most {limit:.3g} m (wrong units? scale={scale})")
     values = table["value"].to_numpy()[nearest]
+    return normalize(values) if normalized else values
+
+
+GP_KERNELS = ("mgp", "lbmatern")
+GP_JITTER = 1e-8
+"""Relative jitter (× σ_f²) added to the diagonal of the GP prior before its Cholesky factor: the repaired mGP
+matrix has eigenvalues clipped to exactly 0, which a Cholesky factorisation does not accept."""
+
+
+def gp(scene: Scene, seed: int | np.random.Generator, lengthscale: float | None = None,
+       variance: float | None = None, mean: float | None = None, kernel: str = "mgp", normalized: bool = False,
+       cache=None) -> np.ndarray:
+    """A draw ``f = μ0 + L z`` from the mesh GP prior ``kernel`` (``"mgp"``: ``ipp.priors.mgp``, the geodesic
+    Matérn 3/2 repaired to PSD; ``"lbmatern"``: ``ipp.priors.lbmatern``) with σ_f² ``variance``, length scale
+    ``lengthscale`` m and constant mean ``mean`` (None: the prior defaults ``ipp.priors.VARIANCE``,
+    ``LENGTHSCALE``, ``MEAN``). ``L`` is the Cholesky factor of the prior covariance + ``GP_JITTER``·σ_f²·I and
+    ``z`` (F,) standard normal from ``seed`` (a seed or a generator). The covariance comes from the prior cache
+    (``cache``; built on a miss).
+
+    Returns:
+        (F,) values; min-max normalised to [0, 1] only if ``normalized=True`` (then σ_f² no longer describes it).
+    """
+    from ipp.priors import LENGTHSCALE, MEAN, VARIANCE, lbmatern, mgp
+
+    if kernel not in GP_KERNELS:
+        raise FieldError(f"gp: kernel={kernel!r}, expected one of {', '.join(GP_KERNELS)}")
+    lengthscale = LENGTHSCALE if lengthscale is None else lengthscale
+    variance = VARIANCE if variance is None else variance
+    mean = MEAN if mean is None else mean
+    _check_positive("gp", lengthscale=lengthscale, variance=variance)
+    if not np.isfinite(mean):
+        raise FieldError(f"gp: mean={mean!r}, expected a finite number")
+    build = mgp if kernel == "mgp" else lbmatern
+    # σ_f² scales the unit-variance prior exactly (the PSD repair and lbmatern's normalisation commute with it),
+    # and the unit matrices are the cache entries the in-flight learner reads too (ipp.learn)
+    cov = float(variance) * build(scene, variance=1.0, lengthscale=float(lengthscale), cache=cache).cov
+    cov[np.diag_indices_from(cov)] += GP_JITTER * variance
+    factor = np.linalg.cholesky(cov)
+    values = float(mean) + factor @ np.random.default_rng(seed).standard_normal(scene.n_facets)
     return normalize(values) if normalized else values

@@ -252,7 +252,9 @@ def _check_prior(cfg: DictConfig) -> None:
     """The prior's target and settings: it is called on a stand-in scene, which stops it as soon as it
     would start computing, so the settings it validates up front (variance, lengthscale, trace) are checked
     without the cost. Anything it checks later is checked when a trial builds it."""
-    build = instantiate(cfg.prior, _partial_=True)
+    from ipp.sweep import component  # here: ipp.sweep imports this module
+
+    build = instantiate(component(cfg, "prior"), _partial_=True)  # without the sweep's own keys (prior.learn*)
     streams = {key: None for key in ("seed", "rng") if key in cfg.prior}
     inspect.signature(build).bind(scene=None, cache=cfg.cache_dir, **streams)
     try:
@@ -298,6 +300,9 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         if cfg.planner.get("viewpoints") == "ring":
             step("planner", lambda: require_ring(scene, "coverage_lattice", "planner.viewpoints=ring"))
         step("prior", lambda: _check_prior(cfg))
+        from ipp.fleet import check as check_fleet  # the fleet node and prior.learn* (issue 16)
+
+        step("fleet", lambda: check_fleet(cfg))
         field_key = ("field", scene_key, OmegaConf.to_yaml(cfg.field))
         if field_key not in built:
             from ipp.sweep import _call, component, trial_streams  # here: ipp.sweep imports this module

@@ -43,8 +43,11 @@ DIGEST_KEY = b"ipp_sha256"
 schema metadata (ours and pandas')."""
 COLUMNS = ("experiment", "scene", "field", "prior", "map", "planner", "trial", "seed", "config_hash", "t", "trace",
            "rmse", "nll", "x", "y", "z", "yaw", "n_seen", "observed_fraction", "path_length", "clearance", "plan_s",
-           "replan")
-"""Columns of a trial's records, one row per image (see :func:`ipp.mission.run_mission` for their meaning)."""
+           "replan", "uav", "variance_hat", "lengthscale_hat", "learn_s")
+"""Columns of a trial's records, one row per image (see :func:`ipp.mission.run_mission` for their meaning, and
+:mod:`ipp.fleet` for ``uav``, ``variance_hat``, ``lengthscale_hat``, ``learn_s``)."""
+FLEET_DEFAULTS = {"uav": 0, "variance_hat": float("nan"), "lengthscale_hat": float("nan"), "learn_s": float("nan")}
+"""The fleet and learning columns of a mission flown by :func:`ipp.mission.run_mission` (one UAV, nothing learned)."""
 
 
 def _host() -> str:
@@ -137,8 +140,11 @@ def trial_table(records: list[dict], labels: dict) -> pd.DataFrame:
     table = pd.DataFrame.from_records(records)
     for name, value in labels.items():
         table[name] = value
+    for name, value in FLEET_DEFAULTS.items():
+        if name not in table:
+            table[name] = value
     table = table[list(COLUMNS)]
-    integers = ["trial", "seed", "n_seen", "replan"]
+    integers = ["trial", "seed", "n_seen", "replan", "uav"]
     return table.astype({name: "int64" for name in integers})
 
 

@@ -58,7 +58,8 @@ the same field and measurement noise in trial i (common random numbers)."""
 HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records")  # which, where,
 # how (records: what _aux/ keeps for the viewer): not what is computed (analysis.load.NOT_SETTINGS mirrors it). The protocol group (conf/protocol/) records no
 # name or node of its own: it only sets leaves, so equal leaves are equal configurations whatever set them.
-SWEEP_KEYS = {"field": ("fixed",)}
+SWEEP_KEYS = {"field": ("fixed",), "prior": ("learn", "learn_every", "learn_variance", "learn_lengthscale",
+                                             "learn_per_octave")}
 """Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
 field for every trial); :func:`component` removes them before instantiating. The one list of such keys."""
 OPTIONS = "options"
@@ -259,7 +260,7 @@ STATUSES = {"ok": "ran", "rerun": "ran again: complete, but from another code ve
 def run_trial(cfg: DictConfig) -> Outcome:
     """One trial of the sweep. A complete trial of the same configuration is skipped (``"skipped"``), or, when
     its code version differs, kept (``"stale"``) unless ``cfg.rerun_stale`` (then it runs: ``"rerun"``)."""
-    from ipp.mission import run_mission
+    from ipp.fleet import fly
 
     results_dir = Path(cfg.results_dir).expanduser().absolute()
     digest = config_hash(cfg)
@@ -281,13 +282,12 @@ def run_trial(cfg: DictConfig) -> Outcome:
         scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
         truth = _call(component(cfg, "field"), streams["field"], scene=scene)
         map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
-        prior = build_prior(map_settings, scene, lambda: _call(cfg.prior, streams["prior"], scene=scene,
+        prior = build_prior(map_settings, scene, lambda: _call(component(cfg, "prior"), streams["prior"], scene=scene,
                                                                cache=cfg.cache_dir),
-                            str(cfg.prior._target_), OmegaConf.to_container(cfg.prior, resolve=True), cfg.cache_dir)
+                            str(cfg.prior._target_), OmegaConf.to_container(component(cfg, "prior")), cfg.cache_dir)
         world = build_world(cfg, scene)
         planner = instantiate(cfg.planner)
-        result = run_mission(world, planner, prior, truth, float(cfg.budget), streams["noise"], streams["planner"],
-                             trace=mission_settings(cfg)[1])
+        result = fly(cfg, world, planner, prior, truth, streams, trace=mission_settings(cfg)[1])  # ipp.fleet
         kill_point("trial", stem)
         health = result.final_map.health()  # the backend's own check (ipp.map)
         if not health["covariance_ok"]:
@@ -305,7 +305,8 @@ def run_trial(cfg: DictConfig) -> Outcome:
                 "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
                 "status": "ok", "budget": float(cfg.budget),
                 "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
-                "fallbacks": fallbacks, **health, "wall_s": time.perf_counter() - started}
+                "fallbacks": fallbacks, **health, **getattr(result, "meta", {}),  # ipp.fleet: starts, learned
+                "wall_s": time.perf_counter() - started}
         _write_aux(results_dir, stem, scene, truth, result,
                    frame_cap(cfg.records.frames, cfg.records.frames_mb, scene.n_facets))
         records.write_table(target, table, meta)  # last: its presence means the trial is complete

@@ -40,6 +40,21 @@ metrics:
 field:                     # merged into the field group's node; read by the sweep, not passed to the field function
   fixed: false             # true (authors): one field for every trial, drawn from the seed alone, not (seed, trial)
 
+prior:                     # merged into the prior group's node; read by the sweep (ipp.learn), not passed to the prior
+  learn: false             # true: re-estimate σ_f² and l in flight by maximum marginal likelihood (prior=mgp, map=dense)
+  learn_every: 1           # re-estimate before every n-th replan (of any UAV), from the first on
+  learn_variance: [0.01, 100.0]  # bounds of σ_f² (continuous)
+  learn_lengthscale: [1.0, 15.0] # bounds of l in m: the grid l0·2^(k/learn_per_octave) within them
+  learn_per_octave: 4      # grid values of l per doubling (each one repaired F×F once per scene, cached)
+
+fleet:                     # issue 16: N UAVs sharing one map (ipp.fleet); size 1 is the paper's single UAV
+  size: 1                  # UAVs, each with the whole budget, flying at the same time
+  separation: 2.0          # m: no two UAVs closer at any sampled time (checked before flying, never violated)
+  start: nearest           # nearest: side by side near UAV 0's start, `spacing` apart | spread: farthest-point
+  spacing: 4.0             # m between start poses (start=nearest)
+  starts: null             # [[x, y, z, yaw], ...] one per UAV: overrides the rule (e.g. per scene)
+  retries: 2               # replans of a plan that breaks the separation before hovering one camera period instead
+
 options:                   # a setting of ONE option of a group, here so that one override (or the protocol) reaches
                            # it in a sweep over every option: that option's yaml takes it by interpolation; a trial
                            # records only the options its own settings use (ipp.sweep.recorded_config)

@@ -1,0 +1,115 @@
+"""In-flight hyperparameter learning (ipp.learn): the likelihood against a naive reference over the raw readings,
+the recovery of a GP-drawn field's hyperparameters, and the re-fused map against batch GP regression."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ipp.fields import gp
+from ipp.learn import (GeodesicMatern, LearnError, Learner, fit, lengthscale_grid, log_marginal_likelihood,
+                       merge_readings, refit_map)
+from ipp.priors import LENGTHSCALE, matern32, mgp
+
+
+@pytest.fixture(scope="module")
+def kernel(small_tank):
+    return GeodesicMatern(small_tank, 0.5)
+
+
+def _readings(scene, truth, rng, count, noise=(0.0165, 0.04)):
+    """``count`` noisy readings of random facets (repeats included) of ``truth``."""
+    facets = rng.integers(0, scene.n_facets, count)
+    variances = rng.uniform(*noise, count)
+    return facets, truth[facets] + rng.normal(0.0, np.sqrt(variances)), variances
+
+
+def _naive_log_likelihood(cov, facets, values, noise_var, mean):
+    """log N(y; μ0, H P Hᵀ + R) of the raw readings (H selects a facet per reading), by slogdet and solve."""
+    s = cov[np.ix_(facets, facets)] + np.diag(noise_var)
+    residual = values - mean
+    sign, log_det = np.linalg.slogdet(s)
+    assert sign > 0
+    return -0.5 * residual @ np.linalg.solve(s, residual) - 0.5 * log_det - 0.5 * len(values) * math.log(2 * math.pi)
+
+
+def test_the_grid_holds_the_prior_its_double_and_half():
+    grid = lengthscale_grid((1.0, 15.0), 4)
+    assert grid[0] >= 1.0 and grid[-1] <= 15.0 and len(grid) == 16
+    for factor in (0.5, 1.0, 2.0):
+        assert np.isclose(grid, factor * LENGTHSCALE, rtol=1e-12).sum() == 1
+    np.testing.assert_allclose(grid[1:] / grid[:-1], 2 ** 0.25, rtol=1e-12)
+    with pytest.raises(LearnError, match=r"prior.learn_lengthscale=\[5.0, 1.0\], expected \[low, high\]"):
+        lengthscale_grid((5.0, 1.0))
+
+
+def test_likelihood_is_the_raw_readings_likelihood_up_to_a_constant(small_tank, kernel):
+    """Ours (merged repeats, eigen form, prior σ_f²·mgp(1, l)) against log N(y; μ0, H P Hᵀ + R) of the raw
+    readings: differences between hyperparameters agree to 1e-7."""
+    rng = np.random.default_rng(1)
+    truth = 0.5 + rng.normal(0, 1, small_tank.n_facets)
+    facets, values, noise = _readings(small_tank, truth, rng, 300)
+    assert len(np.unique(facets)) < 300  # repeats present
+    merged = merge_readings(facets, values, noise)
+    thetas = [(1.8, LENGTHSCALE), (0.4, LENGTHSCALE / 2), (5.0, 2 * LENGTHSCALE)]
+    ours = [log_marginal_likelihood(kernel, *merged, *theta) for theta in thetas]
+    # σ_f² · mgp(1, l) is mgp(σ_f², l) (test_refit_map... checks the scaling against the distances)
+    raw = [_naive_log_likelihood(theta[0] * mgp(small_tank, 1.0, theta[1]).cov, facets, values, noise, 0.5)
+           for theta in thetas]
+    np.testing.assert_allclose(np.diff(ours), np.diff(raw), rtol=0, atol=1e-7)
+
+
+def test_learned_hyperparameters_recover_a_gp_drawn_field(small_tank, kernel):
+    """Every facet of the 400-facet tank read 3 times (noise var 0.0165–0.04) of mGP draws with σ_f² = 1.82 and
+    l = 0.5× and 2× the prior's, the fit started at the prior's l and σ_f² = 0.1: l within one grid step
+    (±19 %) and σ_f² within ±50 % of the truth's (one draw of a 400-facet surface pins σ_f² less tightly)."""
+    variance = 1.822118800390509
+    for seed, factor in enumerate((0.5, 2.0)):
+        truth = gp(small_tank, seed, lengthscale=factor * LENGTHSCALE)
+        rng = np.random.default_rng(10 + seed)
+        facets = np.repeat(np.arange(small_tank.n_facets), 3)
+        noise = rng.uniform(0.0165, 0.04, len(facets))
+        values = truth[facets] + rng.normal(0, np.sqrt(noise))
+        result = fit(kernel, facets, values, noise, start=(0.1, LENGTHSCALE))
+        print(f"l = {factor}×: σ² {result.variance:.3f}, l {result.lengthscale:.3f} m, "
+              f"{result.visited} length scales visited")
+        assert result.n_facets == small_tank.n_facets
+        assert abs(math.log(result.lengthscale / (factor * LENGTHSCALE))) <= math.log(2) / 4 + 1e-9
+        assert abs(math.log(result.variance / variance)) <= math.log(1.5)
+
+
+def test_refit_map_is_batch_gp_regression_under_the_new_hyperparameters(small_tank, kernel):
+    """The re-fused map (merged batch into the rebuilt prior) equals μ0 + P Hᵀ S⁻¹ (y − H μ0) and
+    P − P Hᵀ S⁻¹ H P with S = H P Hᵀ + R over the raw readings (mean and variances to 1e-9), P the repaired
+    geodesic Matérn 3/2 at the new values (built here from the distances, not from the cache)."""
+    from ipp.geodesic import facet_distances
+    from ipp.priors import nearest_psd
+
+    rng = np.random.default_rng(4)
+    truth = gp(small_tank, 5, lengthscale=2.0)
+    facets, values, noise = _readings(small_tank, truth, rng, 220)
+    lengthscale = 2 * LENGTHSCALE
+    prior = kernel.prior(0.9, lengthscale)
+    cov = nearest_psd(matern32(facet_distances(small_tank), 0.9, lengthscale))[0]
+    np.testing.assert_allclose(prior.cov, cov, rtol=0, atol=1e-12)
+    gmap = refit_map(prior, small_tank.mapped, facets, values, noise)
+    cross = cov[:, facets]  # P Hᵀ (F, m)
+    innovation = cov[np.ix_(facets, facets)] + np.diag(noise)
+    mean = 0.5 + cross @ np.linalg.solve(innovation, values - 0.5)
+    posterior = cov - cross @ np.linalg.solve(innovation, cross.T)
+    np.testing.assert_allclose(gmap.mean, mean, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(gmap.variance, np.diagonal(posterior), rtol=0, atol=1e-9)
+
+
+def test_learner_follows_its_schedule_and_rejects_bad_settings(small_tank, kernel):
+    rng = np.random.default_rng(6)
+    truth = gp(small_tank, 7)
+    facets, values, noise = _readings(small_tank, truth, rng, 150)
+    learner = Learner(kernel, 1.8, LENGTHSCALE, every=2)
+    rebuilt = [learner.maybe_refit(facets, values, noise) is not None for _ in range(5)]
+    assert rebuilt == [True, False, True, False, True] and len(learner.history) == 3
+    assert learner.variance == learner.history[-1].variance
+    with pytest.raises(LearnError, match="prior.learn_every=0, expected a positive integer"):
+        Learner(kernel, 1.8, 3.7, every=0)
+    with pytest.raises(LearnError, match=r"prior.learn_variance=\[1.0, 1.0\], expected \[low, high\]"):
+        Learner(kernel, 1.8, 3.7, variance_bounds=(1.0, 1.0))
