@@ -111,7 +111,8 @@ def _mgp_entry(scene: Scene, variance: float, lengthscale: float, key: str, cach
         repaired, min_eig, correction = nearest_psd(matern32(distances, variance, lengthscale))
         return {"cov": repaired, "min_eigenvalue": min_eig, "correction": correction}
 
-    return cached("prior", key, compute, directory=cache, keys=("cov", "min_eigenvalue", "correction"))
+    return cached("prior", key, compute, directory=cache, keys=("cov", "min_eigenvalue", "correction"),
+                  size=scene.n_facets)
 
 
 def _trace_entry(key: str, trace, cache) -> float:
@@ -218,7 +219,8 @@ def matern_euclidean(scene: Scene, variance: float = VARIANCE, lengthscale: floa
     cov = 0.5 * (cov + cov.T)
     key = content_hash(EUCLIDEAN_VERSION, scene.geometry_key, float(variance), float(lengthscale))
     entry = cached("prior-min-eig", key, lambda: {"min_eigenvalue": np.float64(
-        sla.eigvalsh(cov, subset_by_index=[0, 0], check_finite=False)[0])}, directory=cache, keys=("min_eigenvalue",))
+        sla.eigvalsh(cov, subset_by_index=[0, 0], check_finite=False)[0])}, directory=cache, keys=("min_eigenvalue",),
+        size=scene.n_facets)
     min_eig = float(entry["min_eigenvalue"])
     if min_eig < -PSD_RTOL * scene.n_facets * variance:
         raise ValueError(f"matern_euclidean: min eigenvalue {min_eig!r} of scene {scene.name!r}, expected >= "
@@ -263,5 +265,132 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
         return {"cov": 0.5 * (cov + cov.T)}
 
     key = content_hash("lbmatern-v2", scene.geometry_key, variance, lengthscale, nu, eigenpairs)  # geometry only
-    entry = cached("prior", key, compute, directory=cache, keys=("cov",))
+    entry = cached("prior", key, compute, directory=cache, keys=("cov",), size=scene.n_facets)
     return Prior("lbmatern", _constant_mean(scene, mean), entry["cov"], 0.0, 0.0)
+
+
+# -- low-rank priors (map=lowrank, ipp.map.lowrank): P = Φ C Φᵀ, nothing F×F ---------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class LowRankPrior:
+    """A prior in a K-dimensional basis: ``mean`` (F,), ``basis`` Φ (F, K), ``coef`` C (K, K) PSD, so that
+    ``P = Φ C Φᵀ`` (never formed). ``info`` is what the trial metadata records (``map``): the basis, the rank,
+    how it was chosen and ``captured``, the fraction of the full prior's trace the basis holds (its
+    truncation error is ``1 − captured``). ``min_eigenvalue`` / ``correction`` as :class:`Prior`'s."""
+
+    name: str
+    mean: np.ndarray
+    basis: np.ndarray
+    coef: np.ndarray
+    min_eigenvalue: float | None
+    correction: float
+    info: dict
+
+    @property
+    def trace(self) -> float:
+        """Tr(Φ C Φᵀ) = Tr(C ΦᵀΦ), O(F K²)."""
+        return float(np.sum(self.coef * (self.basis.T @ self.basis)))
+
+
+def lbmatern_spectrum(eigenvalues: np.ndarray, lengthscale: float, nu: float) -> np.ndarray:
+    """Borovitskiy et al. 2020, Eq. 6 with d = 2, unnormalised: ``S(λ) = (2ν/l² + λ)^(−ν−1)`` (K,)."""
+    return (2 * nu / lengthscale**2 + np.asarray(eigenvalues, dtype=np.float64)) ** (-nu - 1.0)
+
+
+def lbmatern_lowrank(scene: Scene, rank: int, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE,
+                     nu: float = 1.5, mean: float = MEAN, cache=None) -> LowRankPrior:
+    """:func:`lbmatern` with ``eigenpairs=rank``, in its own basis: Φ the ``rank`` Laplace–Beltrami
+    eigenfunctions at the facet centres (F, K), C = diag(S(λ)) scaled so that the mean facet variance is
+    ``variance`` — exactly the matrix ``lbmatern(scene, eigenpairs=rank)`` forms, but never formed.
+
+    ``captured`` is an estimate of the fraction of the infinite-rank Matérn's trace the K eigenpairs hold:
+    Σ_k S(λ_k) over Σ_k S(λ_k) plus Weyl's tail ``(A / 4π) ∫_{λ_K}^∞ S(λ) dλ = (A / 4π) (2ν/l² + λ_K)^(−ν) / ν``
+    (A the mesh area, Weyl's law N(λ) ≈ A λ / 4π for a surface)."""
+    _check_hyper("lbmatern", variance, lengthscale)
+    if not nu > 0:
+        raise ValueError(f"lbmatern: nu={nu!r}, expected a positive smoothness")
+    if isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 1:
+        raise ValueError(f"lbmatern: rank={rank!r}, expected a positive integer")
+
+    def compute():
+        eigenvalues, functions = laplace_beltrami(scene, int(rank))
+        return {"eigenvalues": eigenvalues, "functions": functions}
+
+    key = content_hash("lbmatern-basis-v1", scene.geometry_key, int(rank))  # geometry only: hyperparameters are C
+    entry = cached("prior-basis", key, compute, directory=cache, keys=("eigenvalues", "functions"), size=scene.n_facets)
+    eigenvalues, functions = np.asarray(entry["eigenvalues"]), np.asarray(entry["functions"], dtype=np.float64)
+    weights = lbmatern_spectrum(eigenvalues, lengthscale, nu)
+    norms = np.einsum("ij,ij->j", functions, functions)  # Σ_i φ_k(x_i)²
+    scale = variance * scene.n_facets / float(weights @ norms)
+    area = float(scene.areas.sum())
+    tail = area / (4 * np.pi) * (2 * nu / lengthscale**2 + eigenvalues[-1]) ** (-nu) / nu
+    captured = float(weights.sum() / (weights.sum() + tail))
+    info = {"kind": "lowrank", "basis": "laplace_beltrami", "rank": len(eigenvalues), "captured": captured,
+            "captured_estimate": "Weyl tail", "max_eigenvalue": float(eigenvalues[-1])}
+    return LowRankPrior("lbmatern", _constant_mean(scene, mean), functions, np.diag(weights * scale), 0.0, 0.0, info)
+
+
+def farthest_points(points: np.ndarray, count: int) -> np.ndarray:
+    """(count,) indices of ``points`` (N, 3) by farthest-point sampling from point 0: each next one the
+    farthest (Euclidean) from those chosen, so landmarks cover the surface evenly. Deterministic."""
+    count = min(int(count), len(points))
+    chosen = np.empty(count, dtype=np.int64)
+    chosen[0] = 0
+    nearest = np.linalg.norm(points - points[0], axis=1)
+    for i in range(1, count):
+        chosen[i] = int(np.argmax(nearest))
+        np.minimum(nearest, np.linalg.norm(points - points[chosen[i]], axis=1), out=nearest)
+    return chosen
+
+
+def mgp_nystrom(scene: Scene, landmarks: int, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE,
+                mean: float = MEAN, cache=None, geodesic_method: str = "auto") -> LowRankPrior:
+    """The geodesic Matérn 3/2 prior (Eq. 1) at scale, by Nyström on ``landmarks`` facets (L): chosen by
+    farthest-point sampling of the facet centres, geodesic distances from them only (L rows,
+    :func:`ipp.geodesic.distances_from`; the heat method above 4000 facets), then
+
+        Φ = K_FL U Λ^(−1/2)  (F, K),  C = I,   K_LL = U Λ Uᵀ,
+
+    keeping the eigenpairs of K_LL above ``PSD_RTOL · λ_max``: the kernel is not PD on a surface in general,
+    so its negative eigenvalues are dropped (the landmark-level nearest-PSD repair; ``min_eigenvalue`` and
+    ``correction`` report it as :func:`mgp` does). Φ Φᵀ equals the kernel on the landmarks and interpolates
+    it elsewhere. ``captured`` = Tr(Φ Φᵀ) / (F σ²), exact: the kernel's diagonal is σ²."""
+    from ipp.geodesic import distances_from
+
+    _check_hyper("mgp", variance, lengthscale)
+    if isinstance(landmarks, bool) or not isinstance(landmarks, (int, np.integer)) or landmarks < 1:
+        raise ValueError(f"mgp: landmarks={landmarks!r}, expected a positive integer")
+    chosen = farthest_points(scene.centers, int(landmarks))
+
+    def compute():
+        return {"distances": distances_from(scene, chosen, method=geodesic_method).astype(np.float32)}
+
+    key = content_hash("mgp-landmarks-v1", geodesic_key(scene, geodesic_method), chosen.tobytes())
+    distances = np.asarray(cached("prior-basis", key, compute, directory=cache, keys=("distances",),
+                                  size=scene.n_facets)["distances"],
+                           dtype=np.float64)  # (L, F)
+    cross = matern32(distances.T, variance, lengthscale)  # K_FL (F, L)
+    inner = cross[chosen]
+    eigenvalues, vectors = sla.eigh(0.5 * (inner + inner.T), check_finite=False)
+    keep = eigenvalues > PSD_RTOL * eigenvalues[-1]
+    basis = cross @ (vectors[:, keep] / np.sqrt(eigenvalues[keep]))
+    negative = eigenvalues[eigenvalues < 0]
+    captured = float(np.einsum("ij,ij->", basis, basis) / (scene.n_facets * variance))
+    info = {"kind": "lowrank", "basis": "nystrom", "rank": int(keep.sum()), "landmarks": len(chosen),
+            "captured": captured, "geodesic_method": geodesic_method}
+    return LowRankPrior("mgp", _constant_mean(scene, mean), basis, np.eye(basis.shape[1]), float(eigenvalues[0]),
+                        float(np.sqrt(np.sum(negative**2))), info)
+
+
+def truncated(prior: Prior, rank: int) -> LowRankPrior:
+    """A dense ``prior`` (F, F) in the basis of its ``rank`` leading eigenvectors (all of them when rank >= F:
+    exact up to round-off). ``captured`` = their eigenvalues' sum over the trace (negative ones, a repair's
+    round-off, clipped to 0)."""
+    n = len(prior.mean)
+    rank = min(int(rank), n)
+    eigenvalues, vectors = sla.eigh(prior.cov, subset_by_index=[n - rank, n - 1], check_finite=False)
+    eigenvalues = np.maximum(eigenvalues, 0.0)
+    info = {"kind": "lowrank", "basis": "eigh", "rank": rank, "captured": float(eigenvalues.sum() / prior.trace)}
+    return LowRankPrior(prior.name, prior.mean, vectors, np.diag(eigenvalues), prior.min_eigenvalue, prior.correction,
+                        info)

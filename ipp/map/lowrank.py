@@ -1,0 +1,309 @@
+"""The low-rank map backend (``map=lowrank``): P = Φ C Φᵀ in a K-dimensional basis, nothing F×F.
+
+Φ (F, K) is the prior's basis (:class:`ipp.priors.LowRankPrior`: Laplace–Beltrami eigenfunctions for
+``prior=lbmatern``, Nyström on geodesic landmarks for ``prior=mgp``, leading eigenvectors of any other dense
+prior), fixed for the mission; only the mean (F,) and the K×K coefficient matrix change. Fusion (paper
+Eq. 3–4) keeps C in square-root form, C = R Rᵀ: with ``B = r^(−1/2) ∘ Φ_V R`` (m, K) for readings of facets V
+with noise variances r,
+
+    M = I + Bᵀ B = U Uᵀ,   R⁺ = R U⁻ᵀ,   μ⁺ = μ + Φ R⁺ R⁺ᵀ Φ_Vᵀ r⁻¹ (y − μ_V),
+
+the information form of Eq. 4 (C⁺ = R M⁻¹ Rᵀ = C − C Φ_Vᵀ (Φ_V C Φ_Vᵀ + diag r)⁻¹ Φ_V C by Woodbury): PSD by
+construction, O(m K² + K³) per image, for any number m of readings (repeats included). Tr(P) over mapped
+facets is Tr(C G) with G = Φ_mᵀ Φ_m (K, K) formed once; per-facet variances are the row norms of Φ R
+(O(F K²), formed only when read, once per fusion at most).
+
+The information gain (Eq. 5) of readings V on the map as it is: with H = Rᵀ G R (K, K),
+
+    I = Tr(H) − Tr(M⁻¹ H)                      (K-space, O(|V| K² + K³))
+      = Tr((I + B Bᵀ)⁻¹ B H Bᵀ)                (reading space, O(|V|² K + |V|³), Woodbury)
+
+whichever is cheaper for |V| (repeats merged: precisions add, exact); Φ R and Φ R H are formed once per
+objective (O(F K²)), so a candidate only gathers their rows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.linalg.blas import dsyrk
+
+from ipp.map.dense import merge_repeats
+
+RANK_CAP = 4000
+"""Largest rank the rule proposes (Φ is F × K float64: 3.2 GB at 100k facets and K = 4000)."""
+
+
+def rank_rule(area: float, lengthscale: float, nu: float = 1.5, tolerance: float = 1e-3) -> int:
+    """K for ``map.rank=null``: the number of Laplace–Beltrami eigenpairs below the cut where the Matérn-ν
+    spectral density on a surface, S(λ) ∝ (2ν/l² + λ)^(−ν−1), has dropped to ``tolerance`` of S(0):
+
+        λ_cut = (2ν / l²) (tolerance^(−1/(ν+1)) − 1),   K = ⌈A λ_cut / 4π⌉ + 1   (Weyl: N(λ) ≈ A λ / 4π)
+
+    for a mesh of area A (m²); +1 for the constant eigenfunction. The tail beyond λ_cut holds about
+    tolerance^(ν/(ν+1)) of the trace (1.6 % for ν = 3/2 and 1e-3); each prior reports what its basis captured.
+    """
+    for label, value in (("area", area), ("lengthscale", lengthscale), ("nu", nu)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"rank_rule: {label}={value!r}, expected a positive number")
+    if not 0 < tolerance < 1:
+        raise ValueError(f"map.tolerance={tolerance!r}, expected a number in (0, 1)")
+    cut = 2 * nu / lengthscale**2 * (tolerance ** (-1.0 / (nu + 1.0)) - 1.0)
+    return int(min(RANK_CAP, math.ceil(area * cut / (4 * math.pi)) + 1))
+
+
+def prior(settings, scene, dense, target: str, params: dict, cache=None):
+    """The :class:`ipp.priors.LowRankPrior` of the configured prior (``target``, settings ``params``) for
+    ``map=lowrank`` with ``settings`` (:class:`ipp.map.MapSettings`).
+
+    K = ``settings.rank``, or :func:`rank_rule` of the scene's area and the prior's length scale (and ν);
+    K >= F (>= V − 2 for lbmatern's eigenpairs) is exact. ``prior=lbmatern``: its Laplace–Beltrami basis
+    (:func:`ipp.priors.lbmatern_lowrank`, the ``eigenpairs`` setting replaced by K); ``prior=mgp``: Nyström on K
+    landmarks (:func:`ipp.priors.mgp_nystrom`), or, when K >= F, the dense mGP prior's eigenvectors; any other
+    prior: ``dense()`` (within the dense size limit) and its K leading eigenvectors
+    (:func:`ipp.priors.truncated`)."""
+    from ipp import priors
+
+    name = target.rsplit(".", 1)[-1]
+    settings_of = {key: value for key, value in params.items() if key != "_target_"}
+    lengthscale = float(settings_of.get("lengthscale", priors.LENGTHSCALE))
+    nu = float(settings_of.get("nu", 1.5))
+    rule = settings.rank is None
+    rank = rank_rule(float(scene.areas.sum()), lengthscale, nu, settings.tolerance) if rule else int(settings.rank)
+    if name == "lbmatern":
+        settings_of.pop("eigenpairs", None)  # the map's rank replaces it
+        made = priors.lbmatern_lowrank(scene, rank, cache=cache, **settings_of)
+    elif name == "mgp" and rank < scene.n_facets:
+        made = priors.mgp_nystrom(scene, rank, cache=cache, **settings_of)
+    else:
+        made = priors.truncated(dense(), rank)
+    made.info.update({"rank_rule": rule, "requested_rank": rank, "tolerance": float(settings.tolerance),
+                      "planning": settings.planning})
+    return made
+
+
+class LowRankMap:
+    """Map of a scalar field over F facets with covariance P = Φ R Rᵀ Φᵀ (module docstring).
+
+    Attributes:
+        mean: (F,) posterior mean.
+        basis: (F, K) Φ, shared read-only by every copy.
+        root: (K, K) R with C = R Rᵀ.
+        mapped: (F,) bool, the facets the metrics count.
+    """
+
+    def __init__(self, mean: np.ndarray, basis: np.ndarray, coef: np.ndarray, mapped: np.ndarray | None = None):
+        """``mean`` (F,), ``basis`` Φ (F, K), ``coef`` C (K, K) symmetric PSD (its square root is taken by an
+        eigendecomposition, negative round-off clipped)."""
+        self.mean = np.array(mean, dtype=np.float64).ravel()
+        self.basis = np.ascontiguousarray(basis, dtype=np.float64)
+        n = len(self.mean)
+        if self.basis.ndim != 2 or self.basis.shape[0] != n:
+            raise ValueError(f"LowRankMap: basis has shape {self.basis.shape}, expected ({n}, K) for {n} facets")
+        k = self.basis.shape[1]
+        coef = np.asarray(coef, dtype=np.float64)
+        if coef.shape != (k, k):
+            raise ValueError(f"LowRankMap: coef has shape {coef.shape}, expected ({k}, {k}) for rank {k}")
+        for label, array in (("mean", self.mean), ("basis", self.basis), ("coef", coef)):
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"LowRankMap: {label} has NaN/inf entries, expected finite numbers")
+        self.root = _square_root(coef)
+        self.mapped = np.ones(n, dtype=bool) if mapped is None else np.array(mapped, dtype=bool).ravel()
+        if self.mapped.shape != (n,):
+            raise ValueError(f"LowRankMap: mapped has {self.mapped.size} entries, expected one per facet ({n})")
+        self._grams = (_gram(self.basis[self.mapped]), None)  # G over mapped facets; over all on first use
+        self._variance: np.ndarray | None = None
+
+    @classmethod
+    def from_prior(cls, prior, mapped: np.ndarray | None = None) -> LowRankMap:
+        return cls(prior.mean, prior.basis, prior.coef, mapped)
+
+    @property
+    def rank(self) -> int:
+        return self.basis.shape[1]
+
+    def copy(self) -> LowRankMap:
+        """An independent twin sharing the read-only basis and its Gram matrices."""
+        twin = object.__new__(LowRankMap)
+        twin.mean, twin.basis, twin.root, twin.mapped = self.mean.copy(), self.basis, self.root.copy(), self.mapped
+        twin._grams, twin._variance = self._grams, None if self._variance is None else self._variance.copy()
+        return twin
+
+    @property
+    def coef(self) -> np.ndarray:
+        """(K, K) C = R Rᵀ."""
+        return self.root @ self.root.T
+
+    # -- fusion (Eq. 3–4 in the basis) ----------------------------------------------------------------
+
+    def fuse(self, facets, values, noise_var) -> None:
+        """Fuse readings ``values`` (m,) of ``facets`` (m,) with noise variances ``noise_var`` (m,) (Eq. 3–4,
+        information form, module docstring)."""
+        facets, values, noise_var = self._check(facets, values, noise_var)
+        if len(facets):
+            self._update(facets, noise_var, values)
+
+    def fuse_covariance(self, facets, noise_var) -> None:
+        """Covariance-only update (Eq. 4)."""
+        facets, _, noise_var = self._check(facets, np.zeros(len(np.atleast_1d(facets))), noise_var)
+        if len(facets):
+            self._update(facets, noise_var, None)
+
+    def _update(self, facets: np.ndarray, noise_var: np.ndarray, values: np.ndarray | None) -> None:
+        weight = 1.0 / np.sqrt(noise_var)
+        whitened = (self.basis[facets] @ self.root) * weight[:, None]  # B (m, K)
+        information = _gram(whitened)  # Bᵀ B
+        information.flat[:: self.rank + 1] += 1.0  # M = I + BᵀB, eigenvalues >= 1
+        factor = sla.cholesky(information, lower=True, check_finite=False)  # U
+        root = sla.solve_triangular(factor, self.root.T, lower=True, check_finite=False).T  # R U⁻ᵀ
+        if values is not None:
+            residual = whitened.T @ ((values - self.mean[facets]) * weight)  # Bᵀ r^(-1/2) (y − μ_V)
+            coefficients = root @ sla.solve_triangular(factor, residual, lower=True, check_finite=False)
+            self.mean += self.basis @ coefficients  # Φ R⁺ R⁺ᵀ Φ_Vᵀ r⁻¹ (y − μ_V)
+        self.root = root
+        self._variance = None
+
+    def _check(self, facets, values, noise_var):
+        facets = np.asarray(facets, dtype=np.int64).ravel()
+        values = np.asarray(values, dtype=np.float64).ravel()
+        noise_var = np.broadcast_to(np.asarray(noise_var, dtype=np.float64), facets.shape)
+        if values.shape != facets.shape:
+            raise ValueError(f"fuse: {len(values)} values for {len(facets)} facets, expected one per facet")
+        outside = facets[(facets < 0) | (facets >= len(self.mean))]
+        if len(outside):
+            raise ValueError(f"fuse: facet index {outside[0]} out of range, expected 0..{len(self.mean) - 1}")
+        if not (np.all(noise_var > 0) and np.all(np.isfinite(noise_var))):
+            raise ValueError("fuse: noise variances must be positive and finite")
+        if not np.all(np.isfinite(values)):
+            raise ValueError("fuse: measured values must be finite")
+        return facets, values, noise_var
+
+    # -- metrics --------------------------------------------------------------------------------------
+
+    @property
+    def variance(self) -> np.ndarray:
+        """(F,) marginal variances diag(Φ C Φᵀ): row norms of Φ R, O(F K²), kept until the next fusion."""
+        if self._variance is None:
+            self._variance = _row_norms(self.basis, self.root)
+        return self._variance.copy()
+
+    def trace(self) -> float:
+        """Tr(P) over the mapped facets = Tr(Rᵀ G R), G = Φ_mᵀ Φ_m (Eq. 5's quantity)."""
+        return _trace(self.root, self._grams[0])
+
+    def trace_all(self) -> float:
+        """Tr(P) over every facet (``metrics.trace=all``)."""
+        if self._grams[1] is None:
+            self._grams = (self._grams[0], _gram(self.basis))
+        return _trace(self.root, self._grams[1])
+
+    def rmse(self, truth: np.ndarray) -> float:
+        """Root-mean-square error of the mean against the ground truth (F,) over mapped facets."""
+        error = (self.mean - truth)[self.mapped]
+        return float(np.sqrt(np.mean(error**2)))
+
+    def nll(self, truth: np.ndarray) -> float:
+        """Mean negative log-likelihood of the truth under the marginal Gaussians, over mapped facets (as the
+        dense map's: a zero variance, outside the basis' span, is floored at the smallest float)."""
+        if self._variance is None:
+            self._variance = _row_norms(self.basis, self.root)
+        variance = np.maximum(self._variance[self.mapped], np.finfo(float).tiny)
+        error = (self.mean - truth)[self.mapped]
+        return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
+
+    def information_gain(self) -> LowRankGain:
+        return LowRankGain(self)
+
+    def health(self) -> dict:
+        """What a trial records about the final map (the keys of :func:`ipp.map.dense.covariance_health`).
+
+        P = Φ R Rᵀ Φᵀ is symmetric PSD by construction, so ``covariance_ok`` is that R, Φ and the mean are
+        finite; ``final_trace`` is Tr(P) over every facet."""
+        finite = bool(np.isfinite(self.root).all() and np.isfinite(self.mean).all())
+        return {"final_symmetry_error": 0.0, "final_min_eigenvalue": None,
+                "final_trace": self.trace_all() if finite else math.nan, "covariance_ok": finite}
+
+
+class LowRankGain:
+    """The fast information gain (Eq. 5) on a fixed :class:`LowRankMap` (module docstring): Φ R (F, K) and
+    Φ R H (F, K) are formed once, a candidate gathers their rows of the facets it reads."""
+
+    def __init__(self, gmap: LowRankMap, rows: np.ndarray | None = None):
+        """``rows`` (F', K): the basis rows readings refer to (default the map's own Φ; a planning proxy
+        passes its patch rows, :mod:`ipp.map.proxy`)."""
+        basis = gmap.basis if rows is None else rows
+        self.whitened = basis @ gmap.root  # Φ R
+        self.reduction = _gram_sandwich(gmap.root, gmap._grams[0])  # H = Rᵀ G R
+        self.projected = self.whitened @ self.reduction  # Φ R H
+        self.total = float(np.trace(self.reduction))
+        self.rank = gmap.rank
+
+    def __call__(self, facets, noise_var) -> float:
+        """Gain of fusing readings of ``facets`` (m,) with variances ``noise_var`` (m,); 0 for none."""
+        facets, noise_var = merge_repeats(facets, noise_var)
+        size = len(facets)
+        if size == 0:
+            return 0.0
+        if facets[0] < 0 or facets[-1] >= len(self.whitened):
+            raise IndexError(f"information gain: facet index {facets[0] if facets[0] < 0 else facets[-1]} "
+                             f"out of range, expected 0..{len(self.whitened) - 1}")
+        weight = 1.0 / np.sqrt(noise_var)
+        whitened = self.whitened[facets] * weight[:, None]  # B (|V|, K)
+        if size >= self.rank:  # K-space: Tr(H) − Tr(M⁻¹ H), M = I + BᵀB
+            information = _gram(whitened)
+            information.flat[:: self.rank + 1] += 1.0
+            factor = sla.cho_factor(information, lower=True, check_finite=False)
+            return self.total - float(np.trace(sla.cho_solve(factor, self.reduction, check_finite=False)))
+        # reading space: Tr((I + B Bᵀ)⁻¹ B H Bᵀ)
+        inner = _gram(whitened.T)  # B Bᵀ (|V|, |V|)
+        inner.flat[:: size + 1] += 1.0
+        projected = self.projected[facets] * weight[:, None]  # B H
+        factor = sla.cho_factor(inner, lower=True, check_finite=False)
+        return float(np.sum(sla.cho_solve(factor, projected, check_finite=False) * whitened))
+
+
+def _gram(rows: np.ndarray) -> np.ndarray:
+    """(K, K) ``rowsᵀ rows`` for ``rows`` (n, K), by BLAS syrk on one triangle, mirrored."""
+    rows = np.asarray(rows, dtype=np.float64)
+    if rows.shape[0] == 0:
+        return np.zeros((rows.shape[1], rows.shape[1]))
+    upper = dsyrk(1.0, rows, trans=1, lower=0)  # Fortran rowsᵀ rows, upper triangle
+    return np.triu(upper) + np.triu(upper, 1).T
+
+
+def _square_root(coef: np.ndarray) -> np.ndarray:
+    """R (K, K) with R Rᵀ = ``coef``: its Cholesky factor when positive definite, else from an
+    eigendecomposition with negative round-off clipped (a rank-deficient C, e.g. an exact-rank prior)."""
+    symmetric = 0.5 * (coef + coef.T)
+    if np.count_nonzero(symmetric - np.diag(np.diagonal(symmetric))) == 0:
+        return np.diag(np.sqrt(np.maximum(np.diagonal(symmetric), 0.0)))  # diagonal C: its square root exactly
+    try:
+        return sla.cholesky(symmetric, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        eigenvalues, vectors = sla.eigh(symmetric, check_finite=False)
+        return vectors * np.sqrt(np.maximum(eigenvalues, 0.0))
+
+
+def _trace(root: np.ndarray, gram: np.ndarray) -> float:
+    """Tr(R Rᵀ G) = Σ (G R) ∘ R."""
+    return float(np.sum((gram @ root) * root))
+
+
+def _gram_sandwich(root: np.ndarray, gram: np.ndarray) -> np.ndarray:
+    """Rᵀ G R (K, K), exactly symmetric."""
+    sandwich = root.T @ (gram @ root)
+    return 0.5 * (sandwich + sandwich.T)
+
+
+ROW_BLOCK = 8192  # rows of Φ per block of the variance: a (block, K) temporary instead of (F, K)
+
+
+def _row_norms(basis: np.ndarray, root: np.ndarray) -> np.ndarray:
+    """(F,) Σ_k (Φ R)_ik², block by block."""
+    out = np.empty(len(basis))
+    for start in range(0, len(basis), ROW_BLOCK):
+        block = basis[start:start + ROW_BLOCK] @ root
+        out[start:start + ROW_BLOCK] = np.einsum("ij,ij->i", block, block)
+    return out
