@@ -8,6 +8,12 @@ recomputed rather than trusted: every array's zip CRC-32 is verified on load (``
 only for members read to their end), and the rebuilt entry replaces the damaged one atomically.
 Temporaries left by a writer that was killed are removed by the next writer of the same entry, under its
 lock.
+
+One-off precomputations are announced: on a miss of a kind listed in :data:`ONE_OFFS` (geodesics, the mGP prior
+and its PSD repair, the ESDF, the viewpoint library, the best-yaw table, ...) a line on stderr says what is
+computed and roughly how long it takes (a measured rate × the size the caller passes), and another one how long
+it took. The time a process spends in them (or waiting for another process computing one) adds up in
+:func:`one_off_seconds`, which the sweep's ETA leaves out.
 """
 
 from __future__ import annotations
@@ -19,9 +25,12 @@ import hashlib
 import logging
 import os
 import signal
+import sys
 import tempfile
+import time
 import zipfile
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +43,62 @@ flown, nothing written yet) when the file or trial name matches the glob. Used b
 to kill sweeps at exact points; costs one environment lookup per write."""
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class OneOff:
+    """A kind of one-off precomputation: ``what`` it is (``{size}`` is filled in), an estimate ``seconds(size,
+    workers)`` and the measurement the estimate rests on (``basis``)."""
+
+    what: str
+    seconds: Callable[[int, int], float]
+    basis: str
+
+
+ONE_OFFS = {
+    "geodesic:exact": OneOff("exact geodesic distances between {size} facet centres (Eq. 1, MMP)",
+                             lambda n, w: 0.065 * n * (n / 2224) ** 1.6 / w,
+                             "65 ms per facet at 2224 facets, growing as F^2.6 (tank: 69 s measured on 2 cores)"),
+    "geodesic:heat": OneOff("heat-method geodesic distances between {size} facet centres (Eq. 1)",
+                            lambda n, w: 0.003 * n * (n / 2000) ** 1.06 / w,
+                            "3 ms per facet at 2k facets, 0.16 s at 100k (README, Geodesics at scale)"),
+    "prior": OneOff("prior covariance of {size} facets with its PSD repair (one F×F eigendecomposition)",
+                    lambda n, w: 3.0 * (n / 2224) ** 3, "3 s at 2224 facets, F^3"),
+    "prior-min-eig": OneOff("smallest eigenvalue of the {size}-facet Euclidean Matérn prior",
+                            lambda n, w: 1.5 * (n / 2224) ** 3, "about half a full eigendecomposition, F^3"),
+    "prior-basis": OneOff("low-rank prior basis of {size} facets (Laplace–Beltrami eigenpairs or landmark "
+                          "geodesics)", lambda n, w: 2e-4 * n, "0.2 ms per facet (measured at 2k, linear)"),
+    "esdf": OneOff("collision distance field (ESDF) on {size} grid nodes",
+                   lambda n, w: 2.5e-5 * n, "25 µs per node (tank box at 0.5 m: 80k nodes, 2 s)"),
+    "library": OneOff("viewpoint library and its visibility over {size} facets",
+                      lambda n, w: 4e-3 * n, "4 ms per facet (tank: 9 s)"),
+    "yaw-table": OneOff("best-yaw table on {size} grid nodes", lambda n, w: 2e-4 * n,
+                        "0.2 ms per node (tank box: 16 s)"),
+}
+"""The announced kinds of :func:`cached` (``kind`` or ``kind:variant``), with estimates from measured rates."""
+
+_one_off = {"seconds": 0.0}  # this process's time in one-off precomputations (or waiting for another's)
+
+
+def one_off_seconds() -> float:
+    """Seconds this process has spent in one-off precomputations so far (cache misses of :data:`ONE_OFFS`
+    kinds, including waits for another process computing the same entry)."""
+    return _one_off["seconds"]
+
+
+def _say(text: str) -> None:
+    """A line on stderr; on a terminal it first clears the line (the sweep's live progress line may be there)."""
+    prefix = "\r\033[K" if sys.stderr.isatty() else ""
+    print(f"{prefix}[ipp] {text}", file=sys.stderr, flush=True)
+
+
+def format_seconds(seconds: float) -> str:
+    """``42 s``, ``3m05s``, ``2h10m``."""
+    seconds = max(0.0, float(seconds))
+    if seconds < 60:
+        return f"{seconds:.0f} s" if seconds >= 1 else f"{seconds:.1f} s"
+    minutes, rest = divmod(int(round(seconds)), 60)
+    return f"{minutes}m{rest:02d}s" if minutes < 60 else f"{minutes // 60}h{minutes % 60:02d}m"
 
 
 def kill_point(point: str, name: str) -> None:
@@ -138,10 +203,15 @@ def cached(
     compute: Callable[[], dict[str, np.ndarray]],
     directory: str | os.PathLike | None = None,
     keys: tuple[str, ...] | None = None,
+    size: int | None = None,
+    variant: str = "",
+    workers: int = 1,
 ) -> dict[str, np.ndarray]:
     """Return the arrays stored under ``kind/key``, computing and storing them on a miss.
 
-    ``keys`` lists the arrays a valid entry must hold; an entry lacking any is treated as corrupt.
+    ``keys`` lists the arrays a valid entry must hold; an entry lacking any is treated as corrupt. A miss of a
+    :data:`ONE_OFFS` kind (``kind:variant`` first, then ``kind``) is announced on stderr with what it is and an
+    estimate from ``size`` (facets or grid nodes, as the entry says) and ``workers`` (processes computing it).
     """
     folder = cache_dir(directory) / kind
     folder.mkdir(parents=True, exist_ok=True)
@@ -149,12 +219,30 @@ def cached(
     arrays = _load(path, keys)
     if arrays is not None:
         return arrays
+    one_off = ONE_OFFS.get(f"{kind}:{variant}") or ONE_OFFS.get(kind)
+    started, cpu = time.perf_counter(), time.process_time()
+    what = one_off.what.format(size=size if size is not None else "?") if one_off else kind
     with open(folder / f"{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, also if this process dies
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:  # another process computes it: say so, then wait for it
+            if one_off:
+                _say(f"waiting for another process computing the {what}")
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, also if this process dies
         arrays = _load(path, keys, quiet=True)  # another process may have finished it
         if arrays is None:
             for stale in _temporaries(path):  # only the lock holder writes this entry: these are orphans
                 stale.unlink(missing_ok=True)
+            if one_off:
+                estimate = (f"~{format_seconds(one_off.seconds(size, max(1, workers)))}"
+                            f"{f' on {workers} processes' if workers > 1 else ''} (estimate: {one_off.basis})"
+                            if size is not None else "time unknown")
+                _say(f"one-off, cached for later runs: {what}, {estimate}")
             arrays = {name: np.asarray(value) for name, value in compute().items()}
             _save_atomic(path, arrays)
+            if one_off:
+                _say(f"one-off done: {what} in {format_seconds(time.perf_counter() - started)} "
+                     f"({format_seconds(time.process_time() - cpu)} CPU in this process)")
+    if one_off:
+        _one_off["seconds"] += time.perf_counter() - started
     return arrays

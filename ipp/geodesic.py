@@ -117,7 +117,7 @@ def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs
     if n_jobs is None:
         n_jobs = available_cpus() if scene.n_facets > PARALLEL_MIN_FACETS else 1
     arrays = cached("geodesic", geodesic_key(scene, method), lambda: _compute(scene, n_jobs, method),
-                    directory=cache, keys=("distances",))
+                    directory=cache, keys=("distances",), size=scene.n_facets, variant=method, workers=n_jobs)
     return np.asarray(arrays["distances"], dtype=np.float64)
 
 

@@ -108,7 +108,7 @@ class ESDF:
         def compute() -> dict[str, np.ndarray]:
             return {"values": _mesh_sdf(scene, origin, shape, resolution)}
 
-        values = cached("esdf", key, compute, directory=directory, keys=("values",))["values"]
+        values = cached("esdf", key, compute, directory=directory, keys=("values",), size=int(np.prod(shape)))["values"]
         return cls(values=values.astype(np.float32, copy=False), origin=origin, resolution=resolution,
                    box=box, ground=ground, signed=bool(scene.watertight), key=key)
 

@@ -24,9 +24,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import os
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -46,9 +48,9 @@ from omegaconf.errors import OmegaConfBaseException
 from threadpoolctl import threadpool_limits
 
 from ipp import records
-from ipp.cache import kill_point
-from ipp.map import build_prior
+from ipp.cache import available_cpus, kill_point, one_off_seconds
 from ipp.frames import frame_cap
+from ipp.map import build_prior
 from ipp.preflight import InputError, abort, preflight
 
 STREAMS = ("field", "prior", "noise", "planner")
@@ -56,8 +58,9 @@ STREAMS = ("field", "prior", "noise", "planner")
 the same field and measurement noise in trial i (common random numbers)."""
 
 HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records")  # which, where,
-# how (records: what _aux/ keeps for the viewer): not what is computed (analysis.load.NOT_SETTINGS mirrors it). The protocol group (conf/protocol/) records no
-# name or node of its own: it only sets leaves, so equal leaves are equal configurations whatever set them.
+# how (records: what _aux/ keeps for the viewer): not what is computed (analysis.load.NOT_SETTINGS mirrors it).
+# The protocol group (conf/protocol/) records no name or node of its own: it only sets leaves, so equal leaves are
+# equal configurations whatever set them.
 SWEEP_KEYS = {"field": ("fixed",), "prior": ("learn", "learn_every", "learn_variance", "learn_lengthscale",
                                              "learn_per_octave")}
 """Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
@@ -346,12 +349,42 @@ def _format_duration(seconds: float) -> str:
     return f"{minutes}m{seconds:02d}s" if minutes else f"{seconds}s"
 
 
-def _outcomes(log: Path) -> list[Outcome]:
-    """The jobs' outcomes so far, one ``status fallbacks`` line each in ``progress.log``."""
+def _parallel(config: DictConfig) -> int:
+    """How many jobs run at once, for the ETA: joblib's ``n_jobs`` (≤ 0: all CPUs), a submitit launcher's
+    ``array_parallelism``, else 1."""
+    launcher = config.hydra.launcher
+    if "n_jobs" in launcher:
+        return int(launcher.n_jobs) if int(launcher.n_jobs) > 0 else available_cpus()
+    return int(launcher.array_parallelism) if "array_parallelism" in launcher else 1
+
+
+def _log_lines(log: Path) -> list[list[str]]:
+    """``progress.log``: one ``status fallbacks [seconds one_off_seconds]`` line per finished job."""
     if not log.exists():
         return []
-    return [Outcome(status, int(fallbacks)) for status, fallbacks in
-            (line.split() for line in log.read_text().splitlines() if line.strip())]
+    return [line.split() for line in log.read_text().splitlines() if line.strip()]
+
+
+def _outcomes(log: Path) -> list[Outcome]:
+    """The jobs' outcomes so far, one line each in ``progress.log``."""
+    return [Outcome(fields[0], int(fields[1])) for fields in _log_lines(log)]
+
+
+def _warm_seconds(log: Path) -> list[float]:
+    """Per trial that ran: its wall time minus the time it spent in one-off precomputations (computing a cache
+    entry or waiting for another process computing it: :func:`ipp.cache.one_off_seconds`)."""
+    return [max(0.0, float(fields[2]) - float(fields[3])) for fields in _log_lines(log)
+            if len(fields) >= 4 and fields[0] in ("ok", "rerun", "failed")]
+
+
+def _eta(state: dict, log: Path, done: int) -> str:
+    """Remaining jobs × the median warm trial time (one-offs excluded) / jobs at a time; unknown until a trial
+    ran."""
+    warm = _warm_seconds(log)
+    if not warm:
+        return "ETA after the first trial"
+    remaining = max(0, state["total"] - done)
+    return f"ETA {_format_duration(remaining * float(np.median(warm)) / max(1, int(state.get('workers', 1))))}"
 
 
 def _fallback_text(outcomes: list[Outcome]) -> str:
@@ -360,24 +393,50 @@ def _fallback_text(outcomes: list[Outcome]) -> str:
 
 
 def _progress_line(state_file: Path) -> str:
+    """The sweep's one progress line: trials done and failed, fallbacks, elapsed time and the ETA, which leaves
+    out the one-off precomputations (:func:`_eta`)."""
     state = json.loads(state_file.read_text())
-    outcomes = _outcomes(state_file.parent / "progress.log")
+    log = state_file.parent / "progress.log"
+    outcomes = _outcomes(log)
     done, failed = len(outcomes), sum(o.status == "failed" for o in outcomes)
     elapsed = time.time() - state["started"]
-    eta = elapsed / max(done, 1) * (state["total"] - done)  # jobs finish in parallel: wall time per job
     return (f"[ipp] {done}/{state['total']} trials done, {failed} failed, {_fallback_text(outcomes)}, "
-            f"elapsed {_format_duration(elapsed)}, ETA {_format_duration(eta)}")
+            f"elapsed {_format_duration(elapsed)}, {_eta(state, log, done)}")
 
 
-def _report_progress(outcome: Outcome) -> None:
+def _show(line: str) -> None:
+    """The live progress line: redrawn in place on a terminal (carriage return, no newline), one line per
+    update otherwise (a log file, a pipe, a SLURM job's output)."""
+    if sys.stdout.isatty():
+        print(f"\r\033[K{line}", end="", flush=True)
+    else:
+        print(line, flush=True)
+
+
+def _report_progress(outcome: Outcome, seconds: float | None = None, one_off: float = 0.0) -> None:
+    """Record a finished job (its outcome; its wall time ``seconds`` and the ``one_off`` seconds of it spent in
+    one-off precomputations, for the ETA) and show the progress line."""
     state = os.environ.get(PROGRESS_ENV)
     if not state:  # a single run (hydra.mode=RUN): say here what the summary would
         if outcome.status == "stale":
             print(f"[ipp] {STALE_NOTE.format(n=1)}", flush=True)
         return
+    timing = f" {seconds:.3f} {one_off:.3f}" if seconds is not None else ""
     with open(Path(state).parent / "progress.log", "a") as log:  # one short append per job: atomic
-        log.write(f"{outcome.status} {outcome.fallbacks}\n")
-    print(_progress_line(Path(state)), flush=True)
+        log.write(f"{outcome.status} {outcome.fallbacks}{timing}\n")
+    _show(_progress_line(Path(state)))
+
+
+class SweepLog(logging.FileHandler):
+    """Hydra's own log (the launcher's per-job listing) as a file in the sweep folder (conf/hydra/hydra_logging/
+    ipp.yaml): the folder is made on the first record, as Hydra composes the path before it exists."""
+
+    def __init__(self, filename: str, mode: str = "a", encoding: str | None = "utf-8"):
+        super().__init__(filename, mode, encoding, delay=True)
+
+    def _open(self):
+        Path(self.baseFilename).parent.mkdir(parents=True, exist_ok=True)
+        return super()._open()
 
 
 def _checked(config: DictConfig) -> int:
@@ -422,7 +481,8 @@ class SweepProgress(Callback):
         sweep_dir = Path(config.hydra.sweep.dir).absolute()
         sweep_dir.mkdir(parents=True, exist_ok=True)
         state = sweep_dir / "progress.json"
-        state.write_text(json.dumps({"total": total, "started": time.time()}))
+        state.write_text(json.dumps({"total": total, "started": time.time(), "workers": _parallel(config),
+                                     "host": socket.gethostname()}))
         (sweep_dir / "progress.log").write_text("")
         os.environ[PROGRESS_ENV] = str(state)  # inherited by joblib's workers and submitit's (local, sbatch) jobs
         print(f"[ipp] sweep of {total} trials on {_workers(config)}", flush=True)
@@ -430,6 +490,9 @@ class SweepProgress(Callback):
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
         state = Path(os.environ.pop(PROGRESS_ENV, Path(config.hydra.sweep.dir) / "progress.json"))
         outcomes = _outcomes(state.parent / "progress.log")
+        _finish(state)
+        if sys.stdout.isatty():
+            print(flush=True)  # end the live progress line
         results_dir = Path(config.results_dir).absolute()
         counts = {name: sum(o.status == name for o in outcomes) for name in STATUSES}
         print(f"[ipp] {len(outcomes)} trials: {counts['ok'] + counts['rerun']} ran, "
@@ -446,11 +509,24 @@ class SweepProgress(Callback):
             sys.exit(EXIT_FAILED)
 
 
+def _finish(state: Path) -> None:
+    """Add the sweep's end time and its one-off seconds (summed over jobs) to ``progress.json`` (the report's
+    run metadata)."""
+    try:
+        data = json.loads(state.read_text())
+    except (OSError, ValueError):
+        return
+    data["finished"] = time.time()
+    data["one_off_s"] = sum(float(f[3]) for f in _log_lines(state.parent / "progress.log") if len(f) >= 4)
+    records.write_failure(state, data)  # the atomic JSON writer
+
+
 @hydra.main(config_path="pkg://ipp.conf", config_name="config", version_base="1.3")
 def _app(cfg: DictConfig) -> str:
+    started, one_off = time.perf_counter(), one_off_seconds()
     with threadpool_limits(limits=1):  # one BLAS thread per job, also when jobs run in the main process
         outcome = run_trial(cfg)
-    _report_progress(outcome)
+    _report_progress(outcome, time.perf_counter() - started, one_off_seconds() - one_off)
     return outcome.status
 
 

@@ -129,7 +129,7 @@ def build_yaw_table(scene: Scene, camera: Camera, esdf: ESDF, spacing: float = Y
         yaws[near] = best_yaw(scene, camera, nodes[near], n_yaws)
         return {"yaws": yaws.reshape(shape)}
 
-    table = cached("yaw-table", key, compute, directory=directory, keys=("yaws",))
+    table = cached("yaw-table", key, compute, directory=directory, keys=("yaws",), size=int(np.prod(shape)))
     return YawTable(origin=np.asarray(low, dtype=np.float64), spacing=spacing, yaws=table["yaws"])
 
 
@@ -264,7 +264,7 @@ def build_library(scene: Scene, camera: Camera | None = None, esdf: ESDF | None 
         candidates = shell_positions(esdf, spacing, band, radius, margin) if positions is None else positions
         return _library_arrays(scene, camera, esdf, candidates, n_yaws, needed)
 
-    arrays = cached("library", key, compute, directory=directory, keys=_LIBRARY_KEYS)
+    arrays = cached("library", key, compute, directory=directory, keys=_LIBRARY_KEYS, size=scene.n_facets)
     views = Views(indptr=arrays["indptr"], facets=arrays["facets"], distances=arrays["distances"],
                   n_facets=scene.n_facets)
     return Library(poses=arrays["poses"], views=views, seen=arrays["seen"], source=arrays["source"])

@@ -12,6 +12,8 @@ defaults:
   - protocol: paper         # paper (its text) | authors (their code): every difference, conf/protocol/
   - experiment: null
   - override hydra/launcher: workers  # joblib, n_jobs processes; or local | slurm | ray_cluster (conf/hydra/launcher/)
+  - override hydra/hydra_logging: ipp  # Hydra's job listing into <sweep dir>/hydra.log, not the console
+  - override hydra/job_logging: ipp    # jobs' INFO logs into their files; the console gets warnings
 
 experiment_name: default   # the `experiment` column of the records; presets set it
 trials: 30                 # trials per combination (paper: 30)
