@@ -63,19 +63,21 @@ ONE_OFFS = {
                             lambda n, w: 0.003 * n * (n / 2000) ** 1.06 / w,
                             "3 ms per facet at 2k facets, 0.16 s at 100k (README, Geodesics at scale)"),
     "prior": OneOff("prior covariance of {size} facets with its PSD repair (one F×F eigendecomposition)",
-                    lambda n, w: 3.0 * (n / 2224) ** 3, "3 s at 2224 facets, F^3"),
+                    lambda n, w: 6.0 * (n / 2224) ** 3, "6 s CPU at 2224 facets on one thread, F^3"),
     "prior-min-eig": OneOff("smallest eigenvalue of the {size}-facet Euclidean Matérn prior",
-                            lambda n, w: 1.5 * (n / 2224) ** 3, "about half a full eigendecomposition, F^3"),
+                            lambda n, w: 3.0 * (n / 2224) ** 3, "assumed half the repair's eigendecomposition, F^3"),
     "prior-basis": OneOff("low-rank prior basis of {size} facets (Laplace–Beltrami eigenpairs or landmark "
-                          "geodesics)", lambda n, w: 2e-4 * n, "0.2 ms per facet (measured at 2k, linear)"),
+                          "geodesics)", lambda n, w: 2e-4 * n, "not measured: a rough 0.2 ms per facet"),
     "esdf": OneOff("collision distance field (ESDF) on {size} grid nodes",
-                   lambda n, w: 2.5e-5 * n, "25 µs per node (tank box at 0.5 m: 80k nodes, 2 s)"),
+                   lambda n, w: 5e-6 * n, "1 s CPU for the tank box's 219k nodes at 0.5 m"),
     "library": OneOff("viewpoint library and its visibility over {size} facets",
-                      lambda n, w: 4e-3 * n, "4 ms per facet (tank: 9 s)"),
-    "yaw-table": OneOff("best-yaw table on {size} grid nodes", lambda n, w: 2e-4 * n,
-                        "0.2 ms per node (tank box: 16 s)"),
+                      lambda n, w: 1e-4 * n, "0.2 s CPU for the 2224-facet tank"),
+    "yaw-table": OneOff("best-yaw table on {size} grid nodes", lambda n, w: 1.2e-3 * n,
+                        "8 s CPU for the tank box's 6859 nodes"),
 }
-"""The announced kinds of :func:`cached` (``kind`` or ``kind:variant``), with estimates from measured rates."""
+"""The announced kinds of :func:`cached` (``kind`` or ``kind:variant``), with estimates from rates measured on this
+project's 2-core machine (CPU seconds of one process; a machine shared with other jobs takes longer in wall time:
+the done line gives both)."""
 
 _one_off = {"seconds": 0.0}  # this process's time in one-off precomputations (or waiting for another's)
 
