@@ -215,9 +215,17 @@ def _setup_3d(ax, lo: np.ndarray, hi: np.ndarray, labels: bool, view: tuple[floa
         ax.set_axis_off()
 
 
+LARGE_MESH = 20_000
+"""Facets above which a 3D panel is drawn without edges and without antialiasing: the seams antialiasing
+leaves between facets are then absent, and a panel of 100k facets renders in ~2.0 s instead of ~2.6 s
+(measured at 300 dpi; 8 panels, PNG + PDF)."""
+
+
 def _mesh(ax, tri: np.ndarray, colors: np.ndarray) -> Poly3DCollection:
-    # Edges in the face colour hide the hairline seams antialiasing leaves between facets.
-    coll = Poly3DCollection(tri, facecolors=colors, edgecolors=colors, linewidths=0.2)
+    if len(tri) > LARGE_MESH:
+        coll = Poly3DCollection(tri, facecolors=colors, edgecolors="none", antialiased=False)
+    else:  # edges in the face colour hide the hairline seams antialiasing leaves between facets
+        coll = Poly3DCollection(tri, facecolors=colors, edgecolors=colors, linewidths=0.2)
     coll.set_rasterized(True)  # keeps the PDF small for thousands of facets
     ax.add_collection3d(coll)
     return coll

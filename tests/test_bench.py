@@ -126,8 +126,10 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(cli, "planning", _fake_planning)
     out = tmp_path / "out"
     ballast = np.ones(100_000_000)  # 800 MB in this process: no child may report it as its own peak
-    assert cli.main(["--full", "--out", str(out), "--facets", "300", "--repeats", "1", "--sizes", "300", "500",
-                       "--trial-budget", "10", "--exact-limit", "400"]) == 0
+    # one tiny size, tank, dense (one child per stage): the exact-geodesics path, the slopes and the memory fit
+    # are checked in-process below; --full itself is the README's benchmark, not CI's
+    assert cli.main(["--full", "--out", str(out), "--facets", "300", "--repeats", "1", "--sizes", "150",
+                       "--trial-budget", "5", "--exact-limit", "100", "--scenes", "tank", "--maps", "dense"]) == 0
     parent_peak = scale_curve._peak_mb()
     del ballast
     results = json.loads((out / "bench.json").read_text())
@@ -135,41 +137,76 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
 
     assert {"machine", "foundation", "objective", "scale"} <= set(results)
     scale = results["scale"]
-    assert scale["sizes"] == [300, 500] and [row["size"] for row in scale["rows"]] == [300, 500]
+    assert scale["sizes"] == [150] and [row["size"] for row in scale["rows"]] == [150]
     assert scale["failures"] == []
     for row in scale["rows"]:
         assert set(row["stages"]) == set(scale_curve.SCALE_STAGES)
+        assert (row["scene"], row["map"], row["prior"]) == ("tank", "dense", "mgp") and row["scene_s"] > 0
+        assert row["stages"]["compare"]["status"] == "n/a"  # a dense row compares with nothing
         for stage, entry in row["stages"].items():
+            if stage == "compare":
+                continue
             assert entry["status"] == "ok", (row["size"], stage, entry)
             assert entry["time_s"] > 0 and 0 < entry["peak_mb"] < parent_peak - 400, (row["size"], stage, entry)
         assert row["stages"]["trial"]["images"] >= 1 and row["stages"]["replan"]["evaluations"] > 0
         shares = row["stages"]["profile"]["shares"]
         assert all(value >= 0 for value in shares.values()) and sum(shares.values()) == pytest.approx(1.0)
         assert row["stages"]["objective"]["max_rel_diff"] <= 1e-9
-    exact, stand_in = scale["rows"]
-    assert exact["geodesic_stand_in"] is False and exact["geodesic_s"] > 0 and exact["geodesic_extrapolated_s"] > 0
+    (stand_in,) = scale["rows"]
     assert stand_in["geodesic_stand_in"] is True and stand_in["geodesic_extrapolated_s"] > 0
     assert stand_in["geodesic_s"] is None
-    assert {"prior", "trial", "geodesics (extrapolated)", "prior peak MB"} <= set(scale["slopes"])
+    assert stand_in["stages"]["geodesics"]["heat_per_source_s"] > 0
     assert scale["memory_fit"]["largest_stage"] in scale_curve.SCALE_STAGES
-    assert "stand-in" in printed and "largest tank in 24 GB" in printed
+    assert "stand-in" in printed and "needs two sizes" in printed
 
-    for size in (300, 500):  # the stand-in (and everything else) stayed in the removed temporary caches
+    for size in (150,):  # the stand-in (and everything else) stayed in the removed temporary caches
         key = scale_curve._geodesic_key(cylinder_tank(facets=size))
         assert not (user_cache / "geodesic" / f"{key}.npz").exists()
     assert list(temporaries.iterdir()) == []
 
 
+def test_geodesics_stage_measures_exact_mmp_in_full_up_to_the_exact_limit(tmp_path):
+    from types import SimpleNamespace
+
+    scene = cylinder_tank(facets=150)
+    out = scale_curve.stage_geodesics(scene, SimpleNamespace(exact_limit=200, cache=str(tmp_path)))
+    assert out["method"] == "exact" and out["stand_in"] is False and out["extrapolated"] is False
+    assert out["measured_s"] > 0 and out["time_s"] == out["measured_s"] and out["heat_per_source_s"] > 0
+    assert (tmp_path / "geodesic" / f"{scale_curve._geodesic_key(scene)}.npz").exists()
+
+
+def _row(facets: int, seconds: float, scene: str = "tank", map_kind: str = "dense") -> dict:
+    return {"scene": scene, "map": map_kind, "prior": "mgp", "facets": facets,
+            "stages": {"trial": {"status": "ok", "time_s": seconds, "peak_mb": 100.0 + facets**2 * 1e-6},
+                       "esdf": {"status": "shared", "time_s": seconds}}}
+
+
+def test_slopes_are_least_squares_log_log_fits_per_series():
+    """cost = 3 F^1.5 (tank, dense) and 2 F^0.8 (airliner, low-rank): the fitted slopes are 1.5 and 0.8, the
+    memory fit of a + b F² recovers a and b, and a shared stage counts as measured."""
+    rows = [_row(f, 3 * f**1.5) for f in (1000, 4000, 16000)]
+    rows += [_row(f, 2 * f**0.8, "airliner", "lowrank") for f in (2000, 32000, 100000)]
+    fitted = scale_curve.series_slopes(rows)
+    assert set(fitted) == {"tank/dense/mgp", "airliner/lowrank/mgp"}
+    assert fitted["tank/dense/mgp"]["trial"]["slope"] == pytest.approx(1.5, rel=1e-9)
+    assert fitted["airliner/lowrank/mgp"]["trial"]["slope"] == pytest.approx(0.8, rel=1e-9)
+    assert fitted["airliner/lowrank/mgp"]["esdf"]["sizes"] == 3
+    memory = scale_curve.memory_fit(rows[:3], 24.0)["stages"]["trial"]
+    assert memory["a_mb"] == pytest.approx(100.0) and memory["b_mb_per_facet2"] == pytest.approx(1e-6)
+
+
 def test_a_child_that_dies_is_reported_and_its_dependents_skipped(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "user-cache"))
     monkeypatch.setenv("IPP_TEST_KILL", "cache:esdf/*")  # SIGKILL the ESDF child as it stores its result
-    options = cli._parser().parse_args(["--sizes", "300", "--trial-budget", "5", "--repeats", "1"])
+    options = cli._parser().parse_args(["--sizes", "300", "--trial-budget", "5", "--repeats", "1", "--scenes", "tank",
+                                        "--maps", "dense"])
     result = scale_curve.scale(options)
     scale_curve.report_scale(result)
     stages = result["rows"][0]["stages"]
     assert stages["geodesics"]["status"] == stages["prior"]["status"] == "ok"
     assert stages["esdf"]["status"] == "killed" and "signal 9" in stages["esdf"]["error"]
-    assert all(stages[name]["status"] == "skipped" for name in scale_curve.SCALE_STAGES[3:])
+    assert all(stages[name]["status"] == "skipped" for name in scale_curve.SCALE_STAGES[3:-1])
+    assert stages["compare"]["status"] == "n/a"  # a dense row has nothing to compare with
     assert [(f["stage"], f["status"]) for f in result["failures"]][0] == ("esdf", "killed")
     assert "KILLED" in capsys.readouterr().out
 

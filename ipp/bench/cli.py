@@ -11,7 +11,7 @@ import numpy as np
 
 from ipp.bench import one_blas_thread, write_json
 from ipp.bench.quick import foundation, planning, report, sensing
-from ipp.bench.scale import SCALE_STAGES, report_scale, scale, stage_main
+from ipp.bench.scale import SCALE_STAGES, SCENES, heat_errors, report_heat_errors, report_scale, scale, stage_main
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -19,15 +19,29 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("results/bench"), help="folder for bench.json")
     parser.add_argument("--facets", type=int, default=2190, help="tank facet count")
     parser.add_argument("--repeats", type=int, default=5, help="repeats per timed step (median)")
-    parser.add_argument("--full", action="store_true", help="also the scale curve over --sizes (hours at 16k)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 2000, 4000, 8000, 16000],
-                        help="--full: tank facet counts")
+    parser.add_argument("--full", action="store_true",
+                        help="also the scale curve over --scenes × --sizes × --maps (hours)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 4000, 8000, 16000, 32000, 100000],
+                        help="--full: facet counts (each scene's facets= argument)")
+    parser.add_argument("--scenes", nargs="+", choices=SCENES, default=["tank", "airliner"],
+                        help="--full: scenes of the scale curve")
+    parser.add_argument("--maps", nargs="+", choices=("dense", "lowrank"), default=["dense", "lowrank"],
+                        help="--full: map backends (dense only up to --dense-limit facets)")
+    parser.add_argument("--dense-limit", type=int, default=16000,
+                        help="--full: largest mesh with dense rows (F×F mGP; ~15 min and 12 GB at 16k)")
+    parser.add_argument("--lowrank-priors", nargs="+", default=["lbmatern"], choices=("lbmatern", "mgp"),
+                        help="--full: priors of the low-rank rows")
     parser.add_argument("--trial-budget", type=float, default=120.0, help="--full: flight budget (s) of a trial")
     parser.add_argument("--exact-limit", type=int, default=2500,
                         help="--full: exact geodesics in full up to this size, above it sampled + a stand-in")
     parser.add_argument("--memory-gb", type=float, default=24.0, help="--full: memory of the projection (GB)")
+    parser.add_argument("--geodesics", action="store_true",
+                        help="only the heat method's error against exact MMP and the cylinder's closed form (~2 min)")
     parser.add_argument("--stage", choices=SCALE_STAGES, help=argparse.SUPPRESS)  # internal: one stage child
     parser.add_argument("--cache", help=argparse.SUPPRESS)
+    parser.add_argument("--scene", default="tank", help=argparse.SUPPRESS)  # internal: the stage child's row
+    parser.add_argument("--map", default="dense", help=argparse.SUPPRESS)
+    parser.add_argument("--prior", default="mgp", help=argparse.SUPPRESS)
     parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
     return parser
 
@@ -37,6 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.stage:
         return stage_main(args)
     path = args.out / "bench.json"
+    if args.geodesics:
+        with one_blas_thread():
+            errors = heat_errors()
+        report_heat_errors(errors)
+        write_json(args.out / "geodesics.json", errors)
+        print(f"wrote {args.out / 'geodesics.json'}")
+        return 0
     with one_blas_thread():
         results = _run(args)
     report(results)

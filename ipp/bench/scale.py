@@ -1,5 +1,15 @@
-"""Scale curve of ``python -m ipp.bench --full``: every stage of a trial on tanks of growing size, each stage
-in its own process (wall time and peak RSS), the growth of each cost with F and a memory projection."""
+"""Scale curve of ``python -m ipp.bench --full``: every stage of a trial on scenes (tank, airliner) of growing
+size and on each map backend that fits (``dense`` up to ``--dense-limit`` facets, ``lowrank`` at every size),
+each stage in its own process (wall time and peak RSS), the growth of each cost with F (log-log slopes per
+scene and backend), a memory projection of the dense backend, and the low-rank map's Tr(P) and RMSE against
+the dense one's on the same coverage flight where both fit (stage ``compare``).
+
+A row is (scene, size, map, prior): ``dense`` rows use the paper's mGP prior (geodesics: exact MMP up to
+``--exact-limit``, above it the heat method where ``geodesic.method=auto`` takes it, a graph stand-in
+where auto would still take exact); ``lowrank`` rows use ``--lowrank-prior`` (default ``lbmatern``, exact in
+the Laplace–Beltrami basis). The scene is built once per size (its build time is the row's ``scene_s``) and
+handed to the stage children pickled; rows of one size share its ESDF, library and yaw table (measured in
+the first row, marked ``shared`` in the others)."""
 
 from __future__ import annotations
 
@@ -12,23 +22,31 @@ from pathlib import Path
 import numpy as np
 
 from ipp.bench import interleaved_times, max_relative_difference, median_time, once, one_blas_thread, write_json
-from ipp.bench.workload import fused_gain, routes, visibility
+from ipp.bench.workload import routes, visibility
 
-SCALE_STAGES = ("geodesics", "prior", "esdf", "library", "yaw_table", "objective", "replan", "trial", "profile")
+SCALE_STAGES = ("geodesics", "prior", "esdf", "library", "yaw_table", "objective", "replan", "trial", "profile",
+                "compare")
 _WORLD = ("prior", "library", "yaw_table")
 NEEDS = {"prior": ("geodesics",), "library": ("esdf",), "yaw_table": ("esdf",), "objective": _WORLD,
-         "replan": _WORLD, "trial": _WORLD, "profile": _WORLD}
+         "replan": _WORLD, "trial": _WORLD, "profile": _WORLD, "compare": ("library", "yaw_table")}
 """Stages a stage reads from the size's cache: if one did not finish, the stage is skipped."""
+SHARED_STAGES = ("esdf", "library", "yaw_table")
+"""Stages that do not depend on the map backend: measured in the first row of a size, shared by the others."""
+NOT_FAILED = ("ok", "n/a", "shared")
+"""Statuses that are not failures: ``n/a`` a stage the row does not need (geodesics of ``lbmatern``, the
+dense comparison of a dense row or above the dense limit), ``shared`` measured in the size's first row."""
+SCENES = ("tank", "airliner")
 
 GEODESIC_SAMPLE = 24  # sources timed at every size; MMP from one source is one independent propagation
+GEODESIC_SAMPLE_LARGE, LARGE_FACETS = 4, 20_000  # above LARGE_FACETS, MMP takes seconds per source
 OBJECTIVE_TRAJECTORIES, REFERENCE_TRAJECTORIES = 20, 3
-PROFILE_GROUPS = {  # share of the trial's time: (function name, file it is defined in)
-    "pwp": ("_gram", "ipp/map/dense.py"),  # P W P formation, on the first replan (GaussianMap.cov_squared)
-    "fusion": ("fuse", "ipp/map/dense.py"),
-    "gain": ("__call__", "ipp/map/dense.py"),  # InformationGain.__call__
-    "visibility": ("views", "ipp/sensors.py"),  # Camera.views
-    "trajectories": ("through", "ipp/trajectory.py"),
-    "collision": ("__call__", "ipp/geometry.py"),  # ESDF.__call__
+PROFILE_GROUPS = {  # share of the trial's time: (function name, files it is defined in)
+    "pwp": ("_gram", ("ipp/map/dense.py",)),  # P W P formation, on the first replan (GaussianMap.cov_squared)
+    "fusion": ("fuse", ("ipp/map/dense.py", "ipp/map/lowrank.py")),
+    "gain": ("__call__", ("ipp/map/dense.py", "ipp/map/lowrank.py")),  # the backends' gain callables
+    "visibility": ("views", ("ipp/sensors.py",)),  # Camera.views
+    "trajectories": ("through", ("ipp/trajectory.py",)),
+    "collision": ("__call__", ("ipp/geometry.py",)),  # ESDF.__call__
 }
 
 
@@ -137,19 +155,28 @@ def _require_distances(scene, cache) -> None:
 
 
 def stage_geodesics(scene, options) -> dict:
-    """Exact MMP from a fixed sample of 24 facets (per-source time, extrapolated × F); the full exact
-    ``facet_distances`` up to ``exact_limit`` facets, above it a graph stand-in stored for later stages.
-    All on one core (a cold cache in a sweep spreads the sources over every core instead)."""
-    from ipp.geodesic import distances_from, facet_distances
+    """Exact MMP from a fixed sample of 24 facets (4 above 20k facets; per-source time, extrapolated × F) and
+    the heat method from the same sample; the full ``facet_distances`` the mGP prior will read (its
+    ``geodesic.method=auto`` key): exact up to ``exact_limit`` facets, else the heat method where auto takes
+    it, else a graph stand-in stored under the exact key. All on one core (a cold cache in a sweep spreads
+    the sources over every core instead). ``n/a`` for a prior that needs no geodesics."""
+    from ipp.geodesic import MATRIX_MAX_FACETS, distances_from, facet_distances, resolve_method
 
-    sources = np.random.default_rng(0).choice(scene.n_facets, GEODESIC_SAMPLE, replace=False)
-    sample_s, _ = once(lambda: distances_from(scene, sources))
-    per_source = sample_s / GEODESIC_SAMPLE
-    out = {"per_source_s": per_source, "extrapolated_s": per_source * scene.n_facets, "sample": GEODESIC_SAMPLE}
-    if options.facets <= options.exact_limit:
+    n_sample = GEODESIC_SAMPLE if scene.n_facets <= LARGE_FACETS else GEODESIC_SAMPLE_LARGE
+    sources = np.random.default_rng(0).choice(scene.n_facets, n_sample, replace=False)
+    sample_s, _ = once(lambda: distances_from(scene, sources, method="exact"))
+    heat_s, _ = once(lambda: distances_from(scene, sources, method="heat"))  # includes one factorisation
+    per_source = sample_s / n_sample
+    out = {"per_source_s": per_source, "extrapolated_s": per_source * scene.n_facets, "sample": n_sample,
+           "heat_per_source_s": heat_s / n_sample, "method": resolve_method("auto", scene.n_facets)}
+    if scene.n_facets <= options.exact_limit or (out["method"] == "heat" and scene.n_facets <= MATRIX_MAX_FACETS):
         # one process, like the sample and every other stage: the extrapolation is checked like for like
         out["measured_s"] = once(lambda: facet_distances(scene, cache=options.cache, n_jobs=1))[0]
-        out.update(time_s=out["measured_s"], stand_in=False, extrapolated=False)
+        exact = out["method"] == "exact"
+        out.update(time_s=out["measured_s"] if exact else out["extrapolated_s"], stand_in=False,
+                   extrapolated=not exact, heat_s=None if exact else out["measured_s"])
+        if not exact:
+            out["measured_s"] = None  # the exact matrix was not computed: only its extrapolation
     else:
         out["stand_in_s"] = once(lambda: write_stand_in(scene, options.cache))[0]
         out.update(time_s=out["extrapolated_s"], stand_in=True, extrapolated=True)
@@ -157,14 +184,45 @@ def stage_geodesics(scene, options) -> dict:
     return out
 
 
-def stage_prior(scene, options) -> dict:
-    """``mgp`` cold after the geodesics: reading d_g from the cache, the Matérn kernel, the nearest-PSD
-    eigendecomposition, storing the repaired matrix."""
-    from ipp.priors import mgp
+def _prior_config(name: str) -> dict:
+    """The settings of ``conf/prior/<name>.yaml`` (``_target_`` included), as the sweep passes them."""
+    from omegaconf import OmegaConf
 
-    _require_distances(scene, options.cache)
-    seconds, prior = once(lambda: mgp(scene, cache=options.cache))
-    return {"time_s": seconds, "min_eigenvalue": prior.min_eigenvalue, "correction": prior.correction}
+    return OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "prior" / f"{name}.yaml"))
+
+
+def build_bench_prior(scene, cache, map_kind: str, prior: str):
+    """The prior of a row, as the sweep builds it (:func:`ipp.map.build_prior` with the default map settings
+    of ``map_kind`` and the configured ``prior``): dense mGP reads the cached geodesics, low-rank priors build
+    their basis (and landmarks) themselves."""
+    from hydra.utils import instantiate
+
+    from ipp.map import MapSettings, build_prior
+
+    node = _prior_config(prior)
+    params = {key: value for key, value in node.items() if key != "_target_"}
+
+    def dense():
+        return instantiate(node, _partial_=True)(scene=scene, cache=cache)
+
+    return build_prior(MapSettings(kind=map_kind), scene, dense, node["_target_"], params, cache)
+
+
+def stage_prior(scene, options) -> dict:
+    """The row's prior cold: dense mGP after the geodesics (reading d_g from the cache, the Matérn kernel,
+    the nearest-PSD eigendecomposition, storing the repaired matrix); low-rank, its basis and prior."""
+    if options.prior == "mgp" and options.map == "dense":
+        _require_distances(scene, options.cache)
+    seconds, prior = once(lambda: build_bench_prior(scene, options.cache, options.map, options.prior))
+    out = {"time_s": seconds}
+    for key in ("min_eigenvalue", "correction", "rank", "truncation_error"):
+        value = getattr(prior, key, None)
+        if isinstance(value, (int, float, np.integer, np.floating)):
+            out[key] = float(value)
+    basis = getattr(prior, "basis", None)
+    if basis is not None:
+        out["rank"] = int(np.shape(basis)[1])
+    return out
 
 
 def stage_esdf(scene, options) -> dict:
@@ -198,20 +256,31 @@ def stage_yaw_table(scene, options) -> dict:
 
 
 def _world_and_prior(scene, options):
-    """The world and the mGP prior of ``scene`` from the size's cache (built by the earlier stages)."""
+    """The world and the row's prior of ``scene`` from the size's cache (built by the earlier stages)."""
     from ipp.planners import World
-    from ipp.priors import mgp
 
-    _require_distances(scene, options.cache)
-    return World.build(scene, cache=options.cache), mgp(scene, cache=options.cache)
+    if options.prior == "mgp" and options.map == "dense":
+        _require_distances(scene, options.cache)
+    return (World.build(scene, cache=options.cache),
+            build_bench_prior(scene, options.cache, options.map, options.prior))
 
 
 def _world_and_map(scene, options):
-    """The world and a fresh map of the mGP prior (the prior itself dropped: one F×F fewer in the peak)."""
-    from ipp.map import GaussianMap
+    """The world and a fresh map of the row's prior (the prior itself dropped: one F×F fewer in the peak)."""
+    from ipp.map import from_prior
 
     world, prior = _world_and_prior(scene, options)
-    return world, GaussianMap.from_prior(prior, scene.mapped)
+    return world, from_prior(prior, scene.mapped)
+
+
+def sequential_gain(gmap, views, noise) -> float:
+    """The reference of the fast gain on any backend: a copy of the map, one ``fuse_covariance`` per image
+    (its own Kalman update, Eq. 4), the drop of Tr(P) over mapped facets."""
+    posterior = gmap.copy()
+    for image in range(len(views.indptr) - 1):
+        span = slice(views.indptr[image], views.indptr[image + 1])
+        posterior.fuse_covariance(views.facets[span], noise[span])
+    return gmap.trace() - posterior.trace()
 
 
 def stage_objective(scene, options) -> dict:
@@ -233,7 +302,7 @@ def stage_objective(scene, options) -> dict:
     pairs = list(zip(views, noise, strict=True))[:checked]
 
     def sequential():
-        return [fused_gain(gmap, v, r) for v, r in pairs]
+        return [sequential_gain(gmap, v, r) for v, r in pairs]
 
     reference = sequential()
     times = interleaved_times({"fast": partial(fast, checked), "reference": sequential}, options.repeats)
@@ -250,7 +319,7 @@ def stage_replan(scene, options) -> dict:
     from ipp.planners import InformativePlanner
 
     world, gmap = _world_and_map(scene, options)
-    pwp_s, _ = once(lambda: gmap.cov_squared)
+    pwp_s = once(lambda: gmap.cov_squared)[0] if hasattr(gmap, "cov_squared") else None  # dense: P W P
     planner = InformativePlanner()
     seconds, _ = once(lambda: planner.plan(world, gmap, scene.start, 0.0, options.trial_budget,
                                            np.random.default_rng(1)))
@@ -259,22 +328,55 @@ def stage_replan(scene, options) -> dict:
             "evaluations": report.evaluations, "chosen": report.chosen}
 
 
-def _mission(scene, options):
-    """A function flying one ipp mission of ``trial_budget`` s on the heat field of seed 0."""
+def _mission(scene, options, planner=None, prior=None):
+    """A function flying one mission (default the ipp planner) of ``trial_budget`` s on the heat field of
+    seed 0, with the row's prior (or ``prior``)."""
     from ipp.fields import heat
     from ipp.mission import run_mission
     from ipp.planners import InformativePlanner
 
-    world, prior = _world_and_prior(scene, options)
+    world, built = _world_and_prior(scene, options) if prior is None else (_world(scene, options), prior)
     truth = heat(scene, 0)
-    return lambda: run_mission(world, InformativePlanner(), prior, truth, options.trial_budget,
+    planner = InformativePlanner() if planner is None else planner
+    return lambda: run_mission(world, planner, built, truth, options.trial_budget,
                                np.random.default_rng(1), np.random.default_rng(2))
 
 
+def _world(scene, options):
+    from ipp.planners import World
+
+    return World.build(scene, cache=options.cache)
+
+
 def stage_trial(scene, options) -> dict:
-    """One ``run_mission`` with the ipp planner: wall time, images taken, replans."""
+    """One ``run_mission`` with the ipp planner: wall time, images taken, replans, final Tr(P) and RMSE."""
     seconds, result = once(_mission(scene, options))
-    return {"time_s": seconds, "images": len(result.records), "replans": int(result.records[-1]["replan"])}
+    last = result.records[-1]
+    return {"time_s": seconds, "images": len(result.records), "replans": int(last["replan"]),
+            "trace": float(last["trace"]), "rmse": float(last["rmse"])}
+
+
+def stage_compare(scene, options) -> dict:
+    """Low-rank against dense with the same prior on the same flight: the coverage planner (whose path does
+    not depend on the map) flies ``trial_budget`` s with the row's low-rank prior and with the dense prior
+    of the same name; the largest relative Tr(P) difference and the largest RMSE difference over the
+    images. ``n/a`` in dense rows and above the dense limit."""
+    from ipp.planners import CoveragePlanner
+
+    if options.prior == "mgp":
+        _require_distances(scene, options.cache)
+    flights = {}
+    for kind in ("lowrank", "dense"):
+        prior = build_bench_prior(scene, options.cache, kind, options.prior)
+        seconds, result = once(_mission(scene, options, CoveragePlanner(), prior))
+        flights[kind] = (seconds, np.array([(r["trace"], r["rmse"]) for r in result.records]))
+        del prior
+    (low_s, low), (dense_s, dense) = flights["lowrank"], flights["dense"]
+    trace_rel = np.abs(low[:, 0] - dense[:, 0]) / np.abs(dense[:, 0])
+    return {"time_s": low_s, "dense_s": dense_s, "images": len(low), "max_trace_rel_diff": float(trace_rel.max()),
+            "final_trace_rel_diff": float(trace_rel[-1]), "max_rmse_diff": float(np.abs(low[:, 1] - dense[:, 1]).max()),
+            "final_rmse_diff": float(low[-1, 1] - dense[-1, 1]), "final_trace": float(low[-1, 0]),
+            "final_rmse": float(low[-1, 1])}
 
 
 def stage_profile(scene, options) -> dict:
@@ -305,8 +407,8 @@ def profile_shares(stats: dict) -> dict:
                 if name == "run_mission" and _in_file(file, "ipp/mission.py"))
     total = total or max(entry[3] for entry in stats.values())
     seconds = {group: sum(entry[3] for (file, _, name), entry in stats.items()
-                          if name == function and _in_file(file, suffix))
-               for group, (function, suffix) in PROFILE_GROUPS.items()}
+                          if name == function and any(_in_file(file, suffix) for suffix in suffixes))
+               for group, (function, suffixes) in PROFILE_GROUPS.items()}
     seconds["cmaes"] = sum(edge[3] for (file, _, _), entry in stats.items() if _in_package(file, "cma")
                            for caller, edge in entry[4].items() if _in_package(caller[0], "ipp"))
     shares = {group: value / total for group, value in seconds.items()}
@@ -316,23 +418,46 @@ def profile_shares(stats: dict) -> dict:
 
 STAGE_FUNCTIONS = {"geodesics": stage_geodesics, "prior": stage_prior, "esdf": stage_esdf,
                    "library": stage_library, "yaw_table": stage_yaw_table, "objective": stage_objective,
-                   "replan": stage_replan, "trial": stage_trial, "profile": stage_profile}
+                   "replan": stage_replan, "trial": stage_trial, "profile": stage_profile, "compare": stage_compare}
+
+
+def make_scene(name: str, facets: int):
+    """The bench's scene ``name`` (:data:`SCENES`) with about ``facets`` facets."""
+    from ipp.scenes import airliner, cylinder_tank
+
+    if name not in SCENES:
+        raise ValueError(f"--scenes {name!r}, expected one of {', '.join(SCENES)}")
+    return cylinder_tank(facets=facets) if name == "tank" else airliner(facets=facets)
+
+
+def _scene_file(cache: str) -> Path:
+    return Path(cache) / "_scene.pkl"
+
+
+def _load_scene(args):
+    """The size's scene, pickled by the parent into its cache (the airliner takes ~45 s to build at 100k
+    facets: once per size, not once per stage); built afresh if there is none (a stage run by hand)."""
+    import pickle
+
+    path = _scene_file(args.cache) if args.cache else None
+    if path is not None and path.exists():
+        with open(path, "rb") as handle:
+            return pickle.load(handle)
+    return make_scene(args.scene, args.facets)
 
 
 def stage_main(args) -> int:
-    """Child process: run one stage on ``cylinder_tank(facets=args.facets)``, write its metrics and this
-    process's peak RSS (imports + scene + stage) to ``args.result`` as JSON; 1 if the stage raised."""
-    from ipp.scenes import cylinder_tank
-
+    """Child process: run one stage on the size's scene, write its metrics and this process's peak RSS
+    (imports + scene + stage) to ``args.result`` as JSON; 1 if the stage raised."""
     baseline = _peak_mb()
     with one_blas_thread():
         try:
-            out = {"status": "ok", **STAGE_FUNCTIONS[args.stage](cylinder_tank(facets=args.facets), args)}
+            out = {"status": "ok", **STAGE_FUNCTIONS[args.stage](_load_scene(args), args)}
         except Exception as error:  # MemoryError included: report it, and the parent goes on
             out = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
     out.update(peak_mb=_peak_mb(), baseline_mb=baseline)
     write_json(args.result, out)
-    return 0 if out["status"] == "ok" else 1
+    return 0 if out["status"] in NOT_FAILED else 1
 
 
 def _child_env() -> dict:
@@ -345,15 +470,18 @@ def _child_env() -> dict:
     return env
 
 
-def run_stage(stage: str, size: int, cache: str, options) -> dict:
-    """Run ``stage`` for the ``size``-facet tank in a fresh interpreter (so its peak RSS is its own); a child
-    that raises, is killed (e.g. by the OOM killer) or exits without a result is reported, not raised."""
+def run_stage(stage: str, size: int, cache: str, options, scene: str = "tank", map_kind: str = "dense",
+              prior: str = "mgp") -> dict:
+    """Run ``stage`` for the ``size``-facet ``scene`` row (``map_kind``, ``prior``) in a fresh interpreter (so
+    its peak RSS is its own); a child that raises, is killed (e.g. by the OOM killer) or exits without a
+    result is reported, not raised."""
     import subprocess
 
-    result = Path(cache) / f"_{stage}.json"
+    result = Path(cache) / f"_{stage}-{map_kind}-{prior}.json"
     command = [sys.executable, "-m", "ipp.bench", "--stage", stage, "--facets", str(size), "--cache", cache,
                "--result", str(result), "--trial-budget", str(options.trial_budget),
-               "--exact-limit", str(options.exact_limit), "--repeats", str(options.repeats)]
+               "--exact-limit", str(options.exact_limit), "--repeats", str(options.repeats), "--scene", scene,
+               "--map", map_kind, "--prior", prior, "--dense-limit", str(options.dense_limit)]
     done = subprocess.run(command, capture_output=True, text=True, env=_child_env(), check=False)
     if result.exists():
         return json.loads(result.read_text())
@@ -364,30 +492,87 @@ def run_stage(stage: str, size: int, cache: str, options) -> dict:
     return {"status": "failed", "error": f"exit status {done.returncode} without a result{tail}"}
 
 
-def scale_row(size: int, options) -> dict:
-    """Every stage for ``cylinder_tank(facets=size)``, one child each, sharing a temporary cache (removed
-    after; the user's cache is never read or written). Prints a line per stage as it finishes."""
-    from ipp.scenes import cylinder_tank
+def not_applicable(stage: str, facets: int, map_kind: str, prior: str, options) -> str | None:
+    """Why ``stage`` does not apply to a row (its ``n/a`` note), or None: only dense mGP reads F×F geodesics;
+    only a low-rank row within the dense limit has a dense map to compare with."""
+    from ipp.map.dense import MAX_FACETS
 
-    scene = cylinder_tank(facets=size)
-    row = {"size": size, "facets": scene.n_facets, "mapped": int(scene.mapped.sum()), "stages": {}}
-    with tempfile.TemporaryDirectory(prefix=f"ipp-bench-{size}-") as cache:
-        for stage in SCALE_STAGES:
-            missing = [need for need in NEEDS.get(stage, ()) if row["stages"][need]["status"] != "ok"]
-            row["stages"][stage] = ({"status": "skipped", "error": f"needs {', '.join(missing)}"} if missing
-                                    else run_stage(stage, size, cache, options))
-            entry = row["stages"][stage]
-            peak = f"   peak {entry['peak_mb']:.0f} MB" if entry["status"] == "ok" else f"   {entry.get('error', '')}"
-            print(f"  [{scene.n_facets} facets] {stage:<10} {_cell(entry):>10}{peak}", flush=True)
-    geodesics = row["stages"]["geodesics"]
-    row.update(geodesic_stand_in=geodesics.get("stand_in"), geodesic_per_source_s=geodesics.get("per_source_s"),
-               geodesic_extrapolated_s=geodesics.get("extrapolated_s"), geodesic_s=geodesics.get("measured_s"))
-    return row
+    if stage == "geodesics" and (map_kind, prior) != ("dense", "mgp"):
+        return f"map={map_kind} prior={prior} reads no F×F geodesics"
+    if stage == "compare" and (map_kind == "dense" or facets > min(options.dense_limit, MAX_FACETS)):
+        return "needs a low-rank row within the dense limit"
+    return None
+
+
+def lowrank_available() -> bool:
+    """Whether the low-rank backend (``ipp.map.lowrank``) is installed in this checkout."""
+    import importlib.util
+
+    return importlib.util.find_spec("ipp.map.lowrank") is not None
+
+
+def row_kinds(facets: int, options) -> list[tuple[str, str]]:
+    """The (map, prior) rows of a size: dense mGP within the dense limit, low-rank ``--lowrank-prior`` at
+    every size (when ``--maps`` asks for it and the backend exists)."""
+    from ipp.map.dense import MAX_FACETS
+
+    kinds = []
+    if "dense" in options.maps and facets <= min(options.dense_limit, MAX_FACETS):
+        kinds.append(("dense", "mgp"))
+    if "lowrank" in options.maps and lowrank_available():
+        kinds += [("lowrank", prior) for prior in options.lowrank_priors]
+    return kinds
+
+
+def scale_rows(scene_name: str, size: int, options) -> list[dict]:
+    """Every stage of every (map, prior) row of the ``size``-facet ``scene_name``, one child each, sharing a
+    temporary cache (removed after; the user's cache is never read or written). Prints a line per stage
+    as it finishes."""
+    import pickle
+
+    scene_s, scene = once(lambda: make_scene(scene_name, size))
+    rows, shared = [], {}
+    with tempfile.TemporaryDirectory(prefix=f"ipp-bench-{scene_name}-{size}-") as cache:
+        with open(_scene_file(cache), "wb") as handle:
+            pickle.dump(scene, handle)
+        for map_kind, prior in row_kinds(scene.n_facets, options):
+            row = {"scene": scene_name, "size": size, "facets": scene.n_facets, "mapped": int(scene.mapped.sum()),
+                   "map": map_kind, "prior": prior, "scene_s": scene_s, "stages": {}}
+            for stage in SCALE_STAGES:
+                missing = [need for need in NEEDS.get(stage, ())
+                           if row["stages"][need]["status"] not in NOT_FAILED]
+                note = not_applicable(stage, scene.n_facets, map_kind, prior, options)
+                if note:
+                    entry = {"status": "n/a", "error": note}
+                elif missing:
+                    entry = {"status": "skipped", "error": f"needs {', '.join(missing)}"}
+                elif stage in shared:
+                    entry = {**shared[stage], "status": "shared", "measured": shared[stage]}
+                else:
+                    entry = run_stage(stage, size, cache, options, scene_name, map_kind, prior)
+                    if stage in SHARED_STAGES and entry["status"] == "ok":
+                        shared[stage] = entry
+                row["stages"][stage] = entry
+                peak = (f"   peak {entry['peak_mb']:.0f} MB" if entry["status"] == "ok"
+                        else f"   {entry.get('error', '')}")
+                print(f"  [{scene_name} {scene.n_facets} {map_kind} {prior}] {stage:<10} {_cell(entry):>10}{peak}",
+                      flush=True)
+            geodesics = row["stages"]["geodesics"]
+            row.update(geodesic_stand_in=geodesics.get("stand_in"),
+                       geodesic_per_source_s=geodesics.get("per_source_s"),
+                       geodesic_extrapolated_s=geodesics.get("extrapolated_s"), geodesic_s=geodesics.get("measured_s"))
+            rows.append(row)
+    return rows
+
+
+def scale_row(size: int, options) -> dict:
+    """The first row of :func:`scale_rows` for the tank (dense mGP where it fits)."""
+    return scale_rows("tank", size, options)[0]
 
 
 def _value(row: dict, stage: str, key: str):
     entry = row["stages"].get(stage, {})
-    return entry.get(key) if entry.get("status") == "ok" else None
+    return entry.get(key) if entry.get("status") in ("ok", "shared") else None
 
 
 SLOPES = {"geodesics (extrapolated)": ("geodesics", "extrapolated_s"), "geodesics (measured)":
@@ -398,16 +583,26 @@ SLOPES = {"geodesics (extrapolated)": ("geodesics", "extrapolated_s"), "geodesic
 
 
 def slopes(rows: list[dict]) -> dict:
-    """Log-log slope of each cost (:data:`SLOPES`, and every stage's peak MB) against F between the smallest
-    and the largest tank where it was measured: cost ∝ F^slope."""
+    """Log-log slope of each cost (:data:`SLOPES`, and every stage's peak MB) against F: a least-squares fit
+    of log cost on log F over every size where it was measured (cost ∝ F^slope), with the facet range."""
     keys = {**SLOPES, **{f"{stage} peak MB": (stage, "peak_mb") for stage in SCALE_STAGES}}
     out = {}
     for name, (stage, key) in keys.items():
         points = sorted((row["facets"], _value(row, stage, key)) for row in rows if _value(row, stage, key))
         if len(points) >= 2 and points[-1][0] > points[0][0]:
-            (f0, c0), (f1, c1) = points[0], points[-1]
-            out[name] = {"slope": float(np.log(c1 / c0) / np.log(f1 / f0)), "from_facets": f0, "to_facets": f1}
+            f, c = np.log(np.array(points, dtype=float)).T
+            out[name] = {"slope": float(np.polyfit(f, c, 1)[0]), "from_facets": points[0][0],
+                         "to_facets": points[-1][0], "sizes": len(points)}
     return out
+
+
+def series_slopes(rows: list[dict]) -> dict:
+    """:func:`slopes` per series ``"scene/map/prior"`` (rows of one scene, backend and prior)."""
+    groups: dict[str, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(f"{row.get('scene', 'tank')}/{row.get('map', 'dense')}/{row.get('prior', 'mgp')}",
+                          []).append(row)
+    return {name: slopes(members) for name, members in groups.items()}
 
 
 def memory_fit(rows: list[dict], limit_gb: float) -> dict:
@@ -436,16 +631,23 @@ def memory_fit(rows: list[dict], limit_gb: float) -> dict:
 def scale(options, on_row=None) -> dict:
     """The scale curve: :func:`scale_row` per size, then slopes and the memory fit; ``on_row(partial)`` is
     called after each size (to save progress on runs of hours)."""
-    out = {"sizes": list(options.sizes), "trial_budget": options.trial_budget, "exact_limit": options.exact_limit,
-           "rows": [], "slopes": {}, "memory_fit": {}, "failures": []}
-    for size in options.sizes:
-        out["rows"].append(scale_row(size, options))
-        out["slopes"], out["memory_fit"] = slopes(out["rows"]), memory_fit(out["rows"], options.memory_gb)
-        out["failures"] = [{"size": row["size"], "facets": row["facets"], "stage": stage, "status": entry["status"],
-                            "error": entry.get("error", "")} for row in out["rows"]
-                           for stage, entry in row["stages"].items() if entry["status"] != "ok"]
-        if on_row is not None:
-            on_row(out)
+    out = {"sizes": list(options.sizes), "scenes": list(options.scenes), "maps": list(options.maps),
+           "trial_budget": options.trial_budget, "exact_limit": options.exact_limit,
+           "dense_limit": options.dense_limit, "lowrank_available": lowrank_available(),
+           "rows": [], "slopes": {}, "series_slopes": {}, "memory_fit": {}, "failures": []}
+    for scene_name in options.scenes:
+        for size in options.sizes:
+            out["rows"] += scale_rows(scene_name, size, options)
+            dense_tank = [row for row in out["rows"] if row["map"] == "dense" and row["scene"] == scene_name]
+            out["slopes"] = slopes([row for row in out["rows"] if row["map"] == "dense" and row["scene"] == "tank"])
+            out["series_slopes"] = series_slopes(out["rows"])
+            out["memory_fit"] = memory_fit(dense_tank, options.memory_gb)
+            out["failures"] = [{"scene": row["scene"], "size": row["size"], "facets": row["facets"],
+                                "map": row["map"], "stage": stage, "status": entry["status"],
+                                "error": entry.get("error", "")} for row in out["rows"]
+                               for stage, entry in row["stages"].items() if entry["status"] not in NOT_FAILED]
+            if on_row is not None:
+                on_row(out)
     return out
 
 
@@ -460,20 +662,21 @@ def _duration(seconds: float | None) -> str:
 
 
 def _status(entry: dict) -> str:
-    """What a table shows for a stage that did not finish: FAILED, KILLED or skipped."""
+    """What a table shows for a stage that did not finish: FAILED, KILLED, skipped or n/a."""
     status = entry.get("status", "-")
-    return status if status == "skipped" else status.upper()
+    return status if status in ("skipped", "n/a") else status.upper()
 
 
 def _cell(entry: dict) -> str:
-    """A stage's time, ``*`` if extrapolated, or its status."""
-    if entry.get("status") != "ok":
+    """A stage's time, ``*`` if extrapolated, ``=`` if shared with the size's first row, or its status."""
+    if entry.get("status") not in ("ok", "shared"):
         return _status(entry)
-    return _duration(entry.get("time_s")) + ("*" if entry.get("extrapolated") else "")
+    mark = "*" if entry.get("extrapolated") else "=" if entry.get("status") == "shared" else ""
+    return _duration(entry.get("time_s")) + mark
 
 
 def _megabytes(entry: dict) -> str:
-    return f"{entry['peak_mb']:.0f}" if entry.get("status") == "ok" else _status(entry)
+    return f"{entry['peak_mb']:.0f}" if entry.get("status") in ("ok", "shared") else _status(entry)
 
 
 def _table(title: str, columns: list[tuple[str, int]], rows: list[list[str]]) -> None:
@@ -487,27 +690,36 @@ def report_scale(result: dict) -> None:
     """Print the scale curve: times, peak memory, geodesic extrapolation, objective, replan and trial
     details, profile shares, slopes, memory projection and failures."""
     rows = result["rows"]
-    head = [("size", 7), ("facets", 8)]
-    lead = [[str(row["size"]), str(row["facets"])] for row in rows]
-    names = {"objective": "P W P"}
-    _table(f"scale curve, cylinder tank (one process per stage, 1 BLAS thread; trials of {result['trial_budget']:g}"
-           " s); wall time", head + [(names.get(s, s), 11) for s in SCALE_STAGES],
-           [lead[i] + [_cell(row["stages"][s]) for s in SCALE_STAGES] for i, row in enumerate(rows)])
+    head = [("scene", 9), ("facets", 8), ("map", 8), ("prior", 9)]
+    lead = [[row.get("scene", "tank"), str(row["facets"]), row.get("map", "dense"), row.get("prior", "mgp")]
+            for row in rows]
+    names = {"objective": "gain"}
+    _table(f"scale curve (one process per stage, 1 BLAS thread; trials of {result['trial_budget']:g} s); wall time",
+           head + [("scene", 9)] + [(names.get(s, s), 11) for s in SCALE_STAGES],
+           [lead[i] + [_duration(row.get("scene_s"))] + [_cell(row["stages"][s]) for s in SCALE_STAGES]
+            for i, row in enumerate(rows)])
+    print("  * extrapolated (geodesics: exact MMP from a sample of sources × F); = shared with the size's first row")
     if any(row["geodesic_stand_in"] for row in rows):
-        print(f"  * extrapolated from {GEODESIC_SAMPLE} MMP sources × F; above {result['exact_limit']} facets the"
-              " later stages ran on a graph stand-in for d_g (geodesic_stand_in), not on exact geodesics")
+        print(f"  above {result['exact_limit']} facets where geodesic.method=auto takes exact MMP, the later stages"
+              " ran on a graph stand-in for d_g (geodesic_stand_in), not on exact geodesics")
+    if not result.get("lowrank_available", True):
+        print("  map=lowrank: ipp.map.lowrank is not in this checkout, no low-rank rows")
     _table("peak RSS per stage (MB; each stage alone in a fresh process, imports included)",
            head + [(names.get(s, s), 11) for s in SCALE_STAGES],
            [lead[i] + [_megabytes(row["stages"][s]) for s in SCALE_STAGES] for i, row in enumerate(rows)])
     _report_details(rows, head, lead)
-    span = (rows[0]["facets"], rows[-1]["facets"]) if rows else None
+    span = None
 
     def growth_of(name: str, entry: dict) -> str:  # the facet range where it differs from the whole curve's
         other = (entry["from_facets"], entry["to_facets"])
         return f"{name} ∝ F^{entry['slope']:.1f}" + (f" ({other[0]}–{other[1]})" if other != span else "")
 
-    growth = [growth_of(name, entry) for name, entry in result["slopes"].items() if "peak" not in name]
-    print("growth with F (log-log slope, smallest to largest tank): " + (", ".join(growth) or "needs two sizes"))
+    for series, fitted in (result.get("series_slopes") or {"tank/dense/mgp": result["slopes"]}).items():
+        members = [row["facets"] for row in rows
+                   if f"{row.get('scene', 'tank')}/{row.get('map', 'dense')}/{row.get('prior', 'mgp')}" == series]
+        span = (min(members), max(members)) if members else None
+        growth = [growth_of(name, entry) for name, entry in fitted.items() if "peak" not in name]
+        print(f"growth with F, {series} (log-log least-squares slope): " + (", ".join(growth) or "needs two sizes"))
     fit = result["memory_fit"]
     if fit.get("largest_facets"):
         stage = fit["stages"][fit["binding"]]
@@ -518,10 +730,12 @@ def report_scale(result: dict) -> None:
         print(f"largest tank in {fit.get('limit_gb', 24):g} GB: not projected (needs peaks growing with F at two "
               "sizes)")
     for failure in result["failures"]:
-        print(f"  {failure['facets']} facets, {failure['stage']}: {failure['status']}: {failure['error']}")
+        print(f"  {failure.get('scene', 'tank')} {failure['facets']} facets {failure.get('map', 'dense')}, "
+              f"{failure['stage']}: {failure['status']}: {failure['error']}")
 
 
 def _report_details(rows: list[dict], head: list, lead: list) -> None:
+    """The per-stage detail tables of :func:`report_scale`."""
     def stage(row, name, key, form=_duration):
         value = _value(row, name, key)
         return "-" if value is None else form(value)
@@ -530,11 +744,14 @@ def _report_details(rows: list[dict], head: list, lead: list) -> None:
         measured, extrapolated = row["geodesic_s"], row["geodesic_extrapolated_s"]
         return f"{extrapolated / measured - 1:+.0%}" if measured and extrapolated else "-"
 
-    _table("geodesics: exact MMP per source, extrapolated to all F sources, and measured in full", head + [
-        ("per source", 12), ("extrapolated", 14), ("measured", 11), ("error", 8), ("stand-in", 10)],
+    _table("geodesics: exact MMP per source, extrapolated to all F sources, and measured in full; the heat "
+           "method per source (with its factorisation) and in full", head + [
+        ("per source", 12), ("extrapolated", 14), ("measured", 11), ("error", 8), ("heat/src", 10),
+        ("heat full", 11), ("stand-in", 10)],
         [lead[i] + [stage(row, "geodesics", "per_source_s"), stage(row, "geodesics", "extrapolated_s"),
-                    stage(row, "geodesics", "measured_s"), error(row),
-                    "yes" if row["geodesic_stand_in"] else "no"] for i, row in enumerate(rows)])
+                    stage(row, "geodesics", "measured_s"), error(row), stage(row, "geodesics", "heat_per_source_s"),
+                    stage(row, "geodesics", "heat_s"), "yes" if row["geodesic_stand_in"] else "no"]
+         for i, row in enumerate(rows)])
     _table("objective (per evaluation), replan (P W P formed before) and trial", head + [
         ("P W P", 10), ("fast gain", 11), ("Kalman", 10), ("speedup", 9), ("max rel", 9), ("replan", 10),
         ("greedy", 10), ("CMA-ES", 10), ("evals", 7), ("trial", 10), ("images", 8), ("replans", 8)],
@@ -545,7 +762,95 @@ def _report_details(rows: list[dict], head: list, lead: list) -> None:
                     stage(row, "replan", "evaluations", str), stage(row, "trial", "time_s"),
                     stage(row, "trial", "images", str), stage(row, "trial", "replans", str)]
          for i, row in enumerate(rows)])
+    _table("low-rank vs dense, same prior, same coverage flight (stage compare)", head + [
+        ("max |ΔTr|/Tr", 14), ("final", 10), ("max |ΔRMSE|", 13), ("final", 10), ("low-rank", 10), ("dense", 10)],
+        [lead[i] + [stage(row, "compare", "max_trace_rel_diff", "{:.1e}".format),
+                    stage(row, "compare", "final_trace_rel_diff", "{:.1e}".format),
+                    stage(row, "compare", "max_rmse_diff", "{:.1e}".format),
+                    stage(row, "compare", "final_rmse_diff", "{:+.1e}".format), stage(row, "compare", "time_s"),
+                    stage(row, "compare", "dense_s")] for i, row in enumerate(rows)])
     groups = (*PROFILE_GROUPS, "cmaes", "other")
     _table("where a trial's time goes (cProfile shares of run_mission)", head + [(g, 13) for g in groups],
            [lead[i] + [stage(row, "profile", "shares", lambda shares, g=g: f"{shares[g]:.0%}") for g in groups]
             for i, row in enumerate(rows)])
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Geodesics at scale: the heat method against exact MMP and the cylinder's closed form
+# ---------------------------------------------------------------------------------------------------------
+
+HEAT_ERROR_SOURCES = 100  # random source facets per mesh: rows of both methods to every facet
+
+
+def _relative(approx: np.ndarray, reference: np.ndarray) -> dict:
+    """Mean and max of |approx − reference| / reference over pairs with reference > 0 (not the source)."""
+    keep = reference > 0
+    error = np.abs(approx[keep] - reference[keep]) / reference[keep]
+    return {"pairs": int(keep.sum()), "mean": float(error.mean()), "max": float(error.max()),
+            "p99": float(np.quantile(error, 0.99))}
+
+
+def cylinder_side_pairs(scene, sources: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Side facets of a ``cylinder_tank`` and the smooth cylinder's distance between the centres ``sources``
+    and them, hypot(r·Δθ, Δz), with a mask of the pairs where that unrolled segment is the true geodesic
+    (shorter than 0.9 × any path over a rim: tests/test_geodesic.py derives the bound).
+
+    Returns: side (S',) facet ids, unrolled (len(sources), S') metres with NaN where not the geodesic."""
+    radius, height = scene.info["radius"], scene.info["height"]
+    centres = scene.centers
+    z = centres[:, 2]
+    side = np.flatnonzero((np.abs(scene.normals[:, 2]) < 0.2) & (z > 0) & (z < height))
+    theta = np.arctan2(centres[:, 1], centres[:, 0])
+    dtheta = np.abs(theta[sources, None] - theta[None, side])
+    dtheta = np.minimum(dtheta, 2 * np.pi - dtheta)
+    unrolled = np.hypot(radius * dtheta, z[sources, None] - z[None, side])
+    via_caps = np.minimum(z[sources, None] + z[None, side], 2 * height - z[sources, None] - z[None, side])
+    return side, np.where(unrolled < 0.9 * via_caps, unrolled, np.nan)
+
+
+def heat_errors(sizes=(2190, 8000), airliner_facets: int = 3616, n_sources: int = HEAT_ERROR_SOURCES) -> dict:
+    """Relative error of ``geodesic.method=heat`` against exact MMP (tank and airliner at the paper's
+    sizes) and of both against the cylinder's closed form on the tank's side, from ``n_sources`` random
+    facets (seed 0) to every facet; per-source times of both methods (one process)."""
+    from ipp.geodesic import distances_from
+    from ipp.scenes import airliner, cylinder_tank
+
+    out = {"n_sources": n_sources, "meshes": []}
+    scenes = [("tank", cylinder_tank(facets=size)) for size in sizes] + [("airliner", airliner(facets=airliner_facets))]
+    for name, scene in scenes:
+        sources = np.random.default_rng(0).choice(scene.n_facets, n_sources, replace=False)
+        heat_s, heat = once(lambda s=scene, src=sources: distances_from(s, src, method="heat"))
+        row = {"scene": name, "facets": scene.n_facets, "heat_per_source_s": heat_s / n_sources}
+        exact_sources = sources if scene.n_facets <= 4000 else sources[:20]  # MMP: 0.1–1 s per source
+        exact_s, exact = once(lambda s=scene, src=exact_sources: distances_from(s, src, method="exact"))
+        row["exact_per_source_s"] = exact_s / len(exact_sources)
+        row["heat_vs_exact"] = _relative(heat[:len(exact_sources)], exact)
+        if name == "tank":
+            side, unrolled = cylinder_side_pairs(scene, exact_sources)
+            keep = np.isfinite(unrolled)
+            row["heat_vs_cylinder"] = _relative(heat[:len(exact_sources)][:, side][keep], unrolled[keep])
+            row["exact_vs_cylinder"] = _relative(exact[:, side][keep], unrolled[keep])
+        out["meshes"].append(row)
+        print(f"  {name} {scene.n_facets}: " + ", ".join(
+            f"{key} mean {row[key]['mean']:.2%} max {row[key]['max']:.2%}" for key in
+            ("heat_vs_exact", "heat_vs_cylinder", "exact_vs_cylinder") if key in row)
+            + f"; per source: heat {row['heat_per_source_s'] * 1e3:.1f} ms, "
+            f"exact {row['exact_per_source_s'] * 1e3:.0f} ms",
+            flush=True)
+    return out
+
+
+def report_heat_errors(result: dict) -> None:
+    """Print :func:`heat_errors` as a table."""
+    rows = []
+    for row in result["meshes"]:
+        cells = [row["scene"], str(row["facets"])]
+        for key in ("heat_vs_exact", "heat_vs_cylinder", "exact_vs_cylinder"):
+            entry = row.get(key)
+            cells += ["-", "-"] if entry is None else [f"{entry['mean']:.2%}", f"{entry['max']:.2%}"]
+        cells += [f"{row['heat_per_source_s'] * 1e3:.1f} ms", _duration(row["exact_per_source_s"])]
+        rows.append(cells)
+    _table(f"geodesics: heat method vs exact MMP and the cylinder's closed form ({result['n_sources']} sources,"
+           " relative error)", [("scene", 9), ("facets", 8), ("heat/MMP mean", 15), ("max", 8),
+                                ("heat/cyl mean", 15), ("max", 8), ("MMP/cyl mean", 14), ("max", 8),
+                                ("heat/src", 10), ("MMP/src", 10)], rows)
