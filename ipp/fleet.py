@@ -335,6 +335,7 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
         now = ready[k]
         fuse_until(now)
         replans[k] += 1
+        tag = f"replan {replans[k]}" if n == 1 else f"uav {k} replan {replans[k]}"  # run_mission's notes for one UAV
         learn_s = nan
         if learner is not None:
             started = time.perf_counter()
@@ -354,10 +355,10 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
         while True:
             attempt += 1
             candidate = planners[k].plan(world, planning, poses[k], now, budget - now, planner_rng)
-            notes.extend(f"uav {k} replan {replans[k]}: {note}" for note in getattr(planners[k], "notes", ()))
+            notes.extend(f"{tag}: {note}" for note in getattr(planners[k], "notes", ()))
             candidate, note = world.ensure_safe(candidate)
             if note:
-                notes.append(f"uav {k} replan {replans[k]}: mission: {note}")
+                notes.append(f"{tag}: mission: {note}")
             mine = _Commitment(candidate, now, min(candidate.duration, budget - now))
             margin, raw = closest_approach(mine, others, now, min(max(horizon, mine.end), budget), SEPARATION_STEP)
             if margin >= settings.separation:
@@ -365,7 +366,7 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
                 break
             why = f"plan {attempt} comes within {raw:.2f} m of another UAV (separation {settings.separation:g} m)"
             if attempt <= settings.retries:
-                notes.append(f"uav {k} replan {replans[k]}: fleet: {why}, replanned")
+                notes.append(f"{tag}: fleet: {why}, replanned")
                 continue
             waiting = hover(world, poses[k], camera.period)
             mine = _Commitment(waiting, now, min(waiting.duration, budget - now))
@@ -373,7 +374,7 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
             if margin < settings.separation:
                 raise SeparationError(f"uav {k} at t = {now:.2f} s: hovering comes within {raw:.2f} m of another UAV, "
                                       f"expected at least fleet.separation={settings.separation:g} m; refusing to fly")
-            notes.append(f"uav {k} replan {replans[k]}: fleet: {why}, hovered {camera.period:g} s instead")
+            notes.append(f"{tag}: fleet: {why}, hovered {camera.period:g} s instead")
             trajectory = waiting
             break
         plan_s = time.perf_counter() - started

@@ -7,8 +7,16 @@ import numpy as np
 import pytest
 
 from ipp.fields import gp
-from ipp.learn import (GeodesicMatern, LearnError, Learner, fit, lengthscale_grid, log_marginal_likelihood,
-                       merge_readings, refit_map)
+from ipp.learn import (
+    GeodesicMatern,
+    Learner,
+    LearnError,
+    fit,
+    lengthscale_grid,
+    log_marginal_likelihood,
+    merge_readings,
+    refit_map,
+)
 from ipp.priors import LENGTHSCALE, matern32, mgp
 
 

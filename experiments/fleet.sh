@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Issue 16: a fleet sharing one map. 1, 2 and 3 UAVs (fleet.size) on each scene, with the same budget B per UAV
+# (B = 120 s on the tank, 240 s on the airliner) and with the same total flight time (B/N each), TRIALS trials
+# per cell (default 30, the issue's design); then the figures, the fleet table (analysis.beyond fleet) and the
+# claims report (does N UAVs with B/N each beat one with B? N with B each one with B?).
+# Usage: experiments/fleet.sh RESULTS_DIR [TRIALS] [SCENES] [PLANNERS] [extra Hydra overrides]
+#   SCENES   default "cylinder airliner"; PLANNERS default "ipp,coverage,random"
+set -euo pipefail
+out=${1:?usage: experiments/fleet.sh RESULTS_DIR [TRIALS] [SCENES] [PLANNERS] [extra overrides]}
+trials=${2:-30}
+scenes=${3:-cylinder airliner}
+planners=${4:-ipp,coverage,random}
+for scene in $scenes; do
+    case $scene in
+        cylinder) budget=120 ;;
+        airliner) budget=240 ;;
+        *) budget=$(python -c "print(120)") ;;
+    esac
+    dir="$out/$scene"
+    # equal budget per UAV: N = 1, 2, 3 with B each
+    python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=1,2,3 budget="$budget" \
+        trials="$trials" results_dir="$dir" "${@:5}"
+    # equal total flight time: N = 2, 3 with B/N each (N = 1 with B is the run above)
+    for n in 2 3; do
+        python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=$n \
+            budget="$(python -c "print($budget / $n)")" trials="$trials" results_dir="$dir" "${@:5}"
+    done
+    python -m analysis.figures "$dir" --out "$dir/_figures"
+    python -m analysis.beyond fleet "$dir" --out "$dir/_figures"
+    python -m analysis.claims "$dir" --json "$dir/_figures/claims.json"
+done
