@@ -278,6 +278,66 @@ class Camera:
         return Views(indptr=indptr, facets=facet_ids.astype(np.int64, copy=False),
                      distances=dists.astype(np.float64, copy=False), n_facets=n_facets)
 
+    def yaw_counts(self, scene: Scene, positions, yaws, weights=None) -> np.ndarray:
+        """(K, Y) how many facets (or the sum of ``weights`` (F,) over them) each pose ``(positions[k],
+        yaws[y])`` sees: ``views`` of all K × Y poses reduced to counts, without forming them.
+
+        Of the four conditions only the field of view (i) depends on the yaw: the range join (the KD-tree),
+        and the occlusion rays (iv) are shared by the Y yaws of a position, and rays are cast only for pairs
+        inside at least one yaw's field of view. Conditions i–iii use the same arithmetic as :meth:`views`
+        per yaw, so the counts equal those of ``views`` (tests/test_scale.py checks it on the tank and
+        the airliner); at 100k facets and 16 yaws this is ~4× faster than ``views`` of the K × Y poses.
+
+        Args: positions (K, 3) m; yaws (Y,) radians; weights (F,) or None (count every facet).
+        """
+        positions = checks.points("positions", positions)
+        yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
+        centers = np.ascontiguousarray(scene.centers, dtype=np.float64)
+        normals = np.ascontiguousarray(scene.normals, dtype=np.float64)
+        weights = np.ones(len(centers)) if weights is None else np.asarray(weights, dtype=np.float64)
+        counts = np.zeros((len(positions), len(yaws)))
+        tan_h = math.tan(math.radians(self.fov_h_deg) / 2)
+        tan_v = math.tan(math.radians(self.fov_v_deg) / 2)
+        cos_inc = math.cos(math.radians(self.max_incidence_deg))
+        pitch = math.radians(self.pitch_deg)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        reach = self.max_range * (1 + 1e-9) + 1e-9
+        tree = _center_tree(scene, centers)
+        chunk = max(1, CHUNK_PAIRS // max(1, len(centers)))
+        for start in range(0, len(positions), chunk):
+            block = positions[start:start + chunk]
+            pairs = cKDTree(block).sparse_distance_matrix(tree, reach, output_type="ndarray")
+            p_idx, f_idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+            v = centers[f_idx] - block[p_idx]
+            facing = -np.einsum("ij,ij->i", normals[f_idx], v)
+            seen = np.zeros((len(p_idx), len(yaws)), dtype=bool)
+            first_d = np.zeros(len(p_idx))
+            for column, yaw in enumerate(yaws):  # as in views, with the pose's yaw
+                cy, sy = math.cos(yaw), math.sin(yaw)
+                ahead = cy * v[:, 0] + sy * v[:, 1]
+                lateral = cy * v[:, 1] - sy * v[:, 0]
+                depth = cp * ahead - sp * v[:, 2]
+                vertical = sp * ahead + cp * v[:, 2]
+                ok = depth > 0.0
+                ok &= np.abs(lateral) <= depth * tan_h
+                ok &= np.abs(vertical) <= depth * tan_v
+                d = np.sqrt(depth * depth + lateral * lateral + vertical * vertical)
+                ok &= (d >= self.min_range) & (d <= self.max_range)
+                ok &= (facing >= d * cos_inc) & (facing > 0.0)
+                fresh = ok & ~seen.any(axis=1)
+                first_d[fresh] = d[fresh]  # the ray's length as views measures it for the first yaw seeing it
+                seen[:, column] = ok
+            candidate = np.flatnonzero(seen.any(axis=1))
+            if self.occlusion and len(candidate):
+                hidden = ~_unoccluded(scene, block[p_idx[candidate]], f_idx[candidate], first_d[candidate], centers)
+                seen[candidate[hidden]] = False
+            weight = weights[f_idx]
+            for column in range(len(yaws)):
+                mask = seen[:, column]
+                counts[start:start + len(block), column] = np.bincount(p_idx[mask], weights=weight[mask],
+                                                                      minlength=len(block))
+        return counts
+
     def visible(self, scene: Scene, pose) -> np.ndarray:
         """(m,) int64 sorted indices of the facets visible from one pose (4,) ``[x, y, z, yaw]`` (§IV-C)."""
         pose = np.asarray(pose, dtype=np.float64)

@@ -68,12 +68,11 @@ def _mapped_counts(scene: Scene, views: Views) -> np.ndarray:
     return np.bincount(pose_of_entry, weights=scene.mapped[views.facets], minlength=len(views)).astype(np.int64)
 
 
-def _yaw_views(scene: Scene, camera: Camera, positions: np.ndarray, n_yaws: int) -> tuple[Views, np.ndarray]:
-    """Visibility of all K × n_yaws poses (position-major) in one batch, and the (K, n_yaws) mapped counts."""
-    yaws = yaw_grid(n_yaws)
-    poses = np.column_stack([np.repeat(positions, n_yaws, axis=0), np.tile(yaws, len(positions))])
-    views = camera.views(scene, poses)
-    return views, _mapped_counts(scene, views).reshape(len(positions), n_yaws)
+def _yaw_counts(scene: Scene, camera: Camera, positions: np.ndarray, n_yaws: int) -> np.ndarray:
+    """(K, n_yaws) mapped facets seen from every position and yaw of :func:`yaw_grid`: the counts of
+    ``camera.views`` of the K × n_yaws poses, computed by :meth:`~ipp.sensors.Camera.yaw_counts` (the range
+    join and the occlusion rays shared by a position's yaws: ~4× faster at 100k facets)."""
+    return camera.yaw_counts(scene, positions, yaw_grid(n_yaws), scene.mapped).astype(np.int64)
 
 
 def best_yaw(scene: Scene, camera: Camera, positions, n_yaws: int = N_YAWS) -> np.ndarray:
@@ -84,7 +83,7 @@ def best_yaw(scene: Scene, camera: Camera, positions, n_yaws: int = N_YAWS) -> n
     """
     positions = checks.points("positions", positions)
     n_yaws = checks.count("n_yaws", n_yaws)
-    _, counts = _yaw_views(scene, camera, positions, n_yaws)
+    counts = _yaw_counts(scene, camera, positions, n_yaws)
     return yaw_grid(n_yaws)[counts.argmax(axis=1)] if len(positions) else np.zeros(0)
 
 
@@ -277,14 +276,13 @@ def _library_arrays(scene: Scene, camera: Camera, esdf: ESDF, candidates: np.nda
                     needed: float) -> dict[str, np.ndarray]:
     """Best-yaw poses of the free candidates (K, 3) that see a mapped facet, with their visibility rows."""
     source = np.flatnonzero(esdf(candidates) >= needed) if len(candidates) else np.zeros(0, np.int64)
-    views, counts = _yaw_views(scene, camera, candidates[source], n_yaws)
+    counts = _yaw_counts(scene, camera, candidates[source], n_yaws)
     best = counts.argmax(axis=1) if len(source) else np.zeros(0, np.int64)
     seen = counts[np.arange(len(source)), best]
     keep = seen > 0
     source, best, seen = source[keep], best[keep], seen[keep]
-    rows = np.flatnonzero(keep) * n_yaws + best
-    chosen = _take(views, rows)
     poses = np.column_stack([candidates[source], yaw_grid(n_yaws)[best]])
+    chosen = camera.views(scene, poses)  # rows are independent of the other poses: only the chosen yaws
     return {"poses": poses, "indptr": chosen.indptr, "facets": chosen.facets, "distances": chosen.distances,
             "seen": seen, "source": source.astype(np.int64)}
 

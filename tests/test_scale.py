@@ -131,6 +131,34 @@ def test_geodesic_methods_and_limits_fail_in_one_line(small_tank, tmp_path, monk
 
 
 # ---------------------------------------------------------------------------------------------------
+# Visibility counts per yaw (best-yaw table, library)
+# ---------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("which", ["tank", "airliner"])
+def test_yaw_counts_equal_the_views_of_every_pose(which, tank):
+    """Camera.yaw_counts shares the range join and the occlusion rays among a position's yaws: its counts
+    must be exactly those of Camera.views of all K × Y poses (the reference: one row per pose), mapped
+    facets and all facets, with and without occlusion."""
+    from ipp.scenes import airliner
+    from ipp.sensors import Camera
+    from ipp.viewpoints import yaw_grid
+
+    scene = tank if which == "tank" else airliner()
+    positions = np.random.default_rng(3).uniform(scene.box[0], scene.box[1], (150, 3))
+    yaws = yaw_grid(16)
+    for camera in (Camera(), Camera(occlusion=False)):
+        poses = np.column_stack([np.repeat(positions, len(yaws), axis=0), np.tile(yaws, len(positions))])
+        views = camera.views(scene, poses)
+        pose_of_entry = np.repeat(np.arange(len(poses)), views.counts)
+        mapped = np.bincount(pose_of_entry, weights=scene.mapped[views.facets], minlength=len(poses))
+        np.testing.assert_array_equal(camera.yaw_counts(scene, positions, yaws, scene.mapped),
+                                      mapped.reshape(len(positions), len(yaws)))
+        np.testing.assert_array_equal(camera.yaw_counts(scene, positions, yaws),
+                                      views.counts.reshape(len(positions), len(yaws)))
+        assert mapped.sum() > 1000  # the positions see something
+
+
+# ---------------------------------------------------------------------------------------------------
 # 100k facets through every scene precomputation
 # ---------------------------------------------------------------------------------------------------
 
