@@ -12,6 +12,16 @@ sd / √n, :func:`analysis.stats.ci_halfwidth`'s formula) and a verdict from the
   budget), values by zero-order hold (value(0) is the map after the first image, taken at the start pose at
   t = 0); tested on every group (one planner, prior and setting), not only the airliner's.
 
+Beyond the paper (issue 16), when the results hold the arms:
+
+- Fleet — N UAVs (``fleet.size``, the records' ``uav`` column) against one, every other setting equal, paired per
+  trial: with the same budget B per UAV, in Tr(P) and RMSE at the requested times and in the normalised area
+  ("N UAVs < 1 UAV"); with the same total flight time, N UAVs with B/N each against one with B, each at the end of
+  its own mission (stat ``end``, t = the fleet's horizon B/N; "N UAVs × B/N < 1 UAV × B").
+- Learn — hyperparameters learned in flight (``prior.learn=true``, the records' ``variance_hat``) against fixed,
+  every other setting equal (the truth's length scale included), in RMSE and NLL at the requested times and their
+  time-average over [0, T] (stat ``average``; NLL can be negative, so no normalised area).
+
 Verdicts: ``holds`` when the CI lies entirely on the claimed side of 0 (< 0 for every claim here), ``fails`` when it
 lies entirely on the other side, ``inconclusive`` when it includes 0 (or is undefined: n < 2). A claim is listed
 only where the results hold both arms; requested times beyond a group's horizon are skipped (not clipped). Groups
@@ -141,6 +151,102 @@ def _mission_claims(records: pd.DataFrame, level: float) -> tuple[list[dict], in
     return out, undefined_values(changes)
 
 
+FLEET, LEARN = "Fleet", "Learn"
+ARM_KEYS = ("fleet.", "budget", "prior.learn")
+"""Settings that define the arms of the Fleet and Learn claims (dotted prefixes of the records' config labels)."""
+
+
+def _rest(config: str) -> str:
+    """A config label ("budget=60, fleet.size=2, x=1") without the keys of :data:`ARM_KEYS` ("x=1")."""
+    parts = [p for p in str(config or "").split(", ") if p]
+    return ", ".join(p for p in parts if not p.split("=", 1)[0].startswith(ARM_KEYS))
+
+
+def trial_arms(records: pd.DataFrame) -> pd.DataFrame:
+    """One row per trial: CHOICES, config, seed, trial, stem, ``budget``, ``uavs`` (1 + the largest ``uav``; 1 for
+    records without the column), ``learned`` (any ``variance_hat`` recorded) and ``rest`` (:func:`_rest`)."""
+    keys = [*load.CHOICES, "config", "seed", "trial", "stem", "budget"]
+    frame = records.assign(uav=records["uav"] if "uav" in records else 0,
+                           variance_hat=records["variance_hat"] if "variance_hat" in records else np.nan)
+    trials = frame.groupby(keys, sort=True, dropna=False).agg(uavs=("uav", "max"), learned=("variance_hat", "count"))
+    trials = trials.reset_index()
+    trials["uavs"] = trials["uavs"].fillna(0).astype(int) + 1
+    trials["learned"] = trials["learned"] > 0
+    trials["rest"] = trials["config"].map(_rest)
+    return trials
+
+
+def _trial_value(trial: pd.DataFrame, metric: str, stat: str, t: float) -> float:
+    series_t, series_y = trial["t"].to_numpy(), trial[metric].to_numpy()
+    if stat == "area":
+        return stats.normalised_area(series_t, series_y, t)
+    if stat == "average":
+        return stats.zoh_mean(series_t, series_y, t)
+    return float(stats.zoh(series_t, series_y, [t])[0])
+
+
+def _arm_rows(records, pairs, figure, claim, metrics, points, level, config_a, config_b, baseline) -> list[dict]:
+    """Claims from ``pairs`` [(stem A, stem B)]: for each metric and (stat, t_A, t_B) of ``points``, the mean paired
+    difference A − B with its Student-t half-width."""
+    by_stem = dict(tuple(records.groupby("stem", sort=False)))
+    out = []
+    for metric in metrics:
+        for stat, t_a, t_b in points:
+            diffs = np.array([_trial_value(by_stem[a], metric, stat, t_a) - _trial_value(by_stem[b], metric, stat, t_b)
+                              for a, b in pairs])
+            diffs = diffs[np.isfinite(diffs)]
+            if len(diffs) == 0:
+                continue
+            half = stats.ci_halfwidth(diffs, level) if len(diffs) > 1 else float("nan")
+            out.append({"figure": figure, "claim": claim, "metric": metric, "stat": stat, "t": float(t_a),
+                        "mean": float(diffs.mean()), "half": float(half), "n": len(diffs), "config": config_a,
+                        "baseline": baseline, "baseline_config": config_b})
+    return out
+
+
+def _points(times: Sequence[float], horizon: float, last: str) -> list[tuple[str, float, float]]:
+    return [("value", float(t), float(t)) for t in times if t <= horizon + 1e-9] + [(last, horizon, horizon)]
+
+
+def beyond_claims(records: pd.DataFrame, times: Sequence[float], level: float) -> list[dict]:
+    """The Fleet and Learn claims of the module docstring, rows as :func:`evaluate` builds them (GROUP keys of the
+    claimed arm A)."""
+    arms = trial_arms(records)
+    out = []
+    for key, group in arms.groupby([*load.CHOICES, "rest"], sort=True):
+        base = dict(zip([*load.CHOICES, "rest"], key, strict=True))
+
+        def matched(a: pd.DataFrame, b: pd.DataFrame) -> list[tuple[str, str]]:
+            joined = a.merge(b, on=["seed", "trial"], suffixes=("_a", "_b"))
+            return list(zip(joined["stem_a"], joined["stem_b"], strict=True))
+
+        def label(frame: pd.DataFrame) -> str:
+            return str(frame["config"].iloc[0])
+
+        fixed = group[~group["learned"]]
+        single = fixed[fixed["uavs"] == 1]
+        for (uavs, budget), fleet in fixed[fixed["uavs"] > 1].groupby(["uavs", "budget"], sort=True):
+            same = single[np.isclose(single["budget"], budget)]
+            if len(same) and (pairs := matched(fleet, same)):
+                out += [{**base, **r} for r in _arm_rows(records, pairs, FLEET, f"{uavs} UAVs < 1 UAV",
+                                                          ("trace", "rmse"), _points(times, budget, "area"), level,
+                                                          label(fleet), label(same), "1 UAV")]
+            total = single[np.isclose(single["budget"], uavs * budget)]
+            if len(total) and (pairs := matched(fleet, total)):
+                out += [{**base, **r} for r in _arm_rows(records, pairs, FLEET, f"{uavs} UAVs × B/{uavs} < 1 UAV × B",
+                                                          ("trace", "rmse"), [("end", budget, uavs * budget)], level,
+                                                          label(fleet), label(total), "1 UAV × B")]
+        for (uavs, budget), learned in group[group["learned"]].groupby(["uavs", "budget"], sort=True):
+            same = fixed[(fixed["uavs"] == uavs) & np.isclose(fixed["budget"], budget)]
+            if len(same) and (pairs := matched(learned, same)):
+                out += [{**base, **r} for r in _arm_rows(records, pairs, LEARN, "learned < fixed", ("rmse", "nll"),
+                                                          _points(times, budget, "average"), level, label(learned),
+                                                          label(same), "fixed")]
+    for row in out:
+        row.pop("rest")
+    return out
+
+
 def evaluate(records: pd.DataFrame, times: Iterable[float] = stats.DEFAULT_TIMES,
              level: float = 0.95) -> tuple[pd.DataFrame, int]:
     """Every testable claim of the records (a `load.load_results` table) as a table of COLUMNS, and the number of
@@ -154,13 +260,14 @@ def evaluate(records: pd.DataFrame, times: Iterable[float] = stats.DEFAULT_TIMES
     rows = _paired_claims(values, level)
     mission, undefined = _mission_claims(records, level)
     rows += mission
+    rows += beyond_claims(records, times, level)
     undefined += undefined_values(values)
     table = pd.DataFrame(rows, columns=[c for c in COLUMNS if c not in ("verdict", "lo", "hi", "level")])
     table["lo"], table["hi"] = table["mean"] - table["half"], table["mean"] + table["half"]
     table["verdict"] = [verdict(m, h) for m, h in zip(table["mean"], table["half"], strict=True)]
     table["level"] = level
-    stat_order = table["stat"].map({"value": 0, "area": 1, "change": 2})
-    table = table.assign(_s=stat_order, _m=table["metric"].map({"trace": 0, "rmse": 1}))
+    stat_order = table["stat"].map({"value": 0, "area": 1, "change": 2, "average": 3, "end": 4})
+    table = table.assign(_s=stat_order, _m=table["metric"].map({"trace": 0, "rmse": 1, "nll": 2}))
     order = ["figure", "experiment", "scene", "field", "prior", "planner", "config", "baseline", "baseline_config",
              "_m", "_s", "t"]
     table = table.sort_values(order, kind="stable").drop(columns=["_s", "_m"]).reset_index(drop=True)
@@ -209,6 +316,10 @@ def stat_label(stat: str, t: float) -> str:
         return "area"
     if stat == "change":
         return f"@{t:g} s − @0 s"
+    if stat == "average":
+        return f"mean over [0, {t:g} s]"
+    if stat == "end":
+        return f"@end (B/N = {t:g} s)"
     return f"@{t:g} s"
 
 
@@ -219,6 +330,8 @@ def group_label(row: pd.Series | dict) -> str:
         fixed = ["experiment", "scene", "field", "prior"]
     elif row["figure"] == "Fig.6":
         fixed = ["experiment", "scene", "field", "planner"]
+    elif row["figure"] in (FLEET, LEARN):
+        fixed = ["experiment", "scene", "field", "prior", "planner"]
     else:
         fixed = ["experiment", "scene", "field", "prior"]
     text = "[" + " ".join(str(row[c]) for c in fixed) + "]"

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from ipp.fields import heat
@@ -172,3 +173,37 @@ def test_separation_is_never_broken_over_a_real_sweep(tmp_path):
     assert min(closest) >= 3.0
     assert any("fleet:" in note for m in metas for note in m["planner_notes"])
     assert all(len(m["fleet_starts"]) == 2 for m in metas) and json.dumps(metas[0]["learned"]) == "[]"
+
+
+def test_fleet_and_learn_claims_pair_the_right_arms():
+    """analysis.claims on hand-made records: 2 UAVs with B/2 against 1 UAV with B at the end of each mission, and
+    learned against fixed, paired per (seed, trial); the differences are the hand-computed ones."""
+    from scipy import stats as st
+
+    from analysis import claims
+
+    rows = []
+
+    def trial(stem, config, budget, uavs, learned, trial, trace_end, rmse_end):
+        for t, trace, rmse in ((0.0, 200.0, 0.5), (budget, trace_end, rmse_end)):
+            for uav in range(uavs):
+                rows.append({"experiment": "e", "scene": "s", "field": "f", "prior": "mgp", "planner": "ipp",
+                             "config": config, "seed": 0, "trial": trial, "stem": f"{stem}{trial}", "budget": budget,
+                             "t": t, "trace": trace, "rmse": rmse, "nll": rmse * 2, "uav": uav, "replan": 1,
+                             "variance_hat": 1.0 if learned else np.nan})
+
+    for i, d in enumerate((-9.0, -10.0, -11.0)):
+        trial("one", "budget=120, fleet.size=1", 120.0, 1, False, i, 100.0, 0.2)
+        trial("two", "budget=60, fleet.size=2", 60.0, 2, False, i, 100.0 + d, 0.2)
+        trial("learn", "budget=120, fleet.size=1, prior.learn=true", 120.0, 1, True, i, 100.0, 0.2 + d / 100)
+    table = pd.DataFrame(claims.beyond_claims(pd.DataFrame(rows), (30.0,), 0.95))
+    fleet = table[(table["figure"] == "Fleet") & (table["metric"] == "trace")]
+    assert list(fleet["claim"]) == ["2 UAVs × B/2 < 1 UAV × B"] and list(fleet["stat"]) == ["end"]
+    half = st.t.ppf(0.975, 2) * 1.0 / np.sqrt(3)
+    assert fleet["mean"].iloc[0] == pytest.approx(-10.0) and fleet["half"].iloc[0] == pytest.approx(half)
+    assert claims.verdict(fleet["mean"].iloc[0], fleet["half"].iloc[0]) == "holds"
+    learn = table[(table["figure"] == "Learn") & (table["metric"] == "rmse") & (table["stat"] == "average")]
+    # time-average over [0, 120] of a step from 0.5 to 0.2 + d/100 at t = 120: only t = 0's 0.5 counts
+    assert len(learn) == 1 and learn["mean"].iloc[0] == pytest.approx(0.0, abs=1e-12)
+    value = table[(table["figure"] == "Learn") & (table["metric"] == "rmse") & (table["stat"] == "value")]
+    assert value["t"].tolist() == [30.0] and value["mean"].iloc[0] == pytest.approx(0.0, abs=1e-12)

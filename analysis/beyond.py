@@ -1,0 +1,163 @@
+"""Tables and figures of the issue-16 experiments: `python -m analysis.beyond {fleet,learn} RESULTS_DIR [--out DIR]`.
+
+- ``fleet``: per configuration (planner, UAVs, budget per UAV): Tr(P) and RMSE at 30 / 60 / 120 s and at the end
+  (mean ± Student-t 95 % half-width), the replan wall time (median over every UAV's replans, and the largest), the
+  closest approach of two UAVs over every trial (trial metadata ``min_separation``) and the fallbacks; written as
+  ``fleet.md``; ``fleet_<scene>.png`` draws Tr(P) and RMSE against time.
+- ``learn``: per configuration (the truth's length scale, fixed or learned): RMSE and NLL at 30 / 60 / 120 s and
+  averaged over [0, T], the learned σ_f² and l at the end, the replan and learning wall times; ``learn.md``;
+  ``learn_<scene>.png`` draws RMSE, NLL and the learned values against time (mean ± band), the truth's l dashed.
+
+Reads the Parquet records only (analysis never imports the planners). Exit 0, or 2 with one ``error:`` line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import claims, load, stats
+
+TIMES = (30.0, 60.0, 120.0)
+
+
+def _ci(values) -> tuple[float, float]:
+    values = np.asarray([v for v in values if np.isfinite(v)], dtype=float)
+    if len(values) == 0:
+        return float("nan"), float("nan")
+    return float(values.mean()), (stats.ci_halfwidth(values) if len(values) > 1 else float("nan"))
+
+
+def _fmt(mean: float, half: float, digits: int) -> str:
+    if not np.isfinite(mean):
+        return "—"
+    return f"{mean:.{digits}f}" + (f" ± {half:.{digits}f}" if np.isfinite(half) else "")
+
+
+def _per_replan(group: pd.DataFrame, column: str) -> np.ndarray:
+    """One value of ``column`` per replan of every UAV of every trial (records repeat it on each image)."""
+    rows = group[group["replan"] > 0].drop_duplicates(["stem", "uav", "replan"])
+    return rows[column].to_numpy(dtype=float)
+
+
+def _values(group: pd.DataFrame, metric: str, stat: str, t: float) -> list[float]:
+    return [claims._trial_value(trial, metric, stat, t) for _, trial in group.groupby("stem", sort=True)]
+
+
+def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
+    arms = claims.trial_arms(records)
+    separation = {row.stem: row.meta.get("min_separation") for row in meta.itertuples()}
+    rows = []
+    for (scene, planner, uavs, budget), trials in arms.groupby(["scene", "planner", "uavs", "budget"], sort=True):
+        group = records[records["stem"].isin(trials["stem"])]
+        row = {"scene": scene, "planner": planner, "UAVs": uavs, "B per UAV (s)": f"{budget:g}",
+               "total (s)": f"{uavs * budget:g}", "n": len(trials)}
+        for metric, digits in (("trace", 0), ("rmse", 3)):
+            label = stats.METRIC_LABELS[metric]
+            for t in TIMES:
+                row[f"{label} @{t:g}"] = _fmt(*_ci(_values(group, metric, "value", t)), digits) if t <= budget else "—"
+            row[f"{label} @end"] = _fmt(*_ci(_values(group, metric, "value", budget)), digits)
+        plan = _per_replan(group, "plan_s")
+        row["replan s (median / max)"] = f"{np.median(plan):.2f} / {plan.max():.2f}" if len(plan) else "—"
+        closest = [separation.get(s) for s in trials["stem"]]
+        closest = [c for c in closest if c is not None]
+        row["closest approach (m)"] = f"{min(closest):.2f}" if closest else "—"
+        row["fallbacks"] = int(group.drop_duplicates("stem")["fallbacks"].fillna(0).sum())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def learn_table(records: pd.DataFrame) -> pd.DataFrame:
+    arms = claims.trial_arms(records)
+    rows = []
+    for (scene, config, learned), trials in arms.groupby(["scene", "config", "learned"], sort=True):
+        group = records[records["stem"].isin(trials["stem"])]
+        budget = float(trials["budget"].iloc[0])
+        row = {"scene": scene, "config": config, "prior": "learned" if learned else "fixed", "n": len(trials)}
+        for metric, digits in (("rmse", 3), ("nll", 2)):
+            label = stats.METRIC_LABELS[metric]
+            for t in TIMES:
+                row[f"{label} @{t:g}"] = _fmt(*_ci(_values(group, metric, "value", t)), digits) if t <= budget else "—"
+            row[f"{label} mean"] = _fmt(*_ci(_values(group, metric, "average", budget)), digits)
+        ends = group.sort_values("t").groupby("stem").tail(1)
+        row["σ² at end"] = _fmt(*_ci(ends["variance_hat"]), 2) if learned else "—"
+        row["l at end (m)"] = _fmt(*_ci(ends["lengthscale_hat"]), 2) if learned else "—"
+        plan, learn = _per_replan(group, "plan_s"), _per_replan(group, "learn_s")
+        row["plan s (median)"] = f"{np.median(plan):.2f}" if len(plan) else "—"
+        row["learn s (median / max)"] = f"{np.nanmedian(learn):.2f} / {np.nanmax(learn):.2f}" if learned else "—"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def markdown(table: pd.DataFrame) -> str:
+    head = list(table.columns)
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(v).replace("|", "\\|") for v in row) + " |" for row in table.itertuples(index=False)]
+    return "\n".join(out) + "\n"
+
+
+def _curves(records: pd.DataFrame, metrics: tuple[str, ...], path: Path, title: str, truth=None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    resampled = stats.resample(records, 1.0, metrics)
+    bands = stats.band(resampled, metrics)
+    figure, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
+    for axis, metric in zip(axes[0], metrics, strict=True):
+        for key, curve in bands[bands["metric"] == metric].groupby(load.GROUP, sort=True):
+            label = f"{key[4]} {key[5]}".strip()
+            axis.plot(curve["t"], curve["mean"], label=label)
+            axis.fill_between(curve["t"], curve["lo"], curve["hi"], alpha=0.2)
+        if truth is not None and metric == "lengthscale_hat":
+            for value in truth:
+                axis.axhline(value, linestyle="--", color="grey", linewidth=0.8)
+        axis.set_xlabel("t (s)")
+        axis.set_ylabel(stats.METRIC_LABELS.get(metric, metric))
+    axes[0][0].legend(fontsize=6)
+    figure.suptitle(title, fontsize=9)
+    figure.tight_layout()
+    figure.savefig(path, dpi=130)
+    plt.close(figure)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m analysis.beyond", description=__doc__.splitlines()[0])
+    parser.add_argument("experiment", choices=("fleet", "learn"))
+    parser.add_argument("results_dir", type=Path)
+    parser.add_argument("--out", type=Path, default=None, help="folder of the table and figures (default "
+                        "RESULTS_DIR/_figures)")
+    args = parser.parse_args(argv)
+    out = args.out or args.results_dir / "_figures"
+    try:
+        records = load.load_results(args.results_dir)
+    except (load.NoResultsError, load.MixingError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    if args.experiment == "fleet":
+        table = fleet_table(records, load.load_metadata(args.results_dir))
+        for scene, part in records.groupby("scene"):
+            _curves(part, ("trace", "rmse"), out / f"fleet_{scene}.png", f"fleet, {scene}")
+    else:
+        table = learn_table(records)
+        for scene, part in records.groupby("scene"):
+            learned = part[part["variance_hat"].notna()]
+            _curves(part, ("rmse", "nll"), out / f"learn_{scene}.png", f"fixed vs learned, {scene}")
+            if len(learned):
+                truth = sorted({float(c.split("field.lengthscale=")[1].split(",")[0])
+                                for c in learned["config"].unique() if "field.lengthscale=" in c})
+                _curves(learned, ("variance_hat", "lengthscale_hat"), out / f"learned_{scene}.png",
+                        f"learned hyperparameters, {scene} (truth's l dashed)", truth)
+    text = markdown(table)
+    print(text)
+    return claims.write_output("--out", out / f"{args.experiment}.md", text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
