@@ -251,3 +251,36 @@ def test_from_csv_wrong_units_reports_the_distance(tank, tmp_path):
     path = export(tank, tmp_path / "mm.csv", np.arange(len(tank.vertices)), scale=0.001)
     with pytest.raises(FieldError, match=r"m from the nearest point, expected at most 1.\d+ m \(wrong units"):
         from_csv(tank, path)  # forgot scale=0.001: the cloud is 1000x too large
+
+
+def test_gp_field_is_a_draw_of_the_mesh_gp(small_tank):
+    """field=gp: deterministic per seed, unnormalised, and its draws have the prior's covariance: over 200 draws
+    the sample covariance S (known mean) is within 3× the expected Frobenius error √((‖P‖² + Tr(P)²) / n) of
+    P = mgp(σ_f², l), and nearer P than the prior at twice the length scale."""
+    from ipp.fields import gp
+    from ipp.priors import mgp
+
+    first, again = gp(small_tank, 3, lengthscale=2.0, variance=0.7, mean=0.1), gp(small_tank, 3, lengthscale=2.0,
+                                                                                  variance=0.7, mean=0.1)
+    np.testing.assert_array_equal(first, again)
+    assert first.shape == (small_tank.n_facets,) and (first.min() < 0 or first.max() > 1)  # not normalised
+    normalised = gp(small_tank, 3, lengthscale=2.0, variance=0.7, normalized=True)
+    assert normalised.min() == 0.0 and normalised.max() == 1.0
+    rng = np.random.default_rng(0)
+    draws = np.array([gp(small_tank, rng, lengthscale=2.0, variance=0.7, mean=0.1) for _ in range(200)]) - 0.1
+    sample = draws.T @ draws / len(draws)
+    truth, other = mgp(small_tank, 0.7, 2.0).cov, mgp(small_tank, 0.7, 4.0).cov
+    expected = np.sqrt((np.sum(truth**2) + np.trace(truth) ** 2) / len(draws))
+    error = np.linalg.norm(sample - truth)
+    print(f"gp field: ‖S − P‖ = {error:.2f}, expected {expected:.2f}, vs 2l prior {np.linalg.norm(sample - other):.2f}")
+    assert error <= 3 * expected
+    assert np.linalg.norm(sample - other) > 1.5 * error
+
+
+def test_gp_field_bad_arguments(small_tank):
+    from ipp.fields import gp
+
+    with pytest.raises(FieldError, match="gp: kernel='rbf', expected one of mgp, lbmatern"):
+        gp(small_tank, 0, kernel="rbf")
+    with pytest.raises(FieldError, match="gp: lengthscale=-1.0, expected a positive number"):
+        gp(small_tank, 0, lengthscale=-1.0)
