@@ -275,9 +275,10 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
 @dataclass(frozen=True, eq=False)
 class LowRankPrior:
     """A prior in a K-dimensional basis: ``mean`` (F,), ``basis`` Φ (F, K), ``coef`` C (K, K) PSD, so that
-    ``P = Φ C Φᵀ`` (never formed). ``info`` is what the trial metadata records (``map``): the basis, the rank,
-    how it was chosen and ``captured``, the fraction of the full prior's trace the basis holds (its
-    truncation error is ``1 − captured``). ``min_eigenvalue`` / ``correction`` as :class:`Prior`'s."""
+    ``P = Φ C Φᵀ`` (never formed), and, for ``map.planning=proxy``, ``proxy`` (:mod:`ipp.map.proxy`).
+    ``info`` is what the trial metadata records (``map``): the basis, the rank, how it was chosen and
+    ``captured``, the fraction of the full prior's trace the basis holds (its truncation error is
+    ``1 − captured``). ``min_eigenvalue`` / ``correction`` as :class:`Prior`'s."""
 
     name: str
     mean: np.ndarray
@@ -286,6 +287,7 @@ class LowRankPrior:
     min_eigenvalue: float | None
     correction: float
     info: dict
+    proxy: tuple[np.ndarray, np.ndarray] | None = None  # map.planning=proxy: patch labels (F,), rows (P, K)
 
     @property
     def trace(self) -> float:

@@ -24,11 +24,13 @@ objective (O(F K²)), so a candidate only gathers their rows.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import scipy.linalg as sla
 from scipy.linalg.blas import dsyrk
+from scipy.linalg.lapack import dpotrf, dpotri
 
 from ipp.map.dense import merge_repeats
 
@@ -81,6 +83,12 @@ def prior(settings, scene, dense, target: str, params: dict, cache=None):
         made = priors.truncated(dense(), rank)
     made.info.update({"rank_rule": rule, "requested_rank": rank, "tolerance": float(settings.tolerance),
                       "planning": settings.planning})
+    if settings.planning == "proxy":
+        from ipp.map.proxy import patch_labels, patch_rows
+
+        labels = patch_labels(scene.centers, scene.normals, scene.areas, settings.patches)
+        made = dataclasses.replace(made, proxy=(labels, patch_rows(labels, scene.areas, made.basis)))
+        made.info["patches"] = int(labels.max()) + 1
     return made
 
 
@@ -94,9 +102,11 @@ class LowRankMap:
         mapped: (F,) bool, the facets the metrics count.
     """
 
-    def __init__(self, mean: np.ndarray, basis: np.ndarray, coef: np.ndarray, mapped: np.ndarray | None = None):
+    def __init__(self, mean: np.ndarray, basis: np.ndarray, coef: np.ndarray, mapped: np.ndarray | None = None,
+                 proxy: tuple[np.ndarray, np.ndarray] | None = None):
         """``mean`` (F,), ``basis`` Φ (F, K), ``coef`` C (K, K) symmetric PSD (its square root is taken by an
-        eigendecomposition, negative round-off clipped)."""
+        eigendecomposition, negative round-off clipped); ``proxy`` (patch labels (F,), patch rows (P, K)):
+        the planner's gain is scored on it (``map.planning=proxy``, :mod:`ipp.map.proxy`)."""
         self.mean = np.array(mean, dtype=np.float64).ravel()
         self.basis = np.ascontiguousarray(basis, dtype=np.float64)
         n = len(self.mean)
@@ -115,10 +125,11 @@ class LowRankMap:
             raise ValueError(f"LowRankMap: mapped has {self.mapped.size} entries, expected one per facet ({n})")
         self._grams = (_gram(self.basis[self.mapped]), None)  # G over mapped facets; over all on first use
         self._variance: np.ndarray | None = None
+        self.proxy = proxy
 
     @classmethod
     def from_prior(cls, prior, mapped: np.ndarray | None = None) -> LowRankMap:
-        return cls(prior.mean, prior.basis, prior.coef, mapped)
+        return cls(prior.mean, prior.basis, prior.coef, mapped, getattr(prior, "proxy", None))
 
     @property
     def rank(self) -> int:
@@ -129,6 +140,7 @@ class LowRankMap:
         twin = object.__new__(LowRankMap)
         twin.mean, twin.basis, twin.root, twin.mapped = self.mean.copy(), self.basis, self.root.copy(), self.mapped
         twin._grams, twin._variance = self._grams, None if self._variance is None else self._variance.copy()
+        twin.proxy = self.proxy
         return twin
 
     @property
@@ -213,7 +225,12 @@ class LowRankMap:
         error = (self.mean - truth)[self.mapped]
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
 
-    def information_gain(self) -> LowRankGain:
+    def information_gain(self):
+        """:class:`LowRankGain` at full resolution, or :class:`ipp.map.proxy.ProxyGain` on the patch proxy."""
+        if self.proxy is not None:
+            from ipp.map.proxy import ProxyGain
+
+            return ProxyGain(self, *self.proxy)
         return LowRankGain(self)
 
     def health(self) -> dict:
@@ -252,10 +269,18 @@ class LowRankGain:
         weight = 1.0 / np.sqrt(noise_var)
         whitened = self.whitened[facets] * weight[:, None]  # B (|V|, K)
         if size >= self.rank:  # K-space: Tr(H) − Tr(M⁻¹ H), M = I + BᵀB
-            information = _gram(whitened)
+            information = _gram(whitened, lower=True)
             information.flat[:: self.rank + 1] += 1.0
-            factor = sla.cho_factor(information, lower=True, check_finite=False)
-            return self.total - float(np.trace(sla.cho_solve(factor, self.reduction, check_finite=False)))
+            factor, info = dpotrf(information, lower=1, overwrite_a=1)
+            if info == 0:
+                inverse, info = dpotri(factor, lower=1, overwrite_c=1)  # M⁻¹, lower triangle
+            if info != 0:
+                raise np.linalg.LinAlgError(f"information gain: M = I + BᵀB is not positive definite (LAPACK "
+                                            f"info {info})")
+            # Tr(M⁻¹ H) = 2 Σ_{i>j} M⁻¹_ij H_ij + Σ_i M⁻¹_ii H_ii, both symmetric (half of a cho_solve's flops)
+            lower = np.tril(inverse)
+            return self.total - float(2.0 * np.sum(lower * self.reduction) - np.dot(np.diagonal(inverse),
+                                                                                    np.diagonal(self.reduction)))
         # reading space: Tr((I + B Bᵀ)⁻¹ B H Bᵀ)
         inner = _gram(whitened.T)  # B Bᵀ (|V|, |V|)
         inner.flat[:: size + 1] += 1.0
@@ -264,11 +289,14 @@ class LowRankGain:
         return float(np.sum(sla.cho_solve(factor, projected, check_finite=False) * whitened))
 
 
-def _gram(rows: np.ndarray) -> np.ndarray:
-    """(K, K) ``rowsᵀ rows`` for ``rows`` (n, K), by BLAS syrk on one triangle, mirrored."""
+def _gram(rows: np.ndarray, lower: bool = False) -> np.ndarray:
+    """(K, K) ``rowsᵀ rows`` for ``rows`` (n, K), by BLAS syrk on one triangle, mirrored; ``lower=True``: only
+    the lower triangle is valid (for LAPACK routines that read no more)."""
     rows = np.asarray(rows, dtype=np.float64)
     if rows.shape[0] == 0:
         return np.zeros((rows.shape[1], rows.shape[1]))
+    if lower:
+        return dsyrk(1.0, rows, trans=1, lower=1)  # Fortran order, lower triangle
     upper = dsyrk(1.0, rows, trans=1, lower=0)  # Fortran rowsᵀ rows, upper triangle
     return np.triu(upper) + np.triu(upper, 1).T
 
