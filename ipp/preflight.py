@@ -263,6 +263,17 @@ def _check_prior(cfg: DictConfig) -> None:
         pass
 
 
+def _check_map_size(cfg: DictConfig, scene) -> None:
+    """The scene's facets against what the map backend and the prior can hold (one-line errors naming the fix)."""
+    from ipp.map.dense import check_dense_size
+    from ipp.map.lowrank import check_truncated_size
+
+    if cfg.map.kind == "dense":
+        check_dense_size(scene.n_facets)
+    else:
+        check_truncated_size(str(cfg.prior._target_).rsplit(".", 1)[-1], scene.n_facets)
+
+
 def _check_job(cfg: DictConfig, built: dict) -> None:
     """Build the cheap parts of one job's configuration; ``built`` memoises scenes, fields and folders."""
     label = "?"
@@ -300,6 +311,7 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         if cfg.planner.get("viewpoints") == "ring":
             step("planner", lambda: require_ring(scene, "coverage_lattice", "planner.viewpoints=ring"))
         step("prior", lambda: _check_prior(cfg))
+        step("map", lambda: _check_map_size(cfg, scene))  # the dense limit, before any F×F prior is built
         from ipp.fleet import check as check_fleet  # the fleet node and prior.learn* (issue 16)
 
         step("fleet", lambda: check_fleet(cfg))

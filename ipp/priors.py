@@ -26,7 +26,7 @@ import scipy.spatial.distance as ssd
 
 from ipp.cache import cached, content_hash
 from ipp.geodesic import facet_distances, geodesic_key
-from ipp.map.dense import check_dense_size
+from ipp.map.dense import MAX_FACETS, check_dense_size  # noqa: F401 (MAX_FACETS: the limit, re-exported)
 from ipp.scenes import Scene
 
 # The one definition of each default; conf/prior/*.yaml carries the same decimals (tests/test_defaults.py).

@@ -80,6 +80,10 @@ def prior(settings, scene, dense, target: str, params: dict, cache=None):
     elif name == "mgp" and rank < scene.n_facets:
         made = priors.mgp_nystrom(scene, rank, cache=cache, **settings_of)
     else:
+        check_truncated_size(name, scene.n_facets)
+        if scene.n_facets > priors.MAX_FACETS:  # prior=mgp with map.rank >= F: that is the dense mGP prior
+            raise ValueError(f"map=lowrank prior={name} map.rank={rank}: a rank >= F ({scene.n_facets} facets) is "
+                             f"the dense prior, expected at most {priors.MAX_FACETS} facets; use map.rank=null")
         made = priors.truncated(dense(), rank)
     made.info.update({"rank_rule": rule, "requested_rank": rank, "tolerance": float(settings.tolerance),
                       "planning": settings.planning})
@@ -90,6 +94,20 @@ def prior(settings, scene, dense, target: str, params: dict, cache=None):
         made = dataclasses.replace(made, proxy=(labels, patch_rows(labels, scene.areas, made.basis)))
         made.info["patches"] = int(labels.max()) + 1
     return made
+
+
+BASIS_PRIORS = ("lbmatern", "mgp")
+"""Priors ``map=lowrank`` builds in a basis without forming F×F; any other is truncated from its dense matrix."""
+
+
+def check_truncated_size(name: str, n_facets: int) -> None:
+    """Raise a one-line ValueError if prior ``name`` (not one of :data:`BASIS_PRIORS`) would need an F×F matrix
+    bigger than the dense limit."""
+    from ipp.map.dense import MAX_FACETS
+
+    if name not in BASIS_PRIORS and n_facets > MAX_FACETS:
+        raise ValueError(f"map=lowrank prior={name}: {n_facets} facets, expected at most {MAX_FACETS} (this prior "
+                         f"exists only as an F×F matrix, truncated to the basis); use prior=lbmatern or prior=mgp")
 
 
 class LowRankMap:
