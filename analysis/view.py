@@ -3,7 +3,7 @@ trial.html`.
 
 One self-contained HTML file (plotly.js inlined, works offline): the mesh coloured by ground truth, map mean,
 variance or absolute error (a selector), a slider over every image of the mission, the flown trajectory with the
-camera pose and view frustum at the selected image and the facets that image saw (magenta), and the Tr(P) / RMSE
+camera pose and view frustum at the selected image and the facets that image saw (cyan), and the Tr(P) / RMSE
 curves with a cursor at the image's time. The page's URL fragment sets the start state
 (``trial.html#image=3&color=variance``).
 
@@ -25,15 +25,24 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import plotly.colors as pc
 import plotly.graph_objects as go
 import pyarrow.parquet as pq
 from plotly.subplots import make_subplots
 
 from . import claims, load
 
-COLORS = {"truth": ("ground truth", "Viridis"), "mean": ("map mean", "Viridis"),
-          "variance": ("map variance", "Plasma"), "error": ("|mean − truth|", "Inferno")}
+
+def _scale(colors: list[str]) -> list[list]:
+    """A plotly colour scale as explicit [position, colour] pairs (plotly.js knows only some scales by name)."""
+    return [[i / (len(colors) - 1), c] for i, c in enumerate(colors)]
+
+
+COLORS = {"truth": ("ground truth", _scale(pc.sequential.Viridis)), "mean": ("map mean", _scale(pc.sequential.Viridis)),
+          "variance": ("map variance", _scale(pc.sequential.Plasma)),
+          "error": ("|mean − truth|", _scale(pc.sequential.Inferno))}
 """Colour modes of the selector: label and colour scale. Truth and mean share one scale (comparable)."""
+SEEN_COLOR = "#00e5ff"  # cyan: in none of the colour scales
 SEEN_OFFSET = 0.03  # m: the seen-facets overlay sits this far out along each facet's normal (no z-fighting)
 CAMERA = {"pitch_deg": 15.0, "fov_h_deg": 60.0, "fov_v_deg": 60.0, "max_range": 8.0}
 """Camera defaults (conf/sensor/camera.yaml) when a trial's config does not record them."""
@@ -178,7 +187,7 @@ def figure(data: dict) -> go.Figure:
                         subplot_titles=("", "Tr(P) (mapped facets)", "RMSE"))
     x, y, z = vertices.T
     fig.add_trace(go.Mesh3d(x=x, y=y, z=z, i=faces[mapped, 0], j=faces[mapped, 1], k=faces[mapped, 2],
-                            intensity=frames["mean"][-1][mapped], intensitymode="cell", colorscale="Viridis",
+                            intensity=frames["mean"][-1][mapped], intensitymode="cell", colorscale=COLORS["mean"][1],
                             cmin=scale[0], cmax=scale[1], colorbar={"title": {"text": "map mean"}, "x": 0.6,
                                                                     "len": 0.7}, flatshading=True,
                             name="mapped facets", hovertemplate="facet value %{intensity:.4g}<extra></extra>"),
@@ -192,7 +201,7 @@ def figure(data: dict) -> go.Figure:
     lifted = (tri + SEEN_OFFSET * normals[:, None, :]).reshape(-1, 3)
     seen = frames["seen"][frames["offsets"][last]:frames["offsets"][last + 1]]
     fig.add_trace(go.Mesh3d(x=lifted[:, 0], y=lifted[:, 1], z=lifted[:, 2], i=3 * seen, j=3 * seen + 1,
-                            k=3 * seen + 2, color="magenta", opacity=0.55, flatshading=True,
+                            k=3 * seen + 2, color=SEEN_COLOR, opacity=0.7, flatshading=True,
                             name="seen by this image", hoverinfo="skip", showlegend=True), row=1, col=1)
     path = data["path"]
     fig.add_trace(go.Scatter3d(x=path["x"], y=path["y"], z=path["z"], mode="lines", name="whole flight",
