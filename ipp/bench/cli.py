@@ -35,6 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--exact-limit", type=int, default=2500,
                         help="--full: exact geodesics in full up to this size, above it sampled + a stand-in")
     parser.add_argument("--memory-gb", type=float, default=24.0, help="--full: memory of the projection (GB)")
+    parser.add_argument("--scale-only", action="store_true", help="--full without the quick benchmarks")
     parser.add_argument("--geodesics", action="store_true",
                         help="only the heat method's error against exact MMP and the cylinder's closed form (~2 min)")
     parser.add_argument("--stage", choices=SCALE_STAGES, help=argparse.SUPPRESS)  # internal: one stage child
@@ -58,10 +59,12 @@ def main(argv: list[str] | None = None) -> int:
         write_json(args.out / "geodesics.json", errors)
         print(f"wrote {args.out / 'geodesics.json'}")
         return 0
-    with one_blas_thread():
-        results = _run(args)
-    report(results)
-    write_json(path, results)
+    results = {}
+    if not (args.full and args.scale_only):
+        with one_blas_thread():
+            results = _run(args)
+        report(results)
+        write_json(path, results)
     if args.full:
         results["scale"] = scale(args, on_row=lambda partial: write_json(path, {**results, "scale": partial}))
         report_scale(results["scale"])
