@@ -6,8 +6,6 @@ picture. Screenshots are kept in $IPP_SCREENSHOTS (default results/screenshots/)
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +22,8 @@ def report(tmp_path_factory):
     if not Path(CHROMIUM).is_file():
         pytest.fail(f"{CHROMIUM} not found: the browser tests need Debian's chromium (apt-get install -y chromium; "
                     ".ci/run installs it)")
-    results = tiny_sweep(tmp_path_factory) / "results"
-    out = tmp_path_factory.mktemp("report")
-    done = subprocess.run([sys.executable, "-m", "analysis.report", str(results), "--out", str(out)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
     SHOTS.mkdir(parents=True, exist_ok=True)
-    return out
+    return tiny_sweep(tmp_path_factory) / "report"
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +31,12 @@ def browser():
     b = Browser()
     yield b
     b.close()
+
+
+def settle(browser: Browser) -> None:
+    """Wait until the page has drawn: two animation frames (plotly's WebGL scene redraws on the next one), then
+    0.3 s for anything queued after them."""
+    browser.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 300))))")
 
 
 def scene_pixels(browser: Browser, path: Path) -> np.ndarray:
@@ -62,7 +61,7 @@ def test_viewer_shows_the_mesh_and_the_slider_changes_it(report, browser):
     browser.events.clear()
     browser.open(viewer.as_uri(), "document.getElementById('ipp-plot') && document.getElementById('ipp-plot')"
                  ".dataset.state")
-    browser.evaluate("new Promise(r => setTimeout(r, 1500))")  # WebGL draws after the restyle
+    settle(browser)  # WebGL draws after the restyle
     last = SHOTS / "viewer_last_image_mean.png"
     browser.screenshot(last)
     n_images = browser.evaluate("Number(document.getElementById('ipp-image').max) + 1")
@@ -74,7 +73,7 @@ def test_viewer_shows_the_mesh_and_the_slider_changes_it(report, browser):
                              "s.dispatchEvent(new Event('input')); return document.getElementById('ipp-plot')"
                              ".dataset.state; })()")
     assert state == "0:mean"
-    browser.evaluate("new Promise(r => setTimeout(r, 1500))")
+    settle(browser)
     first = SHOTS / "viewer_first_image_mean.png"
     browser.screenshot(first)
     start = scene_pixels(browser, first)
@@ -85,7 +84,7 @@ def test_viewer_shows_the_mesh_and_the_slider_changes_it(report, browser):
     # the colour selector: variance at the first image
     browser.evaluate("(() => { const c = document.getElementById('ipp-color'); c.value = 'variance'; "
                      "c.dispatchEvent(new Event('change')); return 1; })()")
-    browser.evaluate("new Promise(r => setTimeout(r, 1500))")
+    settle(browser)
     variance = SHOTS / "viewer_first_image_variance.png"
     browser.screenshot(variance)
     assert np.abs(scene_pixels(browser, variance) - start).mean() > 0.002, "the colour selector changed nothing"
@@ -99,7 +98,7 @@ def test_report_renders_offline_without_errors(report, browser):
                  mobile=False)
     browser.open((report / "index.html").as_uri(),
                  "document.querySelectorAll('.js-plotly-plot .main-svg').length >= 2")
-    browser.evaluate("new Promise(r => setTimeout(r, 1000))")
+    settle(browser)
     shot = SHOTS / "report_index.png"
     browser.screenshot(shot)
     assert browser.errors() == []

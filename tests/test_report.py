@@ -1,33 +1,22 @@
 """The sweep report (python -m analysis.report) on a real tiny sweep: one offline folder (index.html, a viewer per
 group, one plotly.min.js), its sections, and its numbers against analysis.stats / the records; a failed trial is
-listed with its error."""
+listed with its error. The report is the one tests/_tiny_sweep.py builds with `python -m analysis.report`."""
 
 from __future__ import annotations
 
 import json
 import re
-import shutil
-import subprocess
-import sys
 
 import pytest
-from _tiny_sweep import ROOT, tiny_sweep
+from _tiny_sweep import FAILED, FAILURE, tiny_sweep
 
 from analysis import load, report, stats
-from ipp import records as ipp_records
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    results = tmp_path_factory.mktemp("copy") / "results"
-    shutil.copytree(tiny_sweep(tmp_path_factory) / "results", results)
-    ipp_records.write_failure(results / "_failed" / "smoke-cylinder-heat-mgp-random-seed0-trial005-x.json",
-                              {"status": "failed", "error": "ValueError: budget=-1 (test)", "traceback": "Traceback\n"})
-    out = tmp_path_factory.mktemp("report")
-    done = subprocess.run([sys.executable, "-m", "analysis.report", str(results), "--out", str(out)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return results, out, (out / "index.html").read_text()
+    root = tiny_sweep(tmp_path_factory)
+    return root / "results", root / "report", (root / "report" / "index.html").read_text()
 
 
 def test_the_folder_is_offline_and_self_contained(built):
@@ -57,7 +46,7 @@ def test_sections_and_numbers(built):
     for planner, trial in records.groupby("planner"):
         assert safety.loc[planner, "min_clearance_m"] == pytest.approx(trial["clearance"].min())
     assert f"{safety.loc['ipp', 'min_clearance_m']:.4g}" in page
-    assert "ValueError: budget=-1 (test)" in page and "1 failed trial(s)" in page
+    assert f"{FAILED}</b>: {FAILURE['error']}" in page and "1 failed trial(s)" in page
     meta = load.load_metadata(results)
     assert meta["code_version"].iloc[0][:12] in page
     (state,) = (results / "_hydra").glob("*/progress.json")
@@ -66,9 +55,7 @@ def test_sections_and_numbers(built):
     assert f"{(sweep['finished'] - sweep['started']) / 60:.4g}" in page
 
 
-def test_report_of_a_missing_folder_is_one_line(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "analysis.report", str(tmp_path / "nothing"), "--out",
-                           str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2
-    (line,) = done.stderr.strip().splitlines()
-    assert line.startswith("error: results directory not found")
+def test_report_of_a_missing_folder_is_one_line(tmp_path, capsys):
+    assert report.main([str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error: results directory not found") and not (tmp_path / "o").exists()

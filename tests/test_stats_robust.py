@@ -40,11 +40,8 @@ def naive_stratified_percentile(x, strata, level, n, seed):
     percentile interval of the n means."""
     rng = np.random.default_rng(seed)
     groups = [x[strata == s] for s in pd.unique(strata)]
-    means = np.empty(n)
-    for i in range(n):
-        drawn = [g[rng.integers(0, len(g), len(g))] for g in groups]
-        means[i] = np.concatenate(drawn).mean()
-    return np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    drawn = np.concatenate([g[rng.integers(0, len(g), (n, len(g)))] for g in groups], axis=1)  # (n, len(x))
+    return np.quantile(drawn.mean(axis=1), [(1 - level) / 2, (1 + level) / 2])
 
 
 def exact_stratified_distribution(x, strata):

@@ -78,9 +78,7 @@ def test_frames_match_the_records_and_the_legacy_snapshots(results):
 
 def test_viewer_is_one_self_contained_file_with_the_trials_data(results, tmp_path):
     out = tmp_path / "trial.html"
-    done = subprocess.run([sys.executable, "-m", "analysis.view", str(results), "--planner", "ipp", "--trial", "0",
-                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    assert view.main([str(results), "--planner", "ipp", "--trial", "0", "--out", str(out)]) == 0
     text = out.read_text()
     assert 3e6 < len(text) < 6e6  # plotly.js inline (≈4.8 MB) + this trial's data
     assert not re.search(r"<script[^>]+src=", text)  # nothing loaded: plotly.js is inline (test_browser: no requests)
@@ -94,9 +92,11 @@ def test_viewer_is_one_self_contained_file_with_the_trials_data(results, tmp_pat
     assert data["trace"] == pytest.approx(records["trace"].tolist(), rel=1e-12)
 
 
-def test_viewer_bad_selection_is_one_line(results, tmp_path):
+def test_viewer_bad_selection_is_one_line(results, tmp_path, capsys):
     done = subprocess.run([sys.executable, "-m", "analysis.view", str(results), "--planner", "ipp", "--trial", "7",
                            "--out", str(tmp_path / "x.html")], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2 and not (tmp_path / "x.html").exists()
+    assert done.returncode == 2 and not (tmp_path / "x.html").exists()  # the command as a user runs it
     (line,) = done.stderr.strip().splitlines()
     assert line.startswith("error: planner=ipp, trial=7: expected one trial") and "none matches" in line
+    assert view.main([str(results), "--stem", "nope", "--out", str(tmp_path / "y.html")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: --stem 'nope': no trial file nope.parquet in {results}"
