@@ -1,8 +1,9 @@
 """``python -m ipp.bench.lowrank``: the low-rank map's targets (issue 14, item 6), one child process per case.
 
 - ``ratio``: the 2190-facet tank, one ipp trial (mGP prior, 120 s, the sweep's settings) with ``map=dense`` and
-  with ``map=lowrank`` (rank rule: Nyström on landmarks), ``--repeats`` times each, medians side by side;
-- ``large``: the ``--facets`` airliner (100k) with ``map=lowrank prior=lbmatern map.planning=proxy``: cold
+  with ``map=lowrank`` (its defaults: rank rule, Nyström on landmarks, proxy planning), ``--repeats`` times
+  each, medians side by side;
+- ``large``: the ``--facets`` airliner (100k) with ``map=lowrank prior=lbmatern`` (proxy planning): cold
   start per stage (basis + prior, ESDF, library, best-yaw table) in an empty cache, one 120 s ipp trial, peak RSS;
 - ``mgp16k``: the 16k-facet tank with the mGP prior in the low-rank map (landmark geodesics by the heat method,
   Nyström): its cold start;
@@ -76,7 +77,7 @@ def _peak_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
 
 
-def child(case: str, kind: str, facets: int, budget: float, cache: str, planning: str = "full",
+def child(case: str, kind: str, facets: int, budget: float, cache: str, planning: str | None = None,
           trial: int = 0) -> dict:
     """One measurement in this (fresh) process."""
     from ipp.planners import World
@@ -86,7 +87,7 @@ def child(case: str, kind: str, facets: int, budget: float, cache: str, planning
     started = time.perf_counter()
     scene = airliner(facets=facets) if case == "large" else cylinder_tank(facets=facets)
     timings["scene_s"] = time.perf_counter() - started
-    settings = {"planning": "proxy" if case == "large" else planning} if kind == "lowrank" else {}
+    settings = {"planning": planning} if kind == "lowrank" and planning else {}  # else the map's default
     started = time.perf_counter()
     prior = _prior(scene, kind, "lbmatern" if case in ("large", "proxy") else "mgp", cache, **settings)
     timings["prior_s"] = time.perf_counter() - started
@@ -113,10 +114,11 @@ def child(case: str, kind: str, facets: int, budget: float, cache: str, planning
     return out | _trial(world, prior, budget, trial) | {"peak_rss_gb": _peak_gb()}
 
 
-def _command(case: str, kind: str, facets: int, budget: float, cache: str, planning: str = "full",
+def _command(case: str, kind: str, facets: int, budget: float, cache: str, planning: str | None = None,
              trial: int = 0) -> list[str]:
     return [sys.executable, "-m", "ipp.bench.lowrank", "--child", case, "--map", kind, "--facets", str(facets),
-            "--budget", str(budget), "--cache", cache, "--planning", planning, "--trial", str(trial)]
+            "--budget", str(budget), "--cache", cache, "--trial", str(trial)] + (["--planning", planning] if planning
+                                                                                 else [])
 
 
 def _result(done, label: str) -> dict:
@@ -212,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=10, help="proxy: trials per planning")
     parser.add_argument("--proxy-facets", type=int, default=8000, help="proxy: tank facets")
     parser.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
-    parser.add_argument("--planning", default="full", help=argparse.SUPPRESS)
+    parser.add_argument("--planning", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--trial", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--map", default="lowrank", help=argparse.SUPPRESS)
     parser.add_argument("--cache", help=argparse.SUPPRESS)

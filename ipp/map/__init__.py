@@ -67,16 +67,19 @@ class MapSettings:
 
     ``kind`` (:data:`BACKENDS`); low-rank only: ``rank`` K basis functions (None: the rule of
     :func:`ipp.map.lowrank.rank_rule` from the scene's area and the prior's length scale; K >= F is exact),
-    ``tolerance`` the rule's spectral cut, ``planning`` (:data:`PLANNING`) and ``patches`` (the proxy's size).
+    ``tolerance`` the rule's spectral cut, ``planning`` (:data:`PLANNING`; None: ``full`` for the dense map,
+    ``proxy`` for the low-rank one, whose reason is large meshes) and ``patches`` (the proxy's size).
     """
 
     kind: str = "dense"
     rank: int | None = None
     tolerance: float = RANK_TOLERANCE
-    planning: str = "full"
+    planning: str | None = None
     patches: int = PATCHES
 
     def __post_init__(self):
+        if self.planning is None:
+            object.__setattr__(self, "planning", "proxy" if self.kind == "lowrank" else "full")
         if self.kind not in BACKENDS:
             raise ValueError(f"map.kind={self.kind!r}, expected one of {', '.join(BACKENDS)}")
         if self.rank is not None and (isinstance(self.rank, bool) or not isinstance(self.rank, int | np.integer)
