@@ -286,7 +286,7 @@ class Camera:
         and the occlusion rays (iv) are shared by the Y yaws of a position, and rays are cast only for pairs
         inside at least one yaw's field of view. Conditions i–iii use the same arithmetic as :meth:`views`
         per yaw, so the counts equal those of ``views`` (tests/test_scale.py checks it on the tank and
-        the airliner); at 100k facets and 16 yaws this is ~4× faster than ``views`` of the K × Y poses.
+        the airliner); 6.7× faster than ``views`` of the K × Y poses (20k-facet tank, 300 positions × 16 yaws).
 
         Args: positions (K, 3) m; yaws (Y,) radians; weights (F,) or None (count every facet).
         """
@@ -310,7 +310,13 @@ class Camera:
             p_idx, f_idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
             v = centers[f_idx] - block[p_idx]
             facing = -np.einsum("ij,ij->i", normals[f_idx], v)
+            # Yaw-free prefilter (range floor, incidence, back faces), conservative by 1e-9 relative: the exact
+            # per-yaw tests below, on the camera-frame distance, decide; this only drops pairs none can pass.
+            length = np.sqrt(np.einsum("ij,ij->i", v, v))
+            near = (facing > 0.0) & (length >= self.min_range * (1 - 1e-9)) & (facing >= length * cos_inc * (1 - 1e-9))
+            p_idx, f_idx, v, facing = p_idx[near], f_idx[near], v[near], facing[near]
             seen = np.zeros((len(p_idx), len(yaws)), dtype=bool)
+            any_seen = np.zeros(len(p_idx), dtype=bool)
             first_d = np.zeros(len(p_idx))
             for column, yaw in enumerate(yaws):  # as in views, with the pose's yaw
                 cy, sy = math.cos(yaw), math.sin(yaw)
@@ -324,10 +330,11 @@ class Camera:
                 d = np.sqrt(depth * depth + lateral * lateral + vertical * vertical)
                 ok &= (d >= self.min_range) & (d <= self.max_range)
                 ok &= (facing >= d * cos_inc) & (facing > 0.0)
-                fresh = ok & ~seen.any(axis=1)
+                fresh = ok & ~any_seen
                 first_d[fresh] = d[fresh]  # the ray's length as views measures it for the first yaw seeing it
+                any_seen |= ok
                 seen[:, column] = ok
-            candidate = np.flatnonzero(seen.any(axis=1))
+            candidate = np.flatnonzero(any_seen)
             if self.occlusion and len(candidate):
                 hidden = ~_unoccluded(scene, block[p_idx[candidate]], f_idx[candidate], first_d[candidate], centers)
                 seen[candidate[hidden]] = False

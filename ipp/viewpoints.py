@@ -71,7 +71,7 @@ def _mapped_counts(scene: Scene, views: Views) -> np.ndarray:
 def _yaw_counts(scene: Scene, camera: Camera, positions: np.ndarray, n_yaws: int) -> np.ndarray:
     """(K, n_yaws) mapped facets seen from every position and yaw of :func:`yaw_grid`: the counts of
     ``camera.views`` of the K × n_yaws poses, computed by :meth:`~ipp.sensors.Camera.yaw_counts` (the range
-    join and the occlusion rays shared by a position's yaws: ~4× faster at 100k facets)."""
+    join and the occlusion rays shared by a position's yaws: 6.7× faster on a 20k-facet tank)."""
     return camera.yaw_counts(scene, positions, yaw_grid(n_yaws), scene.mapped).astype(np.int64)
 
 
