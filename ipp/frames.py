@@ -21,8 +21,8 @@ def frame_cap(frames, frames_mb: float, n_facets: int) -> int:
     (MB of raw float32 mean + variance, 8·F bytes per frame; at least 2 frames: the first and the final map).
 
     Raises ValueError naming the bad setting."""
-    if isinstance(frames_mb, bool) or not isinstance(frames_mb, int | float) or not frames_mb > 0:
-        raise ValueError(f"records.frames_mb={frames_mb!r}, expected a positive number of MB")
+    if isinstance(frames_mb, bool) or not isinstance(frames_mb, int | float) or not 0 < frames_mb < np.inf:
+        raise ValueError(f"records.frames_mb={frames_mb!r}, expected a positive finite number of MB")
     by_size = max(2, int(frames_mb * 1e6 // (BYTES_PER_FACET * max(int(n_facets), 1))))
     if frames == "all":
         return by_size

@@ -221,6 +221,12 @@ def _check_settings(cfg: DictConfig) -> None:
     band = list(library.band)
     if len(band) != 2 or not 0 <= checks.real("library.band", band[0]) < checks.real("library.band", band[1]):
         raise InputError(f"library.band={checks.show(band)}, expected [near, far] in m with 0 <= near < far")
+    from ipp.frames import frame_cap
+
+    try:
+        frame_cap(cfg.records.frames, cfg.records.frames_mb, 1)  # records.frames / records.frames_mb
+    except ValueError as error:
+        raise InputError(str(error)) from None
 
 
 def _check_trajectory(cfg: DictConfig) -> None:

@@ -453,25 +453,15 @@ def _checked(config: DictConfig) -> int:
     return total
 
 
-def _check_records(config: DictConfig) -> None:
-    """``records.frames`` / ``records.frames_mb`` checked before anything runs (bad input: one line, exit 2)."""
-    try:
-        frame_cap(config.records.frames, config.records.frames_mb, 1)
-    except ValueError as error:
-        abort(InputError(str(error)))
-
-
 class SweepProgress(Callback):
     """Checks the whole sweep's input before any job runs (:func:`preflight`), counts its jobs, prints where
     results went and how to draw the figures at the end, and makes the command exit non-zero when a trial
     failed."""
 
     def on_run_start(self, config: DictConfig, **kwargs) -> None:  # hydra.mode=RUN: one job, same checks
-        _check_records(config)
         _checked(config)
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
-        _check_records(config)
         total = _checked(config)  # before anything is written under results_dir
         results_dir = Path(config.results_dir).expanduser().absolute()
         removed = sum(records.remove_stale_temporaries(folder) for folder in
