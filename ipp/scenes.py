@@ -363,10 +363,10 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
     maximal range, 8 m by default), floor 2 m above the ground. The mission starts 5 m ahead of the nose,
     facing it (paper §V-C), unless ``start`` [x, y, z, yaw] (m, rad, inside the box) is given.
     """
-    from ipp._airliner import airliner_mesh  # the geometry recipe lives beside, this is the scene
-
     margin = _check_margin("airliner", margin)
-    mesh, mapped = airliner_mesh(length=length, span=span, height=height, facets=facets)
+    if isinstance(facets, bool) or not isinstance(facets, (int, np.integer)) or not facets <= MAX_FACETS:
+        raise SceneError(f"airliner: facets={facets!r}, expected an integer of at most {MAX_FACETS}")
+    mesh, mapped = _airliner_mesh(length, span, height, facets)
     box = _grown_box(mesh.bounds, margin)
     box[0, 2] = FLOOR_CLEARANCE  # the aircraft stands on its gear: the ground is z = 0, not its belly
     # The paper's UAV "starts from the head of the airplane": 5 m ahead of the nose tip, facing it.
@@ -374,6 +374,32 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
     start = ([nose[0] + 5.0, nose[1], max(nose[2], FLOOR_CLEARANCE + 1.0), np.pi] if start is None
              else check_start("airliner", start, box))
     return _scene("airliner", mesh, mapped, box, start=start, length=length, span=span, height=height)
+
+
+def _airliner_mesh(length: float, span: float, height: float, facets: int) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """:func:`ipp._airliner.airliner_mesh`, cached on disk (``$IPP_CACHE_DIR``) above
+    :data:`AIRLINER_CACHE_FACETS` facets: its clean-up passes run in Python, 45 s at 100k facets, and every
+    trial of a sweep builds its scene. The key holds the arguments and the recipe's source file, so editing
+    ``ipp/_airliner.py`` rebuilds; the entry holds exactly the arrays the recipe returned."""
+    from ipp import _airliner
+    from ipp.cache import cached
+
+    def build() -> dict[str, np.ndarray]:
+        mesh, mapped = _airliner.airliner_mesh(length=length, span=span, height=height, facets=facets)
+        return {"vertices": np.asarray(mesh.vertices), "faces": np.asarray(mesh.faces), "mapped": mapped}
+
+    if facets <= AIRLINER_CACHE_FACETS:
+        arrays = build()
+    else:
+        recipe = Path(_airliner.__file__).read_bytes()
+        key = content_hash("airliner-mesh", recipe, float(length), float(span), float(height), int(facets))
+        arrays = cached("airliner-mesh", key, build, keys=("vertices", "faces", "mapped"))
+    mesh = trimesh.Trimesh(arrays["vertices"], arrays["faces"], process=False)
+    return mesh, np.asarray(arrays["mapped"], dtype=bool)
+
+
+AIRLINER_CACHE_FACETS = 20_000
+"""Airliners of more facets than this are read from the cache instead of rebuilt (:func:`_airliner_mesh`)."""
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -323,3 +323,28 @@ def test_bad_lattice_is_named(tmp_path, change, message):
 def test_a_lattice_must_be_a_mapping(tmp_path):
     with pytest.raises(SceneError, match=r"^from_file: coverage_lattice=\[10, 8\], expected \{center"):
         from_file(_stl(tmp_path), coverage_lattice=[10, 8])
+
+
+def test_large_airliners_are_read_back_from_the_cache(tmp_path, monkeypatch):
+    """Above AIRLINER_CACHE_FACETS the recipe runs once per (arguments, recipe source): the second scene has the
+    same arrays without rebuilding (checked with the threshold lowered to keep the build at ~1 s)."""
+    import ipp._airliner
+    import ipp.scenes as scenes
+
+    monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(scenes, "AIRLINER_CACHE_FACETS", 1000)
+    first = airliner(facets=1200)
+    assert len(list((tmp_path / "airliner-mesh").glob("*.npz"))) == 1
+
+    def fail(**_keywords):
+        raise AssertionError("rebuilt although cached")
+
+    monkeypatch.setattr(ipp._airliner, "airliner_mesh", fail)
+    second = airliner(facets=1200)
+    assert np.array_equal(first.vertices, second.vertices) and np.array_equal(first.faces, second.faces)
+    assert np.array_equal(first.mapped, second.mapped) and second.watertight
+    np.testing.assert_array_equal(first.box, second.box)
+    with pytest.raises(AssertionError, match="rebuilt"):
+        airliner(facets=1300)  # other arguments: another entry
+    with pytest.raises(SceneError, match="airliner: facets=2000001, expected an integer of at most 2000000"):
+        airliner(facets=2_000_001)
