@@ -29,6 +29,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="--full: map backends (dense only up to --dense-limit facets)")
     parser.add_argument("--dense-limit", type=int, default=16000,
                         help="--full: largest mesh with dense rows (F×F mGP; ~15 min and 12 GB at 16k)")
+    parser.add_argument("--planning", choices=("full", "proxy"), default="full",
+                        help="--full: map.planning of the low-rank rows (proxy: the patch proxy, ipp.map.proxy)")
     parser.add_argument("--lowrank-priors", nargs="+", default=["lbmatern"], choices=("lbmatern", "mgp"),
                         help="--full: priors of the low-rank rows")
     parser.add_argument("--trial-budget", type=float, default=120.0, help="--full: flight budget (s) of a trial")

@@ -191,10 +191,10 @@ def _prior_config(name: str) -> dict:
     return OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "prior" / f"{name}.yaml"))
 
 
-def build_bench_prior(scene, cache, map_kind: str, prior: str):
+def build_bench_prior(scene, cache, map_kind: str, prior: str, planning: str = "full"):
     """The prior of a row, as the sweep builds it (:func:`ipp.map.build_prior` with the default map settings
-    of ``map_kind`` and the configured ``prior``): dense mGP reads the cached geodesics, low-rank priors build
-    their basis (and landmarks) themselves."""
+    of ``map_kind``, ``map.planning=planning`` for low-rank, and the configured ``prior``): dense mGP reads the
+    cached geodesics, low-rank priors build their basis (and landmarks, and the planning proxy) themselves."""
     from hydra.utils import instantiate
 
     from ipp.map import MapSettings, build_prior
@@ -205,7 +205,8 @@ def build_bench_prior(scene, cache, map_kind: str, prior: str):
     def dense():
         return instantiate(node, _partial_=True)(scene=scene, cache=cache)
 
-    return build_prior(MapSettings(kind=map_kind), scene, dense, node["_target_"], params, cache)
+    settings = MapSettings(kind=map_kind, planning=planning if map_kind == "lowrank" else "full")
+    return build_prior(settings, scene, dense, node["_target_"], params, cache)
 
 
 def stage_prior(scene, options) -> dict:
@@ -213,7 +214,8 @@ def stage_prior(scene, options) -> dict:
     the nearest-PSD eigendecomposition, storing the repaired matrix); low-rank, its basis and prior."""
     if options.prior == "mgp" and options.map == "dense":
         _require_distances(scene, options.cache)
-    seconds, prior = once(lambda: build_bench_prior(scene, options.cache, options.map, options.prior))
+    seconds, prior = once(lambda: build_bench_prior(scene, options.cache, options.map, options.prior,
+                                                    options.planning))
     out = {"time_s": seconds}
     for key in ("min_eigenvalue", "correction", "rank", "truncation_error"):
         value = getattr(prior, key, None)
@@ -262,7 +264,7 @@ def _world_and_prior(scene, options):
     if options.prior == "mgp" and options.map == "dense":
         _require_distances(scene, options.cache)
     return (World.build(scene, cache=options.cache),
-            build_bench_prior(scene, options.cache, options.map, options.prior))
+            build_bench_prior(scene, options.cache, options.map, options.prior, options.planning))
 
 
 def _world_and_map(scene, options):
@@ -481,7 +483,8 @@ def run_stage(stage: str, size: int, cache: str, options, scene: str = "tank", m
     command = [sys.executable, "-m", "ipp.bench", "--stage", stage, "--facets", str(size), "--cache", cache,
                "--result", str(result), "--trial-budget", str(options.trial_budget),
                "--exact-limit", str(options.exact_limit), "--repeats", str(options.repeats), "--scene", scene,
-               "--map", map_kind, "--prior", prior, "--dense-limit", str(options.dense_limit)]
+               "--map", map_kind, "--prior", prior, "--dense-limit", str(options.dense_limit),
+               "--planning", options.planning]
     done = subprocess.run(command, capture_output=True, text=True, env=_child_env(), check=False)
     if result.exists():
         return json.loads(result.read_text())
@@ -537,7 +540,8 @@ def scale_rows(scene_name: str, size: int, options) -> list[dict]:
             pickle.dump(scene, handle)
         for map_kind, prior in row_kinds(scene.n_facets, options):
             row = {"scene": scene_name, "size": size, "facets": scene.n_facets, "mapped": int(scene.mapped.sum()),
-                   "map": map_kind, "prior": prior, "scene_s": scene_s, "stages": {}}
+                   "map": map_kind, "prior": prior, "scene_s": scene_s, "stages": {},
+                   "planning": options.planning if map_kind == "lowrank" else "full"}
             for stage in SCALE_STAGES:
                 missing = [need for need in NEEDS.get(stage, ())
                            if row["stages"][need]["status"] not in NOT_FAILED]
