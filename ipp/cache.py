@@ -79,7 +79,8 @@ ONE_OFFS = {
 project's 2-core machine (CPU seconds of one process; a machine shared with other jobs takes longer in wall time:
 the done line gives both)."""
 
-_one_off = {"seconds": 0.0}  # this process's time in one-off precomputations (or waiting for another's)
+_one_off = {"seconds": 0.0, "depth": 0}  # this process's time in one-off precomputations (or waiting for another's);
+# depth: one-offs in progress (the mGP prior computes the geodesics inside its own miss: counted once)
 
 
 def one_off_seconds() -> float:
@@ -224,6 +225,20 @@ def cached(
     one_off = ONE_OFFS.get(f"{kind}:{variant}") or ONE_OFFS.get(kind)
     started, cpu = time.perf_counter(), time.process_time()
     what = one_off.what.format(size=size if size is not None else "?") if one_off else kind
+    _one_off["depth"] += bool(one_off)
+    try:
+        arrays = _compute_locked(folder, path, key, keys, compute, one_off, what, size, workers, started, cpu)
+    finally:
+        _one_off["depth"] -= bool(one_off)
+    if one_off and _one_off["depth"] == 0:
+        _one_off["seconds"] += time.perf_counter() - started
+    return arrays
+
+
+def _compute_locked(folder: Path, path: Path, key: str, keys, compute, one_off: OneOff | None, what: str,
+                    size: int | None, workers: int, started: float, cpu: float) -> dict[str, np.ndarray]:
+    """:func:`cached`'s miss: under the entry's lock, read what another process wrote or compute and store it,
+    announcing a one-off."""
     with open(folder / f"{key}.lock", "w") as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -245,6 +260,4 @@ def cached(
             if one_off:
                 _say(f"one-off done: {what} in {format_seconds(time.perf_counter() - started)} "
                      f"({format_seconds(time.process_time() - cpu)} CPU in this process)")
-    if one_off:
-        _one_off["seconds"] += time.perf_counter() - started
     return arrays

@@ -119,3 +119,24 @@ def test_a_real_sweep_prints_one_progress_line_per_trial_and_keeps_hydras_listin
     (state,) = (root / "results" / "_hydra").glob("*/progress.json")
     data = json.loads(state.read_text())
     assert data["workers"] == 2 and data["host"] and data["finished"] > data["started"] and data["one_off_s"] > 0
+
+
+def test_a_one_off_inside_another_is_counted_once(tmp_path, monkeypatch, capsys):
+    """The mGP prior's miss computes the geodesics (another one-off) inside it: its seconds count once."""
+    for kind in ("outer", "inner"):
+        monkeypatch.setitem(cache.ONE_OFFS, kind, cache.OneOff(kind, lambda n, w: 0.0, "test"))
+
+    def inner():
+        time.sleep(0.2)
+        return {"x": np.zeros(1)}
+
+    def outer():
+        cache.cached("inner", "k", inner, directory=tmp_path)
+        time.sleep(0.1)
+        return {"y": np.zeros(1)}
+
+    before = cache.one_off_seconds()
+    cache.cached("outer", "k", outer, directory=tmp_path)
+    spent = cache.one_off_seconds() - before
+    assert 0.3 <= spent < 0.45  # 0.2 + 0.1 s once, not 0.2 + 0.3
+    assert len(capsys.readouterr().err.splitlines()) == 4  # both announced and timed
