@@ -149,11 +149,12 @@ def mgp_trace(scene: Scene, variance: float = VARIANCE, lengthscale: float = LEN
 def _target_trace(name: str, scene: Scene, trace: float | None, variance: float, lengthscale: float,
                   cache) -> float:
     """The trace to match: given, or that of the scene's mGP prior with ``variance`` and ``lengthscale``."""
-    _check_hyper(name, variance, lengthscale, scene)  # also when a trace is given: a bad setting is never silent
+    _check_hyper(name, variance, lengthscale)  # also when a trace is given: a bad setting is never silent
+    if trace is not None and (isinstance(trace, bool) or not (np.isfinite(trace) and trace > 0)):
+        raise ValueError(f"{name}: trace={trace!r}, expected a positive number")
+    _check_hyper(name, variance, lengthscale, scene)  # the scene's size last: pre-flight's stand-in stops here
     if trace is None:
         return mgp_trace(scene, variance, lengthscale, cache=cache)
-    if isinstance(trace, bool) or not (np.isfinite(trace) and trace > 0):
-        raise ValueError(f"{name}: trace={trace!r}, expected a positive number")
     return float(trace)
 
 
@@ -251,11 +252,12 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
     variance is ``variance``. PSD by construction (a sum of outer products with positive weights), of rank
     ``eigenpairs``; no repair is needed.
     """
-    _check_hyper("lbmatern", variance, lengthscale, scene)
+    _check_hyper("lbmatern", variance, lengthscale)
     if not nu > 0:
         raise ValueError(f"lbmatern: nu={nu!r}, expected a positive smoothness")
     if isinstance(eigenpairs, bool) or not isinstance(eigenpairs, (int, np.integer)) or eigenpairs < 1:
         raise ValueError(f"lbmatern: eigenpairs={eigenpairs!r}, expected a positive integer")
+    _check_hyper("lbmatern", variance, lengthscale, scene)  # the scene's size last: pre-flight's stand-in stops here
 
     def compute():
         eigenvalues, functions = laplace_beltrami(scene, eigenpairs)
