@@ -225,7 +225,7 @@ matrix has eigenvalues clipped to exactly 0, which a Cholesky factorisation does
 
 def gp(scene: Scene, seed: int | np.random.Generator, lengthscale: float | None = None,
        variance: float | None = None, mean: float | None = None, kernel: str = "mgp", normalized: bool = False,
-       cache=None) -> np.ndarray:
+       cache: str | None = None) -> np.ndarray:
     """A draw ``f = μ0 + L z`` from the mesh GP prior ``kernel`` (``"mgp"``: ``ipp.priors.mgp``, the geodesic
     Matérn 3/2 repaired to PSD; ``"lbmatern"``: ``ipp.priors.lbmatern``) with σ_f² ``variance``, length scale
     ``lengthscale`` m and constant mean ``mean`` (None: the prior defaults ``ipp.priors.VARIANCE``,
