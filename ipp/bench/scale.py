@@ -566,7 +566,16 @@ def scale_rows(scene_name: str, size: int, options) -> list[dict]:
                        geodesic_per_source_s=geodesics.get("per_source_s"),
                        geodesic_extrapolated_s=geodesics.get("extrapolated_s"), geodesic_s=geodesics.get("measured_s"))
             rows.append(row)
+        sizes = cache_sizes(cache)
+        for row in rows:
+            row["cache_mb"] = sizes  # every entry the size's rows wrote, per kind (the rows share the cache)
     return rows
+
+
+def cache_sizes(cache: str) -> dict[str, float]:
+    """MB on disk per cache kind (sub-folder) of ``cache``: the size of each precomputation's entries."""
+    return {folder.name: sum(f.stat().st_size for f in folder.glob("*.npz")) / 1e6
+            for folder in sorted(Path(cache).iterdir()) if folder.is_dir()}
 
 
 def scale_row(size: int, options) -> dict:
@@ -706,6 +715,13 @@ def report_scale(result: dict) -> None:
     if any(row["geodesic_stand_in"] for row in rows):
         print(f"  above {result['exact_limit']} facets where geodesic.method=auto takes exact MMP, the later stages"
               " ran on a graph stand-in for d_g (geodesic_stand_in), not on exact geodesics")
+    printed = set()
+    for row in rows:
+        size = (row.get("scene", "tank"), row["facets"])
+        if row.get("cache_mb") and size not in printed:
+            printed.add(size)
+            print(f"  cache entries, {size[0]} {size[1]} facets (MB): "
+                  + ", ".join(f"{kind} {mb:.1f}" for kind, mb in row["cache_mb"].items()))
     if not result.get("lowrank_available", True):
         print("  map=lowrank: ipp.map.lowrank is not in this checkout, no low-rank rows")
     _table("peak RSS per stage (MB; each stage alone in a fresh process, imports included)",
