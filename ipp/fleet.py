@@ -88,7 +88,10 @@ class FleetSettings:
         if isinstance(self.retries, bool) or not isinstance(self.retries, int | np.integer) or self.retries < 0:
             raise ValueError(f"fleet.retries={self.retries!r}, expected an integer >= 0")
         if self.starts is not None:
-            starts = np.asarray(self.starts, dtype=float)
+            try:
+                starts = np.asarray(self.starts, dtype=float)
+            except (TypeError, ValueError):  # a string, ragged lists: not poses
+                starts = np.empty(0)
             if starts.shape != (self.size, 4) or not np.isfinite(starts).all():
                 raise ValueError(f"fleet.starts={self.starts!r}, expected {self.size} poses [x, y, z, yaw] "
                                  "(fleet.size)")
@@ -445,8 +448,9 @@ def fleet_settings(node) -> FleetSettings:
     if unknown:
         raise ValueError(f"fleet.{unknown[0]}: no such setting, expected one of "
                          f"{', '.join(FleetSettings.__dataclass_fields__)}")
-    if plain.get("starts") is not None:
-        plain["starts"] = tuple(tuple(pose) for pose in plain["starts"])
+    starts = plain.get("starts")
+    if isinstance(starts, list) and all(isinstance(pose, list) for pose in starts):  # hashable, for the dataclass
+        plain["starts"] = tuple(tuple(pose) for pose in starts)  # anything else: FleetSettings names it
     return FleetSettings(**plain)
 
 
