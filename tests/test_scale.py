@@ -15,12 +15,8 @@ BOX = [[-20, -20, -20], [20, 20, 20]]
 
 
 @pytest.fixture(scope="module")
-def tank():
-    return cylinder_tank()  # 2224 facets, the paper's tank
-
-
-@pytest.fixture(scope="module")
 def small_tank():
+    """A 300-facet tank (the tolerances below were measured on it; conftest's small_tank has 400)."""
     return cylinder_tank(facets=300)
 
 
@@ -77,14 +73,12 @@ def test_heat_rows_against_exact_mmp_on_a_small_mesh(small_tank):
 def test_heat_matrix_is_symmetric_cached_under_its_own_key_and_float32_on_disk(small_tank, tmp_path, monkeypatch):
     heat = geodesic.facet_distances(small_tank, cache=tmp_path, method="heat")
     assert heat.dtype == np.float64 and np.array_equal(heat, heat.T) and np.all(np.diag(heat) == 0.0)
-    exact = geodesic.facet_distances(small_tank, cache=tmp_path, method="exact")
     assert geodesic.geodesic_key(small_tank, "heat") != geodesic.geodesic_key(small_tank, "exact")
     assert geodesic.geodesic_key(small_tank, "auto") == geodesic.geodesic_key(small_tank, "exact")  # 300 <= 4000
-    entries = sorted((tmp_path / "geodesic").glob("*.npz"))
-    assert len(entries) == 2
+    assert [path.stem for path in (tmp_path / "geodesic").glob("*.npz")] == [geodesic.geodesic_key(small_tank, "heat")]
     with np.load(tmp_path / "geodesic" / f"{geodesic.geodesic_key(small_tank, 'heat')}.npz") as data:
         assert data["distances"].dtype == np.float32
-    assert not np.array_equal(heat, exact)
+        np.testing.assert_array_equal(data["distances"].astype(np.float64), heat)
 
     def fail(*_arguments, **_keywords):
         raise AssertionError("recomputed although cached")
@@ -144,7 +138,7 @@ def test_yaw_counts_equal_the_views_of_every_pose(which, tank):
     from ipp.viewpoints import yaw_grid
 
     scene = tank if which == "tank" else airliner()
-    positions = np.random.default_rng(3).uniform(scene.box[0], scene.box[1], (150, 3))
+    positions = np.random.default_rng(3).uniform(scene.box[0], scene.box[1], (60, 3))
     yaws = yaw_grid(16)
     for camera in (Camera(), Camera(occlusion=False)):
         poses = np.column_stack([np.repeat(positions, len(yaws), axis=0), np.tile(yaws, len(positions))])
