@@ -41,7 +41,8 @@ from ipp.preflight import InputError, _job_overrides, preflight
 VALUES = ("abc", "-1", "0", "nan", "inf")  # a string, a negative, zero, nan, inf
 GROUPS = ("scene", "field", "prior", "sensor", "planner")
 SMALL = ("trials=1", "budget=5")  # one trial, one replan: what an accepted case must survive
-TANK = ("scene.facets=400",)  # the default scene, coarse, for every option but the scenes'
+COARSE = {"scene=cylinder": ("scene.facets=400",),  # the meshes the cases start from, coarse: a case's own
+          "scene=airliner": ("scene.facets=1000",)}  # scene.facets override comes after and wins
 CHEAP = {"planner": ("planner=random",), "planner=ipp": ("planner.iterations=2",)}  # planning is not the point
 STREAMS = ("seed", "rng")  # `seed: null` / `rng: null` in a group: the trial's random stream, not a setting
 NEEDS = {  # options with a mandatory file: where the test finds one (INPUTS is the folder made below)
@@ -64,7 +65,7 @@ def base_overrides(option: str | None, inputs: Path) -> list[str]:
     extra = [] if option is None else [option, *NEEDS.get(option, ())]
     scene = next((o for o in extra if o.startswith("scene=")), "scene=cylinder")
     planner = CHEAP.get(option, ()) if str(option).startswith("planner=") else CHEAP["planner"]
-    return [*SMALL, *(TANK if scene == "scene=cylinder" else ()), *planner, *(o.format(INPUTS=inputs) for o in extra)]
+    return [*SMALL, *COARSE.get(scene, ()), *planner, *(o.format(INPUTS=inputs) for o in extra)]
 
 
 def _numeric_or_null(value) -> bool:
