@@ -157,12 +157,10 @@ def test_yaw_counts_equal_the_views_of_every_pose(which, tank):
 # ---------------------------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_a_100k_facet_tank_goes_through_every_scene_stage(tmp_path, request):
+def test_a_100k_facet_tank_goes_through_every_scene_stage(tmp_path):
     """Scene, heat-method landmark rows, ESDF, viewpoint library, best-yaw table, visibility of library poses
     and the coverage planner's route on a 100k-facet tank (minutes: ``python -m pytest -m slow``; the same
     stages are timed by ``python -m ipp.bench --full``)."""
-    if "slow" not in (request.config.getoption("markexpr") or ""):
-        pytest.skip("slow (minutes): run with -m slow")
     from ipp.planners import World
     from ipp.planners.coverage import CoveragePlanner
 
