@@ -14,17 +14,17 @@ for scene in $scenes; do
     case $scene in
         cylinder) budget=120 ;;
         airliner) budget=240 ;;
-        *) budget=$(python -c "print(120)") ;;
+        *) budget=120 ;;
     esac
     dir="$out/$scene"
-    # equal budget per UAV: N = 1, 2, 3 with B each
-    python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=1,2,3 budget="$budget" \
-        trials="$trials" results_dir="$dir" "${@:5}"
-    # equal total flight time: N = 2, 3 with B/N each (N = 1 with B is the run above)
-    for n in 2 3; do
+    # the same total flight time first (the cheaper half, and the issue's question): N = 1 with B, N = 2, 3 with B/N
+    for n in 1 2 3; do
         python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=$n \
             budget="$(python -c "print($budget / $n)")" trials="$trials" results_dir="$dir" "${@:5}"
     done
+    # the same budget per UAV: N = 2, 3 with B each (N = 1 with B is the run above)
+    python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=2,3 budget="$budget" \
+        trials="$trials" results_dir="$dir" "${@:5}"
     python -m analysis.figures "$dir" --out "$dir/_figures"
     python -m analysis.beyond fleet "$dir" --out "$dir/_figures"
     python -m analysis.claims "$dir" --json "$dir/_figures/claims.json"
