@@ -465,8 +465,8 @@ CATALOGUE = {
                            r"mesh file '.*nan\.obj' has 1 vertices with NaN/inf coordinates, expected finite"),
     "mesh: all faces degenerate": (_file_scene("degenerate.stl"), r"mesh file '.*degenerate\.stl': 3 of 3 faces are "
                                                                   r"degenerate \(zero area\), expected a majority"),
-    "mesh: over the facet limit": (_file_scene("big.stl"), r"mesh file '.*big\.stl' has 20480 facets, expected at "
-                                                           "most 20000"),
+    "mesh: over the facet limit": (_file_scene("big.stl"), r"map=dense: 20480 facets, expected at most 20000 "
+                                                           r"\(the covariance is dense F×F\); use map=lowrank"),
     "mesh: scene.path not given": (lambda d: {"scene": "file"}, r"scene\.path is not set, expected a mesh file"),
     "csv: missing column": (_csv_field("no_z.csv"), r"field file '.*no_z\.csv' lacks columns \['z'\], expected "
                                                     "header x,y,z,value"),

@@ -42,7 +42,8 @@ def sweep(results, *overrides, cwd=ROOT, check=True, source=ROOT):
 
 def test_config_groups_are_the_documented_ones():
     assert options("scene") == ["airliner", "cylinder", "file"]
-    assert options("field") == ["csv", "heat", "thermal"]
+    assert options("field") == ["csv", "gp", "heat", "thermal"]
+    assert options("map") == ["dense", "lowrank"]
     assert options("library") == ["lattice", "shell"]
     assert options("protocol") == ["authors", "paper"]
     assert options("prior") == ["identity", "lbmatern", "matern_euclidean", "mgp", "spd"]
@@ -67,7 +68,7 @@ def test_scene_sensor_field_and_prior_configs_instantiate(tmp_path):
     assert truth.shape == (scene.n_facets,) and truth.max() == 1.0
     traces = []
     for prior in options("prior"):
-        node = composed(f"prior={prior}").prior
+        node = component(composed(f"prior={prior}"), "prior")  # without the keys the sweep reads (prior.learn)
         built = _call(node, streams["prior"], scene=scene)
         assert built.cov.shape == (scene.n_facets, scene.n_facets)
         traces.append((prior, built.trace))
