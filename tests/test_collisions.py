@@ -181,7 +181,8 @@ def sweep(results, *overrides):
 # 0.35 m and 0.20 m in its first two replans on the 1000-facet airliner.
 @pytest.mark.parametrize("scene", [
     ["scene.facets=400", "budget=120", "trial=5,8"],
-    ["scene=airliner", "scene.facets=1000", "budget=60", "trial=0,7"],
+    # slow (about 40 s alone): the Fig. 8 recipe checks the airliner's clearance over 30 trials (README)
+    pytest.param(["scene=airliner", "scene.facets=1000", "budget=60", "trial=0,7"], marks=pytest.mark.slow),
 ], ids=["tank", "airliner"])
 def test_a_real_sweep_of_every_planner_never_flies_below_the_radius(tmp_path, scene):
     table = sweep(tmp_path / "results", "planner=ipp,coverage,random", *scene)
