@@ -28,8 +28,9 @@ records:                   # what a trial keeps in _aux/ for the viewer (not has
   frames: all              # map frames (mean + variance, float32) per trial: all images | N evenly spaced in time
   frames_mb: 32            # at most this many MB of frames per trial (8 bytes per facet and frame): 100k facets -> 40
 
-geodesic:                  # d_g of the mGP prior (ipp.geodesic; README "Geodesics at scale")
-  method: auto             # exact (MMP) | heat (potpourri3d, ~1 % mean error) | auto: exact up to 4000 facets, heat above
+geodesic:                  # d_g of the mGP prior (ipp.geodesic; README "Geodesics at scale"). NOT YET READ: the mGP
+  method: auto             # priors take ipp.geodesic's default (auto) until conf/prior/mgp.yaml passes this on.
+                           # exact (MMP) | heat (potpourri3d, ~1 % mean error) | auto: exact up to 4000 facets, heat above
 
 mission:                   # how the camera images (ipp.imaging); planners score the same images
   clock: continuous        # continuous: one clock, an image every 1/f s from t = 0 | per_trajectory (authors): each
