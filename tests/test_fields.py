@@ -257,9 +257,16 @@ def test_gp_field_is_a_draw_of_the_mesh_gp(small_tank):
     """field=gp: deterministic per seed, unnormalised, and its draws have the prior's covariance: over 200 draws
     the sample covariance S (known mean) is within 3× the expected Frobenius error √((‖P‖² + Tr(P)²) / n) of
     P = mgp(σ_f², l), and nearer P than the prior at twice the length scale."""
+    from threadpoolctl import threadpool_limits
+
     from ipp.fields import gp
     from ipp.priors import mgp
 
+    with threadpool_limits(limits=1):  # as in a sweep's jobs (xdist workers share 2 cores)
+        _check_gp_draws(small_tank, gp, mgp)
+
+
+def _check_gp_draws(small_tank, gp, mgp):
     first, again = gp(small_tank, 3, lengthscale=2.0, variance=0.7, mean=0.1), gp(small_tank, 3, lengthscale=2.0,
                                                                                   variance=0.7, mean=0.1)
     np.testing.assert_array_equal(first, again)
