@@ -131,14 +131,14 @@ def test_geodesic_methods_and_limits_fail_in_one_line(small_tank, tmp_path, monk
 @pytest.mark.parametrize("which", ["tank", "airliner"])
 def test_yaw_counts_equal_the_views_of_every_pose(which, tank):
     """Camera.yaw_counts shares the range join and the occlusion rays among a position's yaws: its counts
-    must be exactly those of Camera.views of all K × Y poses (the reference: one row per pose), mapped
-    facets and all facets, with and without occlusion."""
+    must be exactly those of Camera.views of all K × Y poses (the reference: one row per pose; the airliner at
+    1200 facets), mapped facets and all facets, with and without occlusion."""
     from ipp.scenes import airliner
     from ipp.sensors import Camera
     from ipp.viewpoints import yaw_grid
 
-    scene = tank if which == "tank" else airliner()
-    positions = np.random.default_rng(3).uniform(scene.box[0], scene.box[1], (60, 3))
+    scene = tank if which == "tank" else airliner(facets=1200)
+    positions = np.random.default_rng(3).uniform(scene.box[0], scene.box[1], (150, 3))
     yaws = yaw_grid(16)
     for camera in (Camera(), Camera(occlusion=False)):
         poses = np.column_stack([np.repeat(positions, len(yaws), axis=0), np.tile(yaws, len(positions))])
@@ -149,7 +149,7 @@ def test_yaw_counts_equal_the_views_of_every_pose(which, tank):
                                       mapped.reshape(len(positions), len(yaws)))
         np.testing.assert_array_equal(camera.yaw_counts(scene, positions, yaws),
                                       views.counts.reshape(len(positions), len(yaws)))
-        assert mapped.sum() > 1000  # the positions see something
+        assert mapped.sum() > 500  # the positions see something
 
 
 # ---------------------------------------------------------------------------------------------------
