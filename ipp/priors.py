@@ -25,7 +25,7 @@ import scipy.sparse.linalg as spla
 import scipy.spatial.distance as ssd
 
 from ipp.cache import cached, content_hash
-from ipp.geodesic import facet_distances, geodesic_key
+from ipp.geodesic import facet_distances, geodesic_key, resolve_method
 from ipp.map.dense import MAX_FACETS, check_dense_size  # noqa: F401 (MAX_FACETS: the limit, re-exported)
 from ipp.scenes import Scene
 
@@ -98,16 +98,17 @@ def _constant_mean(scene: Scene, mean: float) -> np.ndarray:
     return np.full(scene.n_facets, float(mean))
 
 
-def _mgp_key(scene: Scene, variance: float, lengthscale: float) -> str:
-    """Key of the mGP entries: what they depend on, the geometry (through the geodesics' key) and the
-    hyperparameters, not the mapped mask nor a hash of the F×F distances."""
-    return content_hash(MGP_VERSION, geodesic_key(scene), float(variance), float(lengthscale))
+def _mgp_key(scene: Scene, variance: float, lengthscale: float, geodesic_method: str = "auto") -> str:
+    """Key of the mGP entries: what they depend on, the geometry and geodesic method (through the geodesics'
+    key) and the hyperparameters, not the mapped mask nor a hash of the F×F distances."""
+    return content_hash(MGP_VERSION, geodesic_key(scene, geodesic_method), float(variance), float(lengthscale))
 
 
-def _mgp_entry(scene: Scene, variance: float, lengthscale: float, key: str, cache) -> dict[str, np.ndarray]:
+def _mgp_entry(scene: Scene, variance: float, lengthscale: float, key: str, cache,
+               geodesic_method: str = "auto") -> dict[str, np.ndarray]:
     """The cached repaired mGP covariance (the geodesics and the eigendecomposition run only on a miss)."""
     def compute():
-        distances = facet_distances(scene, cache=cache)
+        distances = facet_distances(scene, cache=cache, method=geodesic_method)
         repaired, min_eig, correction = nearest_psd(matern32(distances, variance, lengthscale))
         return {"cov": repaired, "min_eigenvalue": min_eig, "correction": correction}
 
@@ -123,15 +124,17 @@ def _trace_entry(key: str, trace, cache) -> float:
 
 
 def mgp(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN,
-        cache=None) -> Prior:
+        cache=None, geodesic_method: str = "auto") -> Prior:
     """Geodesic Matérn 3/2 prior (paper Eq. 1) on facet-centre geodesic distances, repaired to PSD.
 
     The repaired matrix is cached on disk (its eigendecomposition is the costly part), and its trace beside
-    it for :func:`identity` and :func:`spd`.
+    it for :func:`identity` and :func:`spd`. ``geodesic_method`` (``geodesic.method``: exact | heat | auto,
+    :func:`ipp.geodesic.resolve_method`) computes d_g.
     """
+    resolve_method(geodesic_method, 1)  # a bad method is named before anything is computed
     _check_hyper("mgp", variance, lengthscale, scene)
-    key = _mgp_key(scene, variance, lengthscale)
-    entry = _mgp_entry(scene, variance, lengthscale, key, cache)
+    key = _mgp_key(scene, variance, lengthscale, geodesic_method)
+    entry = _mgp_entry(scene, variance, lengthscale, key, cache, geodesic_method)
     prior = Prior("mgp", _constant_mean(scene, mean), entry["cov"], float(entry["min_eigenvalue"]),
                   float(entry["correction"]))
     _trace_entry(key, lambda: prior.trace, cache)

@@ -197,12 +197,12 @@ def test_an_identity_or_spd_trial_after_an_mgp_trial_reuses_its_trace(small_tank
     baselines get the trace of the mGP prior the mGP arm built, with no eigendecomposition, no geodesics."""
     from hydra import compose, initialize_config_module
 
-    from ipp.sweep import _call, trial_streams
+    from ipp.sweep import _call, component, trial_streams
 
     def build(option):
         with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
             cfg = compose(config_name="config", overrides=[f"prior={option}", *overrides])
-        return _call(cfg.prior, trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+        return _call(component(cfg, "prior"), trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
 
     reference = build("mgp").trace
     forbid(monkeypatch, *EXPENSIVE)
@@ -375,11 +375,31 @@ def test_matern_euclidean_bad_hyperparameters(small_tank):
 def test_the_new_prior_options_build_from_the_conf(small_tank, tmp_path, option, overrides):
     from hydra import compose, initialize_config_module
 
-    from ipp.sweep import _call, trial_streams
+    from ipp.sweep import _call, component, trial_streams
 
     with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
         cfg = compose(config_name="config", overrides=[f"prior={option}", *overrides])
-    prior = _call(cfg.prior, trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+    prior = _call(component(cfg, "prior"), trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
     assert prior.cov.shape == (small_tank.n_facets,) * 2
     if option == "spd":  # the authors' recipe: a diagonal of ≈ Tr/F and tiny positive off-diagonals
         assert (prior.cov >= 0).all() and np.diag(prior.cov).min() > 100 * prior.cov[0, 1:].max()
+
+
+def test_geodesic_method_reaches_the_mgp_prior(small_tank, tmp_path):
+    """``geodesic.method=heat`` builds prior=mgp on heat-method distances (a config key that changed nothing
+    would be silently wrong): equal to mgp(geodesic_method="heat"), different from the exact prior, and the
+    two are cached under different keys."""
+    from hydra import compose, initialize_config_module
+
+    from ipp.priors import mgp
+    from ipp.sweep import _call, component, trial_streams
+
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["prior=mgp", "geodesic.method=heat"])
+    heat = _call(component(cfg, "prior"), trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+    exact = mgp(small_tank, geodesic_method="exact", cache=tmp_path)
+    np.testing.assert_array_equal(heat.cov, mgp(small_tank, geodesic_method="heat", cache=tmp_path).cov)
+    assert np.abs(heat.cov - exact.cov).max() > 1e-3  # heat's d_g is off by ~1 % on average (README)
+    np.testing.assert_allclose(heat.cov, exact.cov, atol=0.2)  # but it is the same kernel on the same mesh
+    with pytest.raises(ValueError, match=r"geodesic.method='fast', expected one of exact, heat, auto"):
+        mgp(small_tank, geodesic_method="fast", cache=tmp_path)

@@ -28,8 +28,8 @@ records:                   # what a trial keeps in _aux/ for the viewer (not has
   frames: all              # map frames (mean + variance, float32) per trial: all images | N evenly spaced in time
   frames_mb: 32            # at most this many MB of frames per trial (8 bytes per facet and frame): 100k facets -> 40
 
-geodesic:                  # d_g of the mGP prior (ipp.geodesic; README "Geodesics at scale"). NOT YET READ: the mGP
-  method: auto             # priors take ipp.geodesic's default (auto) until conf/prior/mgp.yaml passes this on.
+geodesic:                  # d_g of the mGP prior (ipp.geodesic; README "Geodesics at scale"), read by prior=mgp
+  method: auto             # exact (MMP) | heat (potpourri3d) | auto: exact up to 4000 facets, heat above
                            # exact (MMP) | heat (potpourri3d, ~1 % mean error) | auto: exact up to 4000 facets, heat above
 
 mission:                   # how the camera images (ipp.imaging); planners score the same images
