@@ -126,19 +126,7 @@ class GaussianMap:
         _mirror_upper(self.cov)
 
     def _check(self, facets, values, noise_var):
-        facets = np.asarray(facets, dtype=np.int64).ravel()
-        values = np.asarray(values, dtype=np.float64).ravel()
-        noise_var = np.broadcast_to(np.asarray(noise_var, dtype=np.float64), facets.shape)
-        if values.shape != facets.shape:
-            raise ValueError(f"fuse: {len(values)} values for {len(facets)} facets, expected one per facet")
-        outside = facets[(facets < 0) | (facets >= len(self.mean))]
-        if len(outside):
-            raise ValueError(f"fuse: facet index {outside[0]} out of range, expected 0..{len(self.mean) - 1}")
-        if not (np.all(noise_var > 0) and np.all(np.isfinite(noise_var))):
-            raise ValueError("fuse: noise variances must be positive and finite")
-        if not np.all(np.isfinite(values)):
-            raise ValueError("fuse: measured values must be finite")
-        return facets, values, noise_var
+        return check_readings(len(self.mean), facets, values, noise_var)
 
     # -- metrics over mapped facets -------------------------------------------------------------------
 
@@ -212,6 +200,24 @@ def covariance_health(cov: np.ndarray) -> dict:
     smallest = None if positive else (float(np.linalg.eigvalsh(cov)[0]) if finite else math.nan)
     return {"final_symmetry_error": symmetry, "final_min_eigenvalue": smallest, "final_trace": trace,
             "covariance_ok": bool(symmetry <= bound and positive)}
+
+
+def check_readings(n_facets: int, facets, values, noise_var) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``facets`` (m,) int64 in 0..F−1, ``values`` (m,) finite, ``noise_var`` (m,) positive and finite, as
+    float64 arrays, or a one-line ValueError: what every map backend's fusion is handed."""
+    facets = np.asarray(facets, dtype=np.int64).ravel()
+    values = np.asarray(values, dtype=np.float64).ravel()
+    noise_var = np.broadcast_to(np.asarray(noise_var, dtype=np.float64), facets.shape)
+    if values.shape != facets.shape:
+        raise ValueError(f"fuse: {len(values)} values for {len(facets)} facets, expected one per facet")
+    outside = facets[(facets < 0) | (facets >= n_facets)]
+    if len(outside):
+        raise ValueError(f"fuse: facet index {outside[0]} out of range, expected 0..{n_facets - 1}")
+    if not (np.all(noise_var > 0) and np.all(np.isfinite(noise_var))):
+        raise ValueError("fuse: noise variances must be positive and finite")
+    if not np.all(np.isfinite(values)):
+        raise ValueError("fuse: measured values must be finite")
+    return facets, values, noise_var
 
 
 def _real_array(name: str, value, ndim: int) -> np.ndarray:

@@ -32,7 +32,7 @@ import scipy.linalg as sla
 from scipy.linalg.blas import dsyrk
 from scipy.linalg.lapack import dpotrf, dpotri
 
-from ipp.map.dense import merge_repeats
+from ipp.map.dense import check_readings, merge_repeats
 
 RANK_CAP = 4000
 """Largest rank the rule proposes (Φ is F × K float64: 3.2 GB at 100k facets and K = 4000)."""
@@ -196,19 +196,7 @@ class LowRankMap:
         self._variance = None
 
     def _check(self, facets, values, noise_var):
-        facets = np.asarray(facets, dtype=np.int64).ravel()
-        values = np.asarray(values, dtype=np.float64).ravel()
-        noise_var = np.broadcast_to(np.asarray(noise_var, dtype=np.float64), facets.shape)
-        if values.shape != facets.shape:
-            raise ValueError(f"fuse: {len(values)} values for {len(facets)} facets, expected one per facet")
-        outside = facets[(facets < 0) | (facets >= len(self.mean))]
-        if len(outside):
-            raise ValueError(f"fuse: facet index {outside[0]} out of range, expected 0..{len(self.mean) - 1}")
-        if not (np.all(noise_var > 0) and np.all(np.isfinite(noise_var))):
-            raise ValueError("fuse: noise variances must be positive and finite")
-        if not np.all(np.isfinite(values)):
-            raise ValueError("fuse: measured values must be finite")
-        return facets, values, noise_var
+        return check_readings(len(self.mean), facets, values, noise_var)
 
     # -- metrics --------------------------------------------------------------------------------------
 
