@@ -200,6 +200,31 @@ class Camera:
         up = np.stack([cy * sp, sy * sp, np.full_like(yaw, cp)], axis=-1)
         return np.stack([forward, left, up], axis=-2)
 
+    def _frame_tests(self, v: np.ndarray, cy, sy, facing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Conditions i–iii of §IV-C for pairs with ``v`` (N, 3) = facet centre − camera, the yaw's cosine and
+        sine ``cy``, ``sy`` (scalars or (N,)) and ``facing`` (N,) = n · (o − c): (ok (N,) bool, d (N,) m).
+        The one arithmetic of :meth:`views` and :meth:`yaw_counts`, so their answers are equal."""
+        tan_h = math.tan(math.radians(self.fov_h_deg) / 2)
+        tan_v = math.tan(math.radians(self.fov_v_deg) / 2)
+        pitch = math.radians(self.pitch_deg)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        ahead = cy * v[:, 0] + sy * v[:, 1]  # horizontal component along body forward
+        lateral = cy * v[:, 1] - sy * v[:, 0]
+        depth = cp * ahead - sp * v[:, 2]
+        vertical = sp * ahead + cp * v[:, 2]
+        # (i) rectangular pyramid: |atan(lateral/depth)| <= fov_h/2 ⇔ |lateral| <= depth·tan(fov_h/2)
+        # for depth > 0 (fov < 180° keeps the tangent finite); likewise vertically.
+        ok = depth > 0.0
+        ok &= np.abs(lateral) <= depth * tan_h
+        ok &= np.abs(vertical) <= depth * tan_v
+        # (ii) range, with the distance from the camera-frame components (one rounding path for all).
+        d = np.sqrt(depth * depth + lateral * lateral + vertical * vertical)
+        ok &= (d >= self.min_range) & (d <= self.max_range)
+        # (iii) incidence: cos α = n · (o − c) / d >= cos α_max, and > 0 so that α_max = 90° still
+        # rejects edge-on and back-facing facets.
+        ok &= (facing >= d * math.cos(math.radians(self.max_incidence_deg))) & (facing > 0.0)
+        return ok, d
+
     def views(self, scene: Scene, poses) -> Views:
         """Visibility (conditions i-iv of §IV-C) of every facet from every pose, with distances.
 
@@ -220,11 +245,6 @@ class Camera:
         n_poses = len(poses)
         chunk = max(1, CHUNK_PAIRS // max(1, n_facets))
 
-        tan_h = math.tan(math.radians(self.fov_h_deg) / 2)
-        tan_v = math.tan(math.radians(self.fov_v_deg) / 2)
-        cos_inc = math.cos(math.radians(self.max_incidence_deg))
-        pitch = math.radians(self.pitch_deg)
-        cp, sp = math.cos(pitch), math.sin(pitch)
         # Range pre-filter: only pairs within max_range (plus round-off slack; the exact test follows)
         # can pass (ii), and on a scene larger than the camera's range they are a small fraction of
         # P × F, so a KD-tree join is much cheaper than dense (P, F) arrays.
@@ -241,23 +261,8 @@ class Camera:
             # the pitch about the camera's left axis (same frame as :meth:`axes`).
             v = centers[f_idx] - block[p_idx, :3]
             yaw = block[p_idx, 3]
-            cy, sy = np.cos(yaw), np.sin(yaw)
-            ahead = cy * v[:, 0] + sy * v[:, 1]  # horizontal component along body forward
-            lateral = cy * v[:, 1] - sy * v[:, 0]
-            depth = cp * ahead - sp * v[:, 2]
-            vertical = sp * ahead + cp * v[:, 2]
-            # (i) rectangular pyramid: |atan(lateral/depth)| <= fov_h/2 ⇔ |lateral| <= depth·tan(fov_h/2)
-            # for depth > 0 (fov < 180° keeps the tangent finite); likewise vertically.
-            ok = depth > 0.0
-            ok &= np.abs(lateral) <= depth * tan_h
-            ok &= np.abs(vertical) <= depth * tan_v
-            # (ii) range, with the distance from the camera-frame components (one rounding path for all).
-            d = np.sqrt(depth * depth + lateral * lateral + vertical * vertical)
-            ok &= (d >= self.min_range) & (d <= self.max_range)
-            # (iii) incidence: cos α = n · (o − c) / d >= cos α_max, and > 0 so that α_max = 90° still
-            # rejects edge-on and back-facing facets.
             facing = -np.einsum("ij,ij->i", normals[f_idx], v)
-            ok &= (facing >= d * cos_inc) & (facing > 0.0)
+            ok, d = self._frame_tests(v, np.cos(yaw), np.sin(yaw), facing)
             pose_ids.append(p_idx[ok] + start)
             facet_ids.append(f_idx[ok])
             dists.append(d[ok])
@@ -296,11 +301,7 @@ class Camera:
         normals = np.ascontiguousarray(scene.normals, dtype=np.float64)
         weights = np.ones(len(centers)) if weights is None else np.asarray(weights, dtype=np.float64)
         counts = np.zeros((len(positions), len(yaws)))
-        tan_h = math.tan(math.radians(self.fov_h_deg) / 2)
-        tan_v = math.tan(math.radians(self.fov_v_deg) / 2)
         cos_inc = math.cos(math.radians(self.max_incidence_deg))
-        pitch = math.radians(self.pitch_deg)
-        cp, sp = math.cos(pitch), math.sin(pitch)
         reach = self.max_range * (1 + 1e-9) + 1e-9
         tree = _center_tree(scene, centers)
         chunk = max(1, CHUNK_PAIRS // max(1, len(centers)))
@@ -319,17 +320,7 @@ class Camera:
             any_seen = np.zeros(len(p_idx), dtype=bool)
             first_d = np.zeros(len(p_idx))
             for column, yaw in enumerate(yaws):  # as in views, with the pose's yaw
-                cy, sy = math.cos(yaw), math.sin(yaw)
-                ahead = cy * v[:, 0] + sy * v[:, 1]
-                lateral = cy * v[:, 1] - sy * v[:, 0]
-                depth = cp * ahead - sp * v[:, 2]
-                vertical = sp * ahead + cp * v[:, 2]
-                ok = depth > 0.0
-                ok &= np.abs(lateral) <= depth * tan_h
-                ok &= np.abs(vertical) <= depth * tan_v
-                d = np.sqrt(depth * depth + lateral * lateral + vertical * vertical)
-                ok &= (d >= self.min_range) & (d <= self.max_range)
-                ok &= (facing >= d * cos_inc) & (facing > 0.0)
+                ok, d = self._frame_tests(v, math.cos(yaw), math.sin(yaw), facing)
                 fresh = ok & ~any_seen
                 first_d[fresh] = d[fresh]  # the ray's length as views measures it for the first yaw seeing it
                 any_seen |= ok
