@@ -147,6 +147,7 @@ def _kill_externally(args, cwd, results) -> int:
     return process.returncode
 
 
+@pytest.mark.slow  # a minute of sweeps; resuming a rerun stays in CI (test_sweep.py::test_rerun_resumes_...)
 def test_a_sweep_killed_at_six_points_resumes_with_every_trial_exactly_once(baseline, tmp_path):
     """The same sweep (cold private cache) is SIGKILLed again and again, each time at a different point,
     each run resuming the last; after every kill the folder holds only complete trials, and the final run

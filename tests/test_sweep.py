@@ -232,6 +232,7 @@ def test_figures_and_notebook_come_out_of_the_smoke_sweep(smoke, tmp_path):
     assert not errors
 
 
+@pytest.mark.slow  # the recipe's sweep and figures; the smoke sweep's figures stay in CI (test_figures_and_...)
 def test_experiment_recipe_runs_sweep_and_figures(tmp_path):
     """experiments/fig4_planners.sh end to end, shrunk by overrides to one cheap trial."""
     results = tmp_path / "fig4"
@@ -267,6 +268,7 @@ def test_code_version_hashes_the_package_source_without_git(tmp_path):
     assert sweep_module.source_hash(copy) != sweep_module.code_version()
 
 
+@pytest.mark.slow  # three sweeps over an edited copy of the package (about 30 s alone)
 def test_a_rerun_after_a_code_change_reports_stale_trials_and_rerun_stale_reruns_them(tmp_path):
     """The sweep runs from a copy of the package (like a non-editable install); a bug fix in the copy makes the
     complete trials stale: a rerun keeps them and says so once, rerun_stale=true reruns them."""
