@@ -4,4 +4,4 @@ _target_: ipp.priors.mgp
 variance: 1.822118800390509
 lengthscale: 3.6692966676192444
 mean: 0.5
-geodesic_method: ${geodesic.method}  # d_g: exact (MMP) | heat | auto (exact up to 4000 facets, heat above)
+geodesic_method: ${oc.select:geodesic.method,auto}  # d_g: exact (MMP) | heat | auto (exact up to 4000 facets, heat above)
