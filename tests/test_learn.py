@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from ipp.fields import gp
 from ipp.learn import (
@@ -18,6 +19,14 @@ from ipp.learn import (
     refit_map,
 )
 from ipp.priors import LENGTHSCALE, matern32, mgp
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_blas_thread():
+    """One BLAS thread, as in a sweep's jobs: with pytest-xdist's workers on 2 cores, threaded LAPACK on these
+    small matrices spends most of its time synchronising."""
+    with threadpool_limits(limits=1):
+        yield
 
 
 @pytest.fixture(scope="module")
