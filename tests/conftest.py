@@ -4,6 +4,7 @@ import os
 import tempfile
 
 import pytest
+from threadpoolctl import threadpool_limits
 
 # Set before any ipp import reads it; one folder per test session.
 os.environ.setdefault("IPP_CACHE_DIR", tempfile.mkdtemp(prefix="ipp-test-cache-"))
@@ -21,3 +22,12 @@ def tank():
 def small_tank():
     """A coarse tank (≈400 facets) for tests whose reference is slow."""
     return cylinder_tank(facets=400)
+
+
+@pytest.fixture(scope="module")
+def one_blas_thread():
+    """One BLAS thread for a module (``pytestmark = pytest.mark.usefixtures("one_blas_thread")``), as in a
+    sweep's jobs: on two xdist workers and 2 cores, threaded LAPACK on small matrices mostly synchronises (10×
+    on the learning tests). Per module, not per session: a session-wide limit made the suite slower (549 vs 450 s)."""
+    with threadpool_limits(limits=1):
+        yield

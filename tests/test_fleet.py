@@ -12,7 +12,6 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-from threadpoolctl import threadpool_limits
 
 from ipp.fields import heat
 from ipp.fleet import (
@@ -35,13 +34,7 @@ from ipp.planners.random import RandomPlanner
 from ipp.priors import mgp
 from ipp.records import read_metadata
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_blas_thread():
-    """One BLAS thread, as in a sweep's jobs: with pytest-xdist's workers on 2 cores, threaded LAPACK on these
-    small matrices spends most of its time synchronising."""
-    with threadpool_limits(limits=1):
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 @pytest.fixture(scope="module")

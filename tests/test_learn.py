@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 from ipp.fields import gp
 from ipp.learn import (
@@ -20,13 +19,7 @@ from ipp.learn import (
 )
 from ipp.priors import LENGTHSCALE, matern32, mgp
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_blas_thread():
-    """One BLAS thread, as in a sweep's jobs: with pytest-xdist's workers on 2 cores, threaded LAPACK on these
-    small matrices spends most of its time synchronising."""
-    with threadpool_limits(limits=1):
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 @pytest.fixture(scope="module")

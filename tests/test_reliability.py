@@ -607,16 +607,22 @@ ROOT_WRITES_ANYWHERE = hasattr(os, "geteuid") and os.geteuid() == 0  # permissio
 
 
 @pytest.fixture(scope="module")
-def catalogue(inputs, tmp_path_factory):
+def catalogue(inputs, tmp_path_factory, request):
     """Every catalogue case (and the mesh with a hole) as its own CLI process, a few at a time."""
     root = tmp_path_factory.mktemp("catalogue")
-    cases = [case for case in [*CATALOGUE, *NOT_ERRORS]
-             if not (ROOT_WRITES_ANYWHERE and case == "results_dir: read-only folder")]
+    selected = {item.callspec.params.get("case") for item in request.session.items if hasattr(item, "callspec")}
+    cases = [case for case in [*CATALOGUE, *NOT_ERRORS] if (case in selected or case in NOT_ERRORS)
+             and not (ROOT_WRITES_ANYWHERE and case == "results_dir: read-only folder")]
     with ThreadPoolExecutor(max_workers=4) as pool:
         return dict(zip(cases, pool.map(lambda case: _run_case(case, inputs, root), cases), strict=True))
 
 
-@pytest.mark.parametrize("case", list(CATALOGUE))
+# Every 6th case runs in the default run, the others with -m slow: each case is a CLI process, and the
+# 50 of them were CI's largest cost (tests/test_preflight.py checks every setting in-process).
+
+
+@pytest.mark.parametrize("case", [pytest.param(case, marks=() if index % 6 == 0 else pytest.mark.slow)
+                                  for index, case in enumerate(CATALOGUE)])
 def test_bad_input_is_one_line_exit_2_and_nothing_is_written(case, catalogue):
     if case not in catalogue:
         pytest.skip("running as root, which writes into read-only folders")
