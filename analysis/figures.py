@@ -240,13 +240,14 @@ def _colors(values: np.ndarray, mapped: np.ndarray, cmap, norm: Normalize) -> np
 
 def _trajectory(ax, path: pd.DataFrame, viewpoints: pd.DataFrame, size: float) -> None:
     """Flown path, image poses (markers) and their yaw (short arrows), drawn above the mesh."""
-    ax.plot(path["x"], path["y"], path["z"], color="k", linewidth=0.8, zorder=3)
+    lines = load.broken_lines(path)
+    ax.plot(lines["x"], lines["y"], lines["z"], color="k", linewidth=0.8, zorder=3)
     ax.scatter(viewpoints["x"], viewpoints["y"], viewpoints["z"], s=4, color="C3", depthshade=False, zorder=4)
     yaw = viewpoints["yaw"].to_numpy()
     ax.quiver(viewpoints["x"], viewpoints["y"], viewpoints["z"], np.cos(yaw), np.sin(yaw), np.zeros_like(yaw),
               length=size, normalize=True, color="C3", linewidth=0.5, arrow_length_ratio=0.3, zorder=4)
-    start = path.iloc[0] if len(path) else viewpoints.iloc[0]
-    ax.scatter([start["x"]], [start["y"]], [start["z"]], s=12, marker="^", color="C2", depthshade=False, zorder=5)
+    starts = path.groupby("uav").first() if len(path) else viewpoints.iloc[:1]  # one per UAV of a fleet
+    ax.scatter(starts["x"], starts["y"], starts["z"], s=12, marker="^", color="C2", depthshade=False, zorder=5)
 
 
 def plot_3d(

@@ -4,7 +4,7 @@ Layout (written by `python -m ipp.sweep`):
 
     RESULTS_DIR/<stem>.parquet             one row per camera image of one trial; schema metadata b"ipp" (JSON)
     RESULTS_DIR/_aux/<stem>.maps.parquet   per facet: truth, mean_/var_ start/middle/end; metadata times, scene_key
-    RESULTS_DIR/_aux/<stem>.path.parquet   flown trajectory every 0.5 s: t, x, y, z, yaw
+    RESULTS_DIR/_aux/<stem>.path.parquet   flown trajectory every 0.5 s: t, x, y, z, yaw, uav
     RESULTS_DIR/_aux/scene-<key>.parquet   mesh, one row per facet: corners x0..z2, mapped; metadata name
                                            (<key> may be a prefix of the maps' scene_key)
     RESULTS_DIR/_failed/<stem>.json        failed trials
@@ -379,9 +379,19 @@ def read_maps(path: str | Path) -> tuple[pd.DataFrame, dict[str, float]]:
 
 
 def read_path(path: str | Path) -> pd.DataFrame:
-    """The flown trajectory (P rows: t, x, y, z, yaw) sorted by t."""
-    df = pq.read_table(path).to_pandas().astype("float64")
-    return df.sort_values("t").reset_index(drop=True)
+    """The flown trajectory (P rows: t, x, y, z, yaw as float64, uav as int) sorted by (uav, t); files written
+    before fleets have no ``uav`` column and read as UAV 0."""
+    df = pq.read_table(path).to_pandas()
+    uav = df.pop("uav").astype("int64") if "uav" in df else 0
+    return df.astype("float64").assign(uav=uav).sort_values(["uav", "t"]).reset_index(drop=True)
+
+
+def broken_lines(path: pd.DataFrame) -> pd.DataFrame:
+    """``path`` (from :func:`read_path`) with a NaN row between UAVs, so one line trace (matplotlib or plotly)
+    draws each UAV's flight without joining the end of one to the start of the next."""
+    parts = [group for _, group in path.groupby("uav", sort=True)]
+    gap = pd.DataFrame({column: [np.nan] for column in path.columns})
+    return pd.concat([piece for part in parts for piece in (gap, part)][1:], ignore_index=True)
 
 
 def read_scene(path: str | Path) -> Mesh:

@@ -203,7 +203,7 @@ def figure(data: dict) -> go.Figure:
     fig.add_trace(go.Mesh3d(x=lifted[:, 0], y=lifted[:, 1], z=lifted[:, 2], i=3 * seen, j=3 * seen + 1,
                             k=3 * seen + 2, color=SEEN_COLOR, opacity=0.7, flatshading=True,
                             name="seen by this image", hoverinfo="skip", showlegend=True), row=1, col=1)
-    path = data["path"]
+    path = load.broken_lines(data["path"])
     fig.add_trace(go.Scatter3d(x=path["x"], y=path["y"], z=path["z"], mode="lines", name="whole flight",
                                line={"color": "rgb(150,150,150)", "width": 3, "dash": "dash"}, hoverinfo="skip"),
                   row=1, col=1)
@@ -251,7 +251,8 @@ def _payload(data: dict) -> dict:
         "variance": _b64(frames["variance"], np.float32), "seen": _b64(frames["seen"], np.int32),
         "offsets": frames["offsets"].tolist(), "poses": np.round(pose, 4).tolist(),
         "frustums": np.round(frustums(pose, data["camera"]), 4).tolist(),
-        "path": np.round(path[["t", "x", "y", "z"]].to_numpy(), 4).tolist(),
+        "path": np.round(path[["t", "x", "y", "z", "uav"]].to_numpy(), 4).tolist(),
+        "image_uav": records["uav"].astype(int).tolist(),
         "scales": _scales(data), "colors": COLORS, "n_seen": np.diff(frames["offsets"]).tolist(),
         "trace": records["trace"].tolist(), "rmse": records["rmse"].tolist(),
     }
@@ -283,9 +284,13 @@ SCRIPT = r"""
                         'colorbar.title.text': [name]}, [0]);
     const s = Array.from(seen.subarray(D.offsets[k], D.offsets[k + 1]));
     Plotly.restyle(gd, {i: [s.map((f) => 3 * f)], j: [s.map((f) => 3 * f + 1)], k: [s.map((f) => 3 * f + 2)]}, [2]);
-    const flown = D.path.filter((p) => p[0] <= t + 1e-9);
     const p = D.poses[k], c = D.frustums[k];
-    flown.push([t, p[0], p[1], p[2]]);
+    const flown = [];  // each UAV's path up to t, a null point between UAVs (a gap in the line)
+    for (const u of [...new Set(D.path.map((q) => q[4]))]) {
+      if (flown.length) flown.push([null, null, null, null]);
+      flown.push(...D.path.filter((q) => q[4] === u && q[0] <= t + 1e-9));
+      if (u === D.image_uav[k]) flown.push([t, p[0], p[1], p[2]]);
+    }
     Plotly.restyle(gd, {x: [flown.map((q) => q[1]), [p[0]], c.map((q) => q[0])],
                         y: [flown.map((q) => q[2]), [p[1]], c.map((q) => q[1])],
                         z: [flown.map((q) => q[3]), [p[2]], c.map((q) => q[2])]}, [4, 6, 7]);

@@ -5,7 +5,7 @@ skips the ``_``-prefixed folders and the ``.``-prefixed temporary files)::
 
     <stem>.parquet                    one row per image; run metadata in the schema metadata key b"ipp"
     _aux/<stem>.maps.parquet          per facet: truth and map mean / variance at start, middle, end
-    _aux/<stem>.path.parquet          the flown path every 0.5 s
+    _aux/<stem>.path.parquet          the flown path every 0.5 s, per UAV (``uav`` column)
     _aux/scene-<key>.parquet          the mesh (triangle corners, mapped flag), once per scene
     _failed/<stem>.json               a trial that raised: its traceback (retried on the next run)
 

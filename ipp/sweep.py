@@ -232,7 +232,9 @@ def _write_aux(results_dir: Path, stem: str, scene, truth, result, frames_cap: i
     times = {label: snapshot[0] for label, snapshot in result.snapshots.items()}
     records.write_table(aux / f"{stem}.maps.parquet", pd.DataFrame(maps), {"times": times,
                                                                          "scene_key": scene.key})
-    path = pd.DataFrame(result.path, columns=["t", "x", "y", "z", "yaw"])
+    flown = getattr(result, "paths", None) or [result.path]  # a fleet's every UAV, else the one path
+    path = pd.concat([pd.DataFrame(p, columns=["t", "x", "y", "z", "yaw"]).assign(uav=np.int32(k))
+                      for k, p in enumerate(flown)], ignore_index=True)
     records.write_table(aux / f"{stem}.path.parquet", path, {})
     frames = getattr(result, "frames", None)
     if frames is not None and len(frames):

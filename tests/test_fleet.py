@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from analysis import load, view
 from ipp.fields import heat
 from ipp.fleet import (
     FleetSettings,
@@ -175,6 +176,18 @@ def test_separation_is_never_broken_over_a_real_sweep(tmp_path):
     assert min(closest) >= 3.0
     assert any("fleet:" in note for m in metas for note in m["planner_notes"])
     assert all(len(m["fleet_starts"]) == 2 for m in metas) and json.dumps(metas[0]["learned"]) == "[]"
+    for path in sorted(out.glob("*.parquet")):  # _aux keeps every UAV's flown path, for the figures and viewer
+        flown, starts = load.read_path(out / "_aux" / f"{path.stem}.path.parquet"), read_metadata(path)["fleet_starts"]
+        assert sorted(flown["uav"].unique()) == [0, 1]
+        for uav, track in flown.groupby("uav"):
+            np.testing.assert_allclose(track[["x", "y", "z"]].iloc[0], starts[uav][:3], atol=1e-9)
+        # independent of the planner's check: both tracks on one 0.05 s grid (linear between 0.5 s samples, so
+        # chords: 0.05 m slack) stay the separation apart
+        grid = np.arange(0.0, min(track["t"].max() for _, track in flown.groupby("uav")), 0.05)
+        a, b = ([np.interp(grid, track["t"], track[c]) for c in "xyz"] for _, track in flown.groupby("uav"))
+        assert np.linalg.norm(np.subtract(a, b), axis=0).min() >= 3.0 - 0.05
+    data = view.viewer_data(out, path.stem)
+    assert set(data["path"]["uav"]) == {0, 1} and set(view._payload(data)["image_uav"]) == {0, 1}
 
 
 def test_fleet_and_learn_claims_pair_the_right_arms():
