@@ -241,8 +241,11 @@ def laplace_beltrami(scene: Scene, count: int) -> tuple[np.ndarray, np.ndarray]:
     """
     stiffness, mass = robust_laplacian.mesh_laplacian(scene.vertices, scene.faces)
     count = min(count, len(scene.vertices) - 2)
-    # A small negative shift: L is singular (constants), so shift-invert at exactly 0 would fail.
-    eigenvalues, vectors = spla.eigsh(stiffness, k=count, M=mass, sigma=-1e-3, which="LM")
+    # A small negative shift: L is singular (constants), so shift-invert at exactly 0 would fail. 1.5 count
+    # Lanczos vectors instead of ARPACK's 2 count: the orthogonalisation (∝ n · ncv²) dominates at hundreds of
+    # eigenpairs, and 1.5 took 0.75× the time of 2 for 704 pairs of a 20k-facet airliner (same eigenpairs to 1e-9).
+    lanczos = min(len(scene.vertices), max(int(1.5 * count) + 1, 20))
+    eigenvalues, vectors = spla.eigsh(stiffness, k=count, M=mass, sigma=-1e-3, which="LM", ncv=lanczos)
     order = np.argsort(eigenvalues)
     return np.maximum(eigenvalues[order], 0.0), vectors[:, order][scene.faces].mean(axis=1)
 
