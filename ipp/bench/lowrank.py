@@ -7,6 +7,9 @@
   start per stage (basis + prior, ESDF, library, best-yaw table) in an empty cache, one 120 s ipp trial, peak RSS;
 - ``mgp16k``: the 16k-facet tank with the mGP prior in the low-rank map (landmark geodesics by the heat method,
   Nyström): its cold start;
+- ``variance``: the per-image variance of the low-rank map (row norms of Φ R, F = ``--facets``, K = 704 as on the
+  100k airliner) by a general matrix product against the triangular one the map uses, interleaved rounds,
+  medians and their ratio;
 - ``proxy``: ``--trials`` ipp trials on the ``--proxy-facets`` tank (``map=lowrank prior=lbmatern``), each with
   ``map.planning=full`` and ``=proxy`` (the same field, noise and planner streams per trial, the two run side by
   side on the two cores): Tr(P) and RMSE at 30/60/90/120 s, mean and paired difference (proxy − full).
@@ -30,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-CASES = ("ratio", "large", "mgp16k", "proxy")
+CASES = ("ratio", "large", "mgp16k", "proxy", "variance")
 CHECKPOINTS = (30.0, 60.0, 90.0, 120.0)  # s: where the proxy-vs-full curves are compared
 
 
@@ -204,6 +207,30 @@ def ratio(repeats: int, budget: float) -> dict:
     return rows
 
 
+def variance(facets: int, rank: int = 704, rounds: int = 5) -> dict:
+    """Row norms of Φ R (F, K) with R lower triangular: ``Φ @ R`` (general) vs the map's ``_row_norms`` (trmm),
+    on one BLAS thread, equal results checked."""
+    from ipp.bench import interleaved_times, one_blas_thread
+    from ipp.map.lowrank import ROW_BLOCK, _row_norms
+
+    rng = np.random.default_rng(0)
+    basis, root = rng.standard_normal((facets, rank)), np.tril(rng.standard_normal((rank, rank)))
+
+    def general():
+        return np.concatenate([np.einsum("ij,ij->i", b, b) for b in
+                               (basis[s:s + ROW_BLOCK] @ root for s in range(0, facets, ROW_BLOCK))])
+
+    with one_blas_thread():
+        difference = float(np.max(np.abs(general() - _row_norms(basis, root)) / general()))
+        times = interleaved_times({"general": general, "triangular": lambda: _row_norms(basis, root)}, rounds)
+    row = {name: float(np.median(t)) for name, t in times.items()} | {"max_relative_difference": difference}
+    row["general_over_triangular"] = float(np.median(times["general"] / times["triangular"]))
+    print(f"variance: F = {facets}, K = {rank}: general {row['general']:.2f} s, triangular {row['triangular']:.2f} s "
+          f"(median of {rounds}), ratio {row['general_over_triangular']:.2f}, max relative difference "
+          f"{difference:.1e}", flush=True)
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ipp.bench.lowrank", description=__doc__.splitlines()[0])
     parser.add_argument("cases", nargs="*", choices=(*CASES, []), default=[], help="default: all")
@@ -233,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
             results["ratio"] = ratio(args.repeats, args.budget)
         elif case == "proxy":
             results["proxy"] = proxy(args.trials, args.proxy_facets, args.budget)
+        elif case == "variance":
+            results["variance"] = variance(args.facets)
         else:
             facets = args.facets if case == "large" else 16_000
             row = _run_child(case, "lowrank", facets, args.budget)
