@@ -3,12 +3,17 @@ limits, and a 100k-facet mesh through every scene precomputation (slow test: ``-
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
+import pandas as pd
 import pytest
 import trimesh
 
 import ipp.geodesic as geodesic
 from ipp.bench.scale import cylinder_side_pairs
+from ipp.records import read_metadata
 from ipp.scenes import _scene, cylinder_tank
 
 BOX = [[-20, -20, -20], [20, 20, 20]]
@@ -158,9 +163,10 @@ def test_yaw_counts_equal_the_views_of_every_pose(which, tank):
 
 @pytest.mark.slow
 def test_a_100k_facet_tank_goes_through_every_scene_stage(tmp_path):
-    """Scene, heat-method landmark rows, ESDF, viewpoint library, best-yaw table, visibility of library poses
-    and the coverage planner's route on a 100k-facet tank (minutes: ``python -m pytest -m slow``; the same
-    stages are timed by ``python -m ipp.bench --full``)."""
+    """Scene, heat-method landmark rows, ESDF, viewpoint library, best-yaw table, visibility of library poses,
+    the coverage planner's route, then a 10 s ipp trial of the real sweep with map=lowrank prior=lbmatern
+    (basis, fusion, proxy planning, records and frames) on a 100k-facet tank (minutes: ``python -m pytest -m
+    slow``; the same stages are timed by ``python -m ipp.bench --full``)."""
     from ipp.planners import World
     from ipp.planners.coverage import CoveragePlanner
 
@@ -176,3 +182,16 @@ def test_a_100k_facet_tank_goes_through_every_scene_stage(tmp_path):
     assert np.isfinite(yaws).all()
     route = CoveragePlanner().route(world, scene.start, 120.0)
     assert len(route) >= 2
+    # the mission stages: the real sweep (Hydra, records, _aux) with the low-rank map on the same size
+    out = tmp_path / "results"
+    command = [sys.executable, "-m", "ipp.sweep", "scene=cylinder", "scene.facets=100000", "map=lowrank",
+               "prior=lbmatern", "planner=ipp", "trials=1", "budget=10", f"results_dir={out}",
+               f"cache_dir={tmp_path / 'cache'}", "n_jobs=1"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=1800)
+    assert done.returncode == 0, done.stderr[-2000:]
+    (trial,) = out.glob("*.parquet")
+    records, meta = pd.read_parquet(trial), read_metadata(trial)
+    assert meta["map"]["kind"] == "lowrank" and meta["map"]["rank"] < 1000 and len(records) >= 2
+    assert records["trace"].is_monotonic_decreasing and np.isfinite(records[["rmse", "nll"]]).all().all()
+    frames = out / "_aux" / f"{trial.stem}.frames.parquet"
+    assert frames.stat().st_size < 32e6 * 1.1  # records.frames_mb = 32, float32
