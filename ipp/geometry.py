@@ -49,6 +49,7 @@ from ipp.scenes import Scene
 
 RESOLUTION = 0.5  # m, the authors' ESDF voxel size (DESIGN "collision")
 UAV_RADIUS = 0.6  # m, paper §V: a pose is collision-free when its clearance is >= the UAV radius
+FINE_STEP = 0.02  # m, line of sight's second look at segments near the radius (the flight check's spacing)
 ESDF_VERSION = 1  # bump when the construction changes: it is part of the cache key
 MAX_NODES = 16_000_000
 """Largest grid accepted: building peaks at ~320 bytes per node (positions, candidate closest points, EDT
@@ -304,32 +305,40 @@ def _sample_counts(lengths: np.ndarray, step: float) -> np.ndarray:
 
 
 def line_of_sight(esdf: ESDF, a, b, radius: float = UAV_RADIUS, step: float | None = None) -> bool:
-    """Whether the segment a (3,) → b (3,) stays at clearance >= ``radius`` (paper §IV-D.4).
-
-    The segment is sampled every ``step`` (default half a voxel) including both ends; a sample whose
-    clearance (mesh, ground and box) is below ``radius`` blocks the line of sight.
-    """
-    a = checks.points("a", a)[0]
-    b = checks.points("b", b)[0]
-    radius, step = checks.non_negative("line_of_sight: radius", radius, "m"), _step(esdf, step)
-    n = _sample_counts(np.array([np.linalg.norm(b - a)]), step)[0]
-    t = np.arange(n) / (n - 1)
-    return bool(esdf(a + t[:, None] * (b - a)).min() >= radius)
+    """Whether the segment a (3,) → b (3,) stays at clearance >= ``radius`` everywhere (paper §IV-D.4): see
+    :func:`line_of_sight_many`, of which this is the one-segment case."""
+    return bool(line_of_sight_many(esdf, a, checks.points("b", b), radius, step)[0])
 
 
 def line_of_sight_many(esdf: ESDF, a, ends, radius: float = UAV_RADIUS, step: float | None = None) -> np.ndarray:
-    """(K,) bool: :func:`line_of_sight` from one start a (3,) to each of ends (K, 3), in one ESDF query.
+    """(K,) bool: whether each segment from one start a (3,) to ends (K, 3) stays at clearance >= ``radius``
+    everywhere along it, in one ESDF query (the greedy search, §IV-D.2, checks the current viewpoint against the
+    whole library at once).
 
-    The greedy search (§IV-D.2) checks the current viewpoint against the whole library at once.
+    Each segment is sampled every ``step`` (default half a voxel), both ends included. The interpolated ESDF
+    changes by at most √3 m per m (see ``World.clearances``), so between samples ``step`` apart it can dip
+    √3·step/2 below them: a segment whose samples clear ``radius`` by that slack passes, one whose samples are
+    below ``radius`` fails, and the few in between are sampled again every ``FINE_STEP`` and must clear the
+    radius by that spacing's slack. So a straight flight along a passing segment passes the flight check
+    at any sampling (the planners' straight rest-to-rest replacement relies on it).
     """
     a = checks.points("a", a)[0]
     ends = checks.points("ends", ends) if np.size(ends) else np.empty((0, 3))
     radius, step = checks.non_negative("line_of_sight: radius", radius, "m"), _step(esdf, step)
     if len(ends) == 0:
         return np.zeros(0, dtype=bool)
+    lowest = _segment_minima(esdf, a, ends, step)
+    clear = lowest >= radius + math.sqrt(3) * step / 2
+    marginal = np.flatnonzero(~clear & (lowest >= radius))
+    if len(marginal) and step > FINE_STEP:
+        clear[marginal] = _segment_minima(esdf, a, ends[marginal], FINE_STEP) >= radius + math.sqrt(3) * FINE_STEP / 2
+    return clear
+
+
+def _segment_minima(esdf: ESDF, a: np.ndarray, ends: np.ndarray, step: float) -> np.ndarray:
+    """(K,) smallest ESDF value over samples at most ``step`` apart of each segment a → ends[k]."""
     counts = _sample_counts(np.linalg.norm(ends - a, axis=1), step)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     segment = np.repeat(np.arange(len(ends)), counts)
     t = (np.arange(counts.sum()) - starts[segment]) / (counts[segment] - 1)
-    values = esdf(a + t[:, None] * (ends[segment] - a))
-    return np.minimum.reduceat(values, starts) >= radius
+    return np.minimum.reduceat(esdf(a + t[:, None] * (ends[segment] - a)), starts)

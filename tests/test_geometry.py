@@ -218,3 +218,18 @@ def test_check_waypoints_bad_input(esdf):
     with pytest.raises(ValueError, match=r"^check_waypoints: radius=-1\.0, "
                                          r"expected a non-negative finite number in m$"):
         check_waypoints(esdf, [[-10.0, 0.0, 10.0]], radius=-1.0)
+
+
+def test_line_of_sight_holds_between_its_samples(esdf):
+    """A segment that passes the line-of-sight check keeps the radius everywhere along it, not only at its
+    samples half a voxel apart: brute force at 5 mm on 20,000 random segments about the tank, of which one
+    dipped to 0.5998 m between the samples of the check before it took a second look near the radius. (The
+    planners' straight rest-to-rest replacement relies on it: it must then pass the flight check.)"""
+    rng = np.random.default_rng(7)
+    starts = rng.uniform([-13, -13, 3], [13, 13, 29], size=(20_000, 3))
+    ends = starts + rng.normal(size=(20_000, 3)) * 6.0
+    passed = np.array([line_of_sight(esdf, a, b) for a, b in zip(starts, ends, strict=True)])
+    assert passed.sum() > 7000
+    t = np.linspace(0.0, 1.0, int(np.linalg.norm(ends - starts, axis=1)[passed].max() / 0.005) + 2)  # ≤ 5 mm apart
+    fine = [esdf(a + t[:, None] * (b - a)).min() for a, b in zip(starts[passed], ends[passed], strict=True)]
+    assert min(fine) >= UAV_RADIUS
