@@ -226,3 +226,12 @@ def test_benchmarks_run_every_blas_on_one_thread():
     threads = json.loads(done.stdout)
     assert len(threads) >= 2  # numpy's OpenBLAS and scipy's
     assert threads == [1] * len(threads)
+
+
+def test_lowrank_bench_builds_the_sweeps_mgp_prior(small_tank, tmp_path):
+    """The low-rank benchmark reads conf/prior/*.yaml alone (no geodesic node): prior=mgp's method
+    interpolation resolves to its default, and the prior is the low-rank map's Nyström one."""
+    from ipp.bench.lowrank import _prior
+
+    prior = _prior(small_tank, "lowrank", "mgp", str(tmp_path))
+    assert prior.info["basis"] == "nystrom" and prior.basis.shape[0] == small_tank.n_facets

@@ -40,7 +40,8 @@ CHECKPOINTS = (30.0, 60.0, 90.0, 120.0)  # s: where the proxy-vs-full curves are
 def _prior_params(name: str) -> tuple[str, dict]:
     from omegaconf import OmegaConf
 
-    node = OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "prior" / f"{name}.yaml"))
+    node = OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "prior" / f"{name}.yaml"),
+                                  resolve=True)  # prior=mgp: its geodesic method, auto when built alone
     return node.pop("_target_"), node
 
 
