@@ -152,8 +152,22 @@ def _names_the_key(message: str, key: str, value: str) -> bool:
     return bool(re.search(rf"\b{re.escape(leaf)}=.*{re.escape(value)}", message))
 
 
+RUN_EVERY = 3  # CI time: every 3rd accepted case runs its trial by default, the others in the slow set
+
+
 @pytest.mark.parametrize("case", CASES, ids=_id)
 def test_every_setting_is_rejected_in_one_line_or_a_trial_runs_with_it(case, workspace, monkeypatch):
+    _rejected_or_runs(case, workspace, monkeypatch, run=CASES.index(case) % RUN_EVERY == 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [case for i, case in enumerate(CASES) if i % RUN_EVERY], ids=_id)
+def test_every_accepted_setting_runs_a_trial(case, workspace, monkeypatch):
+    _rejected_or_runs(case, workspace, monkeypatch, run=True)
+
+
+def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
+    """``case`` is rejected by pre-flight in one line naming the key, or accepted and (``run``) a trial runs."""
     from ipp import sweep
 
     option, key, value = case
@@ -165,6 +179,8 @@ def test_every_setting_is_rejected_in_one_line_or_a_trial_runs_with_it(case, wor
         assert "\n" not in message and message.strip() == message, message
         assert _names_the_key(message, key, value), f"{message!r} does not name {key}={value}"
         assert "expected" in message, message
+        return
+    if not run:
         return
     # accepted: a trial with it must run
     monkeypatch.setattr(sweep, "_git_sha", lambda: "test")  # no git process per case
