@@ -172,6 +172,9 @@ def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
 
     option, key, value = case
     cfg = _with_override(workspace["composed"][option], f"{key}={value}")
+    results = workspace["root"] / "runs" / f"{'trial' if run else 'check'}-{_id(case)}".replace("/", "_")
+    results.mkdir(parents=True)
+    monkeypatch.chdir(results)  # a relative folder (cache_dir=abc) lands there, not in the repository
     try:
         preflight(cfg, built=workspace["built"])
     except InputError as error:
@@ -184,9 +187,6 @@ def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
         return
     # accepted: a trial with it must run
     monkeypatch.setattr(sweep, "_git_sha", lambda: "test")  # no git process per case
-    results = workspace["root"] / "runs" / _id(case).replace("/", "_")
-    results.mkdir(parents=True)
-    monkeypatch.chdir(results)  # a relative folder (cache_dir=abc) lands there, not in the repository
     with open_dict(cfg):
         cfg.results_dir = str(results)
         del cfg["hydra"]  # as a job sees it
