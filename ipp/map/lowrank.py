@@ -11,7 +11,8 @@ with noise variances r,
 the information form of Eq. 4 (C⁺ = R M⁻¹ Rᵀ = C − C Φ_Vᵀ (Φ_V C Φ_Vᵀ + diag r)⁻¹ Φ_V C by Woodbury): PSD by
 construction, O(m K² + K³) per image, for any number m of readings (repeats included). R is kept lower
 triangular (R⁺ re-triangularised by a QR, O(K³)), so every product Φ R is a BLAS triangular multiply: half the
-flops of a general one (1.75× faster for the per-image variance at K = 704). Tr(P) over mapped
+flops of a general one (1.81× faster for the per-image variance at F = 100k, K = 704: `python -m ipp.bench.lowrank
+variance`). Tr(P) over mapped
 facets is Tr(C G) with G = Φ_mᵀ Φ_m (K, K) formed once; per-facet variances are the row norms of Φ R
 (O(F K²), formed only when read, once per fusion at most).
 
