@@ -5,9 +5,15 @@
 # claims report (does N UAVs with B/N each beat one with B? N with B each one with B?).
 # Usage: experiments/fleet.sh RESULTS_DIR [TRIALS] [SCENES] [PLANNERS] [extra Hydra overrides]
 #   SCENES   default "cylinder airliner"; PLANNERS default "ipp,coverage,random"
+#   PER_UAV_TRIALS (environment) trials of the same-budget-per-UAV arm, default TRIALS: its N = 3 cells fly 3× the
+#   images of the others and cost about 8× the N = 1 cell, so a shorter run can give that arm fewer trials
 set -euo pipefail
+status=0
+# A sweep with failed trials exits 1 once the rest are written: still draw and report, then exit 1. Bad input (2) stops.
+sweep() { python -m ipp.sweep "$@" || { s=$?; [ "$s" -eq 1 ] || exit "$s"; status=1; }; }
 out=${1:?usage: experiments/fleet.sh RESULTS_DIR [TRIALS] [SCENES] [PLANNERS] [extra overrides]}
 trials=${2:-30}
+per_uav_trials=${PER_UAV_TRIALS:-$trials}
 scenes=${3:-cylinder airliner}
 planners=${4:-ipp,coverage,random}
 for scene in $scenes; do
@@ -19,13 +25,14 @@ for scene in $scenes; do
     dir="$out/$scene"
     # the same total flight time first (the cheaper half, and the issue's question): N = 1 with B, N = 2, 3 with B/N
     for n in 1 2 3; do
-        python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=$n \
+        sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=$n \
             budget="$(python -c "print($budget / $n)")" trials="$trials" results_dir="$dir" "${@:5}"
     done
     # the same budget per UAV: N = 2, 3 with B each (N = 1 with B is the run above)
-    python -m ipp.sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=2,3 budget="$budget" \
-        trials="$trials" results_dir="$dir" "${@:5}"
+    sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=2,3 budget="$budget" \
+        trials="$per_uav_trials" results_dir="$dir" "${@:5}"
     python -m analysis.figures "$dir" --out "$dir/_figures"
     python -m analysis.beyond fleet "$dir" --out "$dir/_figures"
     python -m analysis.claims "$dir" --json "$dir/_figures/claims.json"
 done
+exit $status

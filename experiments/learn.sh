@@ -5,11 +5,15 @@
 # time (analysis.beyond learn) and the claims report (learned < fixed in RMSE and NLL).
 # Usage: experiments/learn.sh RESULTS_DIR [TRIALS] [extra Hydra overrides]
 set -euo pipefail
+status=0
+# A sweep with failed trials exits 1 once the rest are written: still draw and report, then exit 1. Bad input (2) stops.
+sweep() { python -m ipp.sweep "$@" || { s=$?; [ "$s" -eq 1 ] || exit "$s"; status=1; }; }
 out=${1:?usage: experiments/learn.sh RESULTS_DIR [TRIALS] [extra overrides]}
 trials=${2:-30}
-python -m ipp.sweep experiment_name=learn planner=ipp field=gp \
+sweep experiment_name=learn planner=ipp field=gp \
     field.lengthscale=1.8346483338096222,3.6692966676192444,7.338593335238489 prior.learn=false,true \
     trials="$trials" results_dir="$out" "${@:3}"
 python -m analysis.figures "$out" --out "$out/_figures"
 python -m analysis.beyond learn "$out" --out "$out/_figures"
 python -m analysis.claims "$out" --json "$out/_figures/claims.json"
+exit $status
