@@ -82,6 +82,7 @@ def test_both_sequential_references_equal_the_fast_gain_on_cma_candidates(tank30
     assert sum(gain > 0 for gain in gains) >= 4  # most candidates see something
 
 
+@pytest.mark.slow  # CI time; python -m pytest -m slow runs it
 def test_quick_objective_compares_the_same_candidates_on_every_side(capsys):
     """The quick mode's planning section, for real on a 300-facet tank (6 candidates, 2 rounds): the fast
     gain equals both sequential references to 1e-9, and each speed-up is the median of per-round ratios."""
@@ -117,6 +118,7 @@ def test_max_relative_difference_does_not_hide_a_value_against_zero():
         max_relative_difference([1.0], [1.0, 2.0])  # lengths must match
 
 
+@pytest.mark.slow  # CI time; python -m pytest -m slow runs it
 def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     user_cache, temporaries = tmp_path / "user-cache", tmp_path / "tmp"
     temporaries.mkdir()

@@ -230,6 +230,14 @@ def test_line_of_sight_holds_between_its_samples(esdf):
     ends = starts + rng.normal(size=(20_000, 3)) * 6.0
     passed = np.array([line_of_sight(esdf, a, b) for a, b in zip(starts, ends, strict=True)])
     assert passed.sum() > 7000
-    t = np.linspace(0.0, 1.0, int(np.linalg.norm(ends - starts, axis=1)[passed].max() / 0.005) + 2)  # ≤ 5 mm apart
-    fine = [esdf(a + t[:, None] * (b - a)).min() for a, b in zip(starts[passed], ends[passed], strict=True)]
-    assert min(fine) >= UAV_RADIUS
+    assert min(_brute_force_minima(esdf, starts[passed], ends[passed], spacing=0.005)) >= UAV_RADIUS
+
+
+def _brute_force_minima(esdf, starts: np.ndarray, ends: np.ndarray, spacing: float) -> np.ndarray:
+    """(K,) smallest ESDF value along each segment starts[k] → ends[k] (K, 3), by plain evaluation of samples at
+    most ``spacing`` apart along that segment (its own length sets its count)."""
+    minima = []
+    for a, b in zip(starts, ends, strict=True):
+        t = np.linspace(0.0, 1.0, int(np.linalg.norm(b - a) / spacing) + 2)
+        minima.append(esdf(a + t[:, None] * (b - a)).min())
+    return np.array(minima)

@@ -31,6 +31,7 @@ def sweep(results, *overrides, cwd):
     return done
 
 
+@pytest.mark.slow  # CI time; python -m pytest -m slow runs it
 def test_submitit_local_launcher_runs_the_sweep_in_real_processes(tmp_path):
     results, cwd = tmp_path / "results", tmp_path / "elsewhere"
     cwd.mkdir()

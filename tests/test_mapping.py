@@ -269,6 +269,7 @@ def test_symmetric_product_in_row_blocks_equals_the_dense_update():
     np.testing.assert_allclose(matrix, want, rtol=0, atol=1e-11 * np.abs(want).max())
 
 
+@pytest.mark.slow  # CI time; python -m pytest -m slow runs it
 def test_large_rank_update_does_not_crash_blas():
     """Regression: one dsyr2k call with 800 rows on a 12,000-facet matrix segfaulted (OpenBLAS 0.3.31),
     killing 16k-facet missions at their first fusion after a replan; the blocked update must survive it."""

@@ -213,6 +213,7 @@ def test_a_sweep_killed_at_six_points_resumes_with_every_trial_exactly_once(base
     assert "0 failed" in resumed.stdout
 
 
+@pytest.mark.slow  # CI time; python -m pytest -m slow runs it
 def test_damaged_cache_entries_and_trial_files_are_rebuilt_not_trusted(baseline, warm_cache, tmp_path):
     damaged_cache = tmp_path / "cache"
     shutil.copytree(warm_cache, damaged_cache)

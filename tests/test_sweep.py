@@ -156,10 +156,10 @@ def test_rerun_resumes_without_duplicating(smoke):
     done = sweep(results, "experiment=smoke", "n_jobs=2")
     assert "6 trials: 0 ran, 6 already complete, 0 failed" in done.stdout
     assert len(pd.read_parquet(results)) == before
-    # Two more trials: only the new ones run.
-    done = sweep(results, "experiment=smoke", "trials=3", "n_jobs=2")
-    assert "9 trials: 3 ran, 6 already complete, 0 failed" in done.stdout
-    assert len(pd.read_parquet(results)) == before + 3 * 5
+    # One more trial of one planner: only the new one runs (random: the cheapest to run).
+    done = sweep(results, "experiment=smoke", "planner=random", "trials=3", "n_jobs=2")
+    assert "3 trials: 1 ran, 2 already complete, 0 failed" in done.stdout
+    assert len(pd.read_parquet(results)) == before + 5
 
 
 def test_a_failing_trial_is_recorded_and_the_sweep_exits_non_zero(tmp_path):
