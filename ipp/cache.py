@@ -47,32 +47,40 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class OneOff:
-    """A kind of one-off precomputation: ``what`` it is (``{size}`` is filled in), an estimate ``seconds(size,
-    workers)`` and the measurement the estimate rests on (``basis``)."""
+    """A kind of one-off precomputation: ``what`` it is (``{size}`` and ``{rank}`` are filled in), an estimate
+    ``seconds(size, workers, rank)`` and the measurement the estimate rests on (``basis``). ``rank`` is the
+    entry's K (eigenpairs, landmarks) where its cost depends on one, else 0."""
 
     what: str
-    seconds: Callable[[int, int], float]
+    seconds: Callable[[int, int, int], float]
     basis: str
 
 
 ONE_OFFS = {
     "geodesic:exact": OneOff("exact geodesic distances between {size} facet centres (Eq. 1, MMP)",
-                             lambda n, w: 0.065 * n * (n / 2224) ** 1.6 / w,
+                             lambda n, w, k: 0.065 * n * (n / 2224) ** 1.6 / w,
                              "65 ms per facet at 2224 facets, growing as F^2.6 (tank: 69 s measured on 2 cores)"),
     "geodesic:heat": OneOff("heat-method geodesic distances between {size} facet centres (Eq. 1)",
-                            lambda n, w: 0.003 * n * (n / 2000) ** 1.06 / w,
+                            lambda n, w, k: 0.003 * n * (n / 2000) ** 1.06 / w,
                             "3 ms per facet at 2k facets, 0.16 s at 100k (README, Geodesics at scale)"),
     "prior": OneOff("prior covariance of {size} facets with its PSD repair (one F×F eigendecomposition)",
-                    lambda n, w: 6.0 * (n / 2224) ** 3, "6 s CPU at 2224 facets on one thread, F^3"),
+                    lambda n, w, k: 6.0 * (n / 2224) ** 3, "6 s CPU at 2224 facets on one thread, F^3"),
     "prior-min-eig": OneOff("smallest eigenvalue of the {size}-facet Euclidean Matérn prior",
-                            lambda n, w: 3.0 * (n / 2224) ** 3, "assumed half the repair's eigendecomposition, F^3"),
-    "prior-basis": OneOff("low-rank prior basis of {size} facets (Laplace–Beltrami eigenpairs or landmark "
-                          "geodesics)", lambda n, w: 2e-4 * n, "not measured: a rough 0.2 ms per facet"),
+                            lambda n, w, k: 3.0 * (n / 2224) ** 3, "assumed half the repair's eigendecomposition, F^3"),
+    "prior-basis:laplace_beltrami": OneOff(
+        "low-rank prior basis: {rank} Laplace–Beltrami eigenpairs of {size} facets",
+        lambda n, w, k: 1.35e-7 * n * k**1.5,
+        "1.35e-7 s · F · K^1.5, fitted to the scale curve: tank K = 260 and airliner K = 704 at 2k–100k facets, "
+        "within 15 % (airliner 100k: 252 s)"),
+    "prior-basis:nystrom": OneOff(
+        "low-rank prior basis: geodesics from {rank} landmarks over {size} facets",
+        lambda n, w, k: 0.003 * k * (n / 2000) ** 1.06,
+        "the heat method's all-pairs rate per source, 3 ms at 2k facets growing as F^1.06"),
     "esdf": OneOff("collision distance field (ESDF) on {size} grid nodes",
-                   lambda n, w: 5e-6 * n, "1 s CPU for the tank box's 219k nodes at 0.5 m"),
+                   lambda n, w, k: 5e-6 * n, "1 s CPU for the tank box's 219k nodes at 0.5 m"),
     "library": OneOff("viewpoint library and its visibility over {size} facets",
-                      lambda n, w: 1e-4 * n, "0.2 s CPU for the 2224-facet tank"),
-    "yaw-table": OneOff("best-yaw table on {size} grid nodes", lambda n, w: 1.2e-3 * n,
+                      lambda n, w, k: 1e-4 * n, "0.2 s CPU for the 2224-facet tank"),
+    "yaw-table": OneOff("best-yaw table on {size} grid nodes", lambda n, w, k: 1.2e-3 * n,
                         "8 s CPU for the tank box's 6859 nodes"),
 }
 """The announced kinds of :func:`cached` (``kind`` or ``kind:variant``), with estimates from rates measured on this
@@ -209,12 +217,14 @@ def cached(
     size: int | None = None,
     variant: str = "",
     workers: int = 1,
+    rank: int = 0,
 ) -> dict[str, np.ndarray]:
     """Return the arrays stored under ``kind/key``, computing and storing them on a miss.
 
     ``keys`` lists the arrays a valid entry must hold; an entry lacking any is treated as corrupt. A miss of a
     :data:`ONE_OFFS` kind (``kind:variant`` first, then ``kind``) is announced on stderr with what it is and an
-    estimate from ``size`` (facets or grid nodes, as the entry says) and ``workers`` (processes computing it).
+    estimate from ``size`` (facets or grid nodes, as the entry says), ``workers`` (processes computing it) and
+    ``rank`` (the entry's K, for the kinds whose cost depends on one).
     """
     folder = cache_dir(directory) / kind
     folder.mkdir(parents=True, exist_ok=True)
@@ -224,10 +234,10 @@ def cached(
         return arrays
     one_off = ONE_OFFS.get(f"{kind}:{variant}") or ONE_OFFS.get(kind)
     started, cpu = time.perf_counter(), time.process_time()
-    what = one_off.what.format(size=size if size is not None else "?") if one_off else kind
+    what = one_off.what.format(size=size if size is not None else "?", rank=rank) if one_off else kind
     _one_off["depth"] += bool(one_off)
     try:
-        arrays = _compute_locked(folder, path, key, keys, compute, one_off, what, size, workers, started, cpu)
+        arrays = _compute_locked(folder, path, key, keys, compute, one_off, what, size, workers, rank, started, cpu)
     finally:
         _one_off["depth"] -= bool(one_off)
     if one_off and _one_off["depth"] == 0:
@@ -236,7 +246,7 @@ def cached(
 
 
 def _compute_locked(folder: Path, path: Path, key: str, keys, compute, one_off: OneOff | None, what: str,
-                    size: int | None, workers: int, started: float, cpu: float) -> dict[str, np.ndarray]:
+                    size: int | None, workers: int, rank: int, started: float, cpu: float) -> dict[str, np.ndarray]:
     """:func:`cached`'s miss: under the entry's lock, read what another process wrote or compute and store it,
     announcing a one-off."""
     with open(folder / f"{key}.lock", "w") as lock:
@@ -251,7 +261,7 @@ def _compute_locked(folder: Path, path: Path, key: str, keys, compute, one_off: 
             for stale in _temporaries(path):  # only the lock holder writes this entry: these are orphans
                 stale.unlink(missing_ok=True)
             if one_off:
-                estimate = (f"~{format_seconds(one_off.seconds(size, max(1, workers)))}"
+                estimate = (f"~{format_seconds(one_off.seconds(size, max(1, workers), rank))}"
                             f"{f' on {workers} processes' if workers > 1 else ''} (estimate: {one_off.basis})"
                             if size is not None else "time unknown")
                 _say(f"one-off, cached for later runs: {what}, {estimate}")

@@ -328,7 +328,8 @@ def lbmatern_lowrank(scene: Scene, rank: int, variance: float = VARIANCE, length
         return {"eigenvalues": eigenvalues, "functions": functions}
 
     key = content_hash("lbmatern-basis-v1", scene.geometry_key, int(rank))  # geometry only: hyperparameters are C
-    entry = cached("prior-basis", key, compute, directory=cache, keys=("eigenvalues", "functions"), size=scene.n_facets)
+    entry = cached("prior-basis", key, compute, directory=cache, keys=("eigenvalues", "functions"),
+                   size=scene.n_facets, variant="laplace_beltrami", rank=int(rank))
     eigenvalues, functions = np.asarray(entry["eigenvalues"]), np.asarray(entry["functions"], dtype=np.float64)
     weights = lbmatern_spectrum(eigenvalues, lengthscale, nu)
     norms = np.einsum("ij,ij->j", functions, functions)  # Σ_i φ_k(x_i)²
@@ -378,7 +379,7 @@ def mgp_nystrom(scene: Scene, landmarks: int, variance: float = VARIANCE, length
 
     key = content_hash("mgp-landmarks-v1", geodesic_key(scene, geodesic_method), chosen.tobytes())
     distances = np.asarray(cached("prior-basis", key, compute, directory=cache, keys=("distances",),
-                                  size=scene.n_facets)["distances"],
+                                  size=scene.n_facets, variant="nystrom", rank=len(chosen))["distances"],
                            dtype=np.float64)  # (L, F)
     cross = matern32(distances.T, variance, lengthscale)  # K_FL (F, L)
     inner = cross[chosen]

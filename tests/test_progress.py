@@ -60,7 +60,7 @@ def test_progress_line_is_redrawn_in_place_on_a_terminal(tmp_path, monkeypatch):
 
 
 def test_a_one_off_is_announced_with_its_estimate_and_timed(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(cache.ONE_OFFS, "demo", cache.OneOff("demo table of {size} nodes", lambda n, w: 2e-3 * n / w,
+    monkeypatch.setitem(cache.ONE_OFFS, "demo", cache.OneOff("demo table of {size} nodes", lambda n, w, k: 2e-3 * n / w,
                                                              "2 ms per node (test)"))
     before = cache.one_off_seconds()
 
@@ -82,10 +82,28 @@ def test_a_one_off_is_announced_with_its_estimate_and_timed(tmp_path, monkeypatc
     assert capsys.readouterr().err == ""
 
 
+@pytest.mark.parametrize(("facets", "rank", "measured"), [(7956, 260, 4.2), (100_406, 260, 60.3), (8052, 704, 17.8),
+                                                      (32_028, 704, 74.6), (99_984, 704, 252.0)])
+def test_the_laplace_beltrami_estimate_follows_the_measured_scale_curve(facets, rank, measured):
+    """The basis's announced estimate against the README's scale curve (prior column, one thread, commit 72aec8b:
+    tank K = 260, airliner K = 704): within 25 % at each size. A rate in F alone was 4× off between the two."""
+    estimate = cache.ONE_OFFS["prior-basis:laplace_beltrami"].seconds(facets, 1, rank)
+    assert abs(estimate / measured - 1) < 0.25
+
+
+def test_a_prior_basis_miss_names_its_rank(small_tank, tmp_path, capsys):
+    from ipp.priors import lbmatern_lowrank
+
+    lbmatern_lowrank(small_tank, 12, cache=tmp_path)
+    announced = capsys.readouterr().err.splitlines()[0]
+    assert announced.startswith(f"[ipp] one-off, cached for later runs: low-rank prior basis: 12 Laplace–Beltrami "
+                                f"eigenpairs of {small_tank.n_facets} facets, ~")
+
+
 def test_waiting_for_another_process_is_said_and_counted(tmp_path, monkeypatch, capsys):
     import fcntl
 
-    monkeypatch.setitem(cache.ONE_OFFS, "demo", cache.OneOff("demo table of {size} nodes", lambda n, w: 1.0, "test"))
+    monkeypatch.setitem(cache.ONE_OFFS, "demo", cache.OneOff("demo table of {size} nodes", lambda n, w, k: 1.0, "test"))
     folder = tmp_path / "demo"
     folder.mkdir()
     holder = open(folder / "k2.lock", "w")  # another open file description: flock conflicts as across processes
@@ -124,7 +142,7 @@ def test_a_real_sweep_prints_one_progress_line_per_trial_and_keeps_hydras_listin
 def test_a_one_off_inside_another_is_counted_once(tmp_path, monkeypatch, capsys):
     """The mGP prior's miss computes the geodesics (another one-off) inside it: its seconds count once."""
     for kind in ("outer", "inner"):
-        monkeypatch.setitem(cache.ONE_OFFS, kind, cache.OneOff(kind, lambda n, w: 0.0, "test"))
+        monkeypatch.setitem(cache.ONE_OFFS, kind, cache.OneOff(kind, lambda n, w, k: 0.0, "test"))
 
     def inner():
         time.sleep(0.2)
