@@ -310,6 +310,13 @@ def line_of_sight(esdf: ESDF, a, b, radius: float = UAV_RADIUS, step: float | No
     return bool(line_of_sight_many(esdf, a, checks.points("b", b), radius, step)[0])
 
 
+def departure_clearance(radius: float = UAV_RADIUS) -> float:
+    """Smallest clearance (m) of a point that :func:`line_of_sight` can leave by any segment: its second look at
+    a segment asks every sample, the start included, to clear ``radius`` by √3·FINE_STEP/2. A plan must not end
+    closer (the next replan could not leave its end)."""
+    return radius + math.sqrt(3) * FINE_STEP / 2
+
+
 def line_of_sight_many(esdf: ESDF, a, ends, radius: float = UAV_RADIUS, step: float | None = None) -> np.ndarray:
     """(K,) bool: whether each segment from one start a (3,) to ends (K, 3) stays at clearance >= ``radius``
     everywhere along it, in one ESDF query (the greedy search, §IV-D.2, checks the current viewpoint against the
@@ -331,7 +338,7 @@ def line_of_sight_many(esdf: ESDF, a, ends, radius: float = UAV_RADIUS, step: fl
     clear = lowest >= radius + math.sqrt(3) * step / 2
     marginal = np.flatnonzero(~clear & (lowest >= radius))
     if len(marginal) and step > FINE_STEP:
-        clear[marginal] = _segment_minima(esdf, a, ends[marginal], FINE_STEP) >= radius + math.sqrt(3) * FINE_STEP / 2
+        clear[marginal] = _segment_minima(esdf, a, ends[marginal], FINE_STEP) >= departure_clearance(radius)
     return clear
 
 

@@ -336,3 +336,42 @@ def test_collision_repairs_of_every_planner_are_counted_by_the_mission(tank_worl
         assert result.fallbacks == len(seen)
         repairs += sum(note.startswith(("trajectory re", "greedy plan: trajectory re")) for note in seen)
     assert repairs > 0  # the random planner's polynomials bulge into obstacles now and then
+
+
+def _toward_obstacle(world: World, start: np.ndarray, clearance: float) -> np.ndarray:
+    """The point on the segment from ``start`` (4,) toward the mesh centre where the ESDF equals ``clearance``
+    (bisection to 1e-6 m), with ``start``'s yaw."""
+    target = np.append(world.scene.centers.mean(axis=0)[:2], start[2])
+    near, far = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (near + far)
+        point = start[:3] + mid * (target - start[:3])
+        near, far = (mid, far) if world.esdf(point[None])[0] > clearance else (near, mid)
+    return np.append(start[:3] + near * (target - start[:3]), start[3])
+
+
+def test_a_cmaes_plan_ending_where_line_of_sight_cannot_leave_is_not_flown(tank_world, monkeypatch):
+    """Regression (airliner fleet sweep, commit 3f73a48): CMA-ES moves the last waypoint too, and a plan that ended
+    0.6–0.617 m from an obstacle passed the flight check, but the next replan found no library viewpoint in line
+    of sight of it (every segment's samples must clear the radius by √3·FINE_STEP/2) and the trial failed."""
+    from ipp.geometry import departure_clearance, line_of_sight_many
+    from ipp.planners.base import Evaluation
+
+    start = tank_world.scene.start
+    stuck = _toward_obstacle(tank_world, start, tank_world.radius + 0.008)
+    assert tank_world.radius < tank_world.esdf(stuck[None, :3])[0] < departure_clearance(tank_world.radius)
+    poses = tank_world.library.poses[:, :3]
+    assert not line_of_sight_many(tank_world.esdf, stuck[:3], poses).any()  # nowhere to go from there
+    assert line_of_sight_many(tank_world.esdf, start[:3], poses).any()
+
+    def ends_there(self, world, objective, start_, initial, rng):
+        return np.vstack([start_, stuck]), Evaluation(1e9, 1e9, 1.0, 0, 1.0), 1
+    monkeypatch.setattr(InformativePlanner, "optimize_waypoints", ends_there)
+    gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
+    planner = InformativePlanner(**FAST_IPP)
+    trajectory = planner.plan(tank_world, gmap, start, 0.0, 60.0, np.random.default_rng(0))
+    assert planner.report.chosen == "greedy" and tank_world.is_safe(trajectory)
+    (note,) = [n for n in planner.notes if "CMA-ES abandoned" in n]
+    assert "its plan ends at clearance 0.608 m, below the 0.617 m line of sight needs to leave it" in note
+    end = trajectory.evaluate(np.array([trajectory.duration]))[0, :3]
+    assert tank_world.esdf(end[None])[0] >= departure_clearance(tank_world.radius)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import cma
 import numpy as np
 
+from ipp.geometry import departure_clearance
 from ipp.map import SurfaceMap
 from ipp.planners.base import Evaluation, Objective, World
 from ipp.trajectory import Trajectory
@@ -173,7 +174,8 @@ class InformativePlanner:
     def plan(self, world: World, gmap: SurfaceMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
         """Greedy waypoints (Alg. 1), made safe to fly (:meth:`World.safe_trajectory`), then CMA-ES; flies
-        the CMA-ES plan if it scores higher AND passes the flight check, else the greedy one. Every
+        the CMA-ES plan if it scores higher, passes the flight check AND ends where line of sight can leave
+        (:func:`ipp.geometry.departure_clearance`), else the greedy one. Every
         fallback (collision repair of the greedy plan, CMA-ES abandoned) is one line of ``self.notes``."""
         started = time.perf_counter()
         start = np.asarray(start, dtype=float)
@@ -208,12 +210,17 @@ class InformativePlanner:
         if evaluation.utility > greedy_utility:
             optimized = world.trajectory(waypoints)
             clearance = world.clearance(optimized)
-            if clearance >= world.radius:
+            end = float(world.esdf(waypoints[-1:, :3])[0])
+            if clearance >= world.radius and end >= departure_clearance(world.radius):
                 self.report.chosen = "cmaes"
                 return optimized
-            # Scored at the objective's coarser samples, it collides at the flight check's: not flown.
-            self._abandon(f"its plan fails the flight check (clearance {clearance:.2f} m < radius "
-                          f"{world.radius:.2f} m)")
+            if clearance < world.radius:  # scored at the objective's coarser samples, it collides at the flight check's
+                self._abandon(f"its plan fails the flight check (clearance {clearance:.2f} m < radius "
+                              f"{world.radius:.2f} m)")
+            else:  # free waypoints may end near an obstacle, from where no segment is in line of sight
+                needed = departure_clearance(world.radius)
+                self._abandon(f"its plan ends at clearance {end:.3f} m, below the {needed:.3f} m line of sight "
+                              "needs to leave it")
         return greedy()
 
     def _abandon(self, why: str) -> None:
