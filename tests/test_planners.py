@@ -350,28 +350,38 @@ def _toward_obstacle(world: World, start: np.ndarray, clearance: float) -> np.nd
     return np.append(start[:3] + near * (target - start[:3]), start[3])
 
 
-def test_a_cmaes_plan_ending_where_line_of_sight_cannot_leave_is_not_flown(tank_world, monkeypatch):
-    """Regression (airliner fleet sweep, commit 3f73a48): CMA-ES moves the last waypoint too, and a plan that ended
-    0.6–0.617 m from an obstacle passed the flight check, but the next replan found no library viewpoint in line
-    of sight of it (every segment's samples must clear the radius by √3·FINE_STEP/2) and the trial failed."""
+@pytest.mark.parametrize("where", ["near the mesh", "beyond max_range"])
+def test_a_cmaes_plan_ending_where_the_next_replan_cannot_leave_is_not_flown(tank_world, monkeypatch, where):
+    """Regression (airliner sweep, commit 3f73a48: "ipp planner: no library viewpoint in line of sight of [-39.27
+    -34.61 17.18]"): CMA-ES moves the last waypoint too, and a plan ending more than max_range from every library
+    viewpoint, or 0.6–0.617 m from an obstacle (every segment's samples must clear the radius by √3·FINE_STEP/2),
+    passed the flight check, but the next replan had nowhere to go and the trial failed."""
     from ipp.geometry import departure_clearance, line_of_sight_many
     from ipp.planners.base import Evaluation
 
-    start = tank_world.scene.start
-    stuck = _toward_obstacle(tank_world, start, tank_world.radius + 0.008)
-    assert tank_world.radius < tank_world.esdf(stuck[None, :3])[0] < departure_clearance(tank_world.radius)
-    poses = tank_world.library.poses[:, :3]
-    assert not line_of_sight_many(tank_world.esdf, stuck[:3], poses).any()  # nowhere to go from there
-    assert line_of_sight_many(tank_world.esdf, start[:3], poses).any()
+    start, planner = tank_world.scene.start, InformativePlanner(**FAST_IPP, max_range=8.0)  # the box is small
+    if where == "near the mesh":
+        end = _toward_obstacle(tank_world, start, tank_world.radius + 0.008)
+        assert tank_world.radius < tank_world.esdf(end[None, :3])[0] < departure_clearance(tank_world.radius)
+        assert not line_of_sight_many(tank_world.esdf, end[:3], tank_world.library.positions).any()
+    else:  # a free point of the box farther than max_range from the whole library
+        lower, upper = tank_world.esdf.box
+        axes = [np.linspace(lo + 0.7, hi - 0.7, 25) for lo, hi in zip(lower, upper, strict=True)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        far = np.linalg.norm(grid[:, None] - tank_world.library.positions[None], axis=2).min(axis=1)
+        pick = np.argmax(np.where(tank_world.esdf(grid) > 1.0, far, -np.inf))
+        assert far[pick] > planner.max_range
+        end = np.append(grid[pick], start[3])
+    assert tank_world.reachable(start, planner.max_range).any()  # from the start: yes
 
     def ends_there(self, world, objective, start_, initial, rng):
-        return np.vstack([start_, stuck]), Evaluation(1e9, 1e9, 1.0, 0, 1.0), 1
+        return np.vstack([start_, end]), Evaluation(1e9, 1e9, 1.0, 0, 1.0), 1
     monkeypatch.setattr(InformativePlanner, "optimize_waypoints", ends_there)
+    monkeypatch.setattr(World, "clearance", lambda self, trajectory, until=None: self.radius)  # passes the check
     gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
-    planner = InformativePlanner(**FAST_IPP)
     trajectory = planner.plan(tank_world, gmap, start, 0.0, 60.0, np.random.default_rng(0))
-    assert planner.report.chosen == "greedy" and tank_world.is_safe(trajectory)
+    assert planner.report.chosen == "greedy"
     (note,) = [n for n in planner.notes if "CMA-ES abandoned" in n]
-    assert "its plan ends at clearance 0.608 m, below the 0.617 m line of sight needs to leave it" in note
-    end = trajectory.evaluate(np.array([trajectory.duration]))[0, :3]
-    assert tank_world.esdf(end[None])[0] >= departure_clearance(tank_world.radius)
+    assert "where no library viewpoint is within max_range 8 m and in line of sight" in note
+    last = trajectory.evaluate(np.array([trajectory.duration]))[0]
+    assert tank_world.reachable(last, planner.max_range).any()  # the greedy plan ends where it can go on

@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 import cma
 import numpy as np
 
-from ipp.geometry import departure_clearance
 from ipp.map import SurfaceMap
 from ipp.planners.base import Evaluation, Objective, World
 from ipp.trajectory import Trajectory
@@ -175,7 +174,7 @@ class InformativePlanner:
              rng: np.random.Generator) -> Trajectory:
         """Greedy waypoints (Alg. 1), made safe to fly (:meth:`World.safe_trajectory`), then CMA-ES; flies
         the CMA-ES plan if it scores higher, passes the flight check AND ends where line of sight can leave
-        (:func:`ipp.geometry.departure_clearance`), else the greedy one. Every
+        (a library viewpoint within ``max_range`` and in line of sight of its end), else the greedy one. Every
         fallback (collision repair of the greedy plan, CMA-ES abandoned) is one line of ``self.notes``."""
         started = time.perf_counter()
         start = np.asarray(start, dtype=float)
@@ -183,7 +182,8 @@ class InformativePlanner:
         self.report, self.notes = PlanReport(), []
         route = self.greedy(world, objective, start)
         if len(route) < 2:
-            raise RuntimeError(f"ipp planner: no library viewpoint in line of sight of {np.round(start, 2)}")
+            raise RuntimeError(f"ipp planner: no library viewpoint within max_range {self.max_range:g} m and in line "
+                               f"of sight of {np.round(start, 2)}")
         greedy_trajectory, repair = world.safe_trajectory(route)
 
         def greedy() -> Trajectory:  # a repair of the greedy plan is a fallback when that plan is flown
@@ -210,17 +210,18 @@ class InformativePlanner:
         if evaluation.utility > greedy_utility:
             optimized = world.trajectory(waypoints)
             clearance = world.clearance(optimized)
-            end = float(world.esdf(waypoints[-1:, :3])[0])
-            if clearance >= world.radius and end >= departure_clearance(world.radius):
-                self.report.chosen = "cmaes"
-                return optimized
             if clearance < world.radius:  # scored at the objective's coarser samples, it collides at the flight check's
                 self._abandon(f"its plan fails the flight check (clearance {clearance:.2f} m < radius "
                               f"{world.radius:.2f} m)")
-            else:  # free waypoints may end near an obstacle, from where no segment is in line of sight
-                needed = departure_clearance(world.radius)
-                self._abandon(f"its plan ends at clearance {end:.3f} m, below the {needed:.3f} m line of sight "
-                              "needs to leave it")
+            elif not world.reachable(waypoints[-1], self.max_range).any():
+                # CMA-ES moves the last waypoint too: to a box corner beyond max_range of the library, or to
+                # within geometry.departure_clearance of an obstacle, where line of sight cannot leave
+                self._abandon(f"its plan ends at {np.round(waypoints[-1, :3], 2)}, where no library viewpoint is "
+                              f"within max_range {self.max_range:g} m and in line of sight (the next replan could "
+                              "not leave it)")
+            else:
+                self.report.chosen = "cmaes"
+                return optimized
         return greedy()
 
     def _abandon(self, why: str) -> None:
