@@ -3,6 +3,7 @@ joblib launcher with 2 workers, records are tidy Parquet, reruns resume, failure
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -150,8 +151,9 @@ def test_smoke_sweep_uses_common_random_numbers(smoke):
     assert not np.array_equal(truths[0][0], truths[1][0])
 
 
-def test_rerun_resumes_without_duplicating(smoke):
-    results, _ = smoke
+def test_rerun_resumes_without_duplicating(smoke, tmp_path):
+    results = tmp_path / "results"  # a copy: the other tests of the module read the smoke sweep as it ran
+    shutil.copytree(smoke[0], results)
     before = len(pd.read_parquet(results))
     done = sweep(results, "experiment=smoke", "n_jobs=2")
     assert "6 trials: 0 ran, 6 already complete, 0 failed" in done.stdout
