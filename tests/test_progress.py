@@ -73,11 +73,12 @@ def test_a_one_off_is_announced_with_its_estimate_and_timed(tmp_path, monkeypatc
     lines = capsys.readouterr().err.splitlines()
     assert lines[0] == ("[ipp] one-off, cached for later runs: demo table of 90000 nodes, ~1m30s on 2 processes "
                         "(estimate: 2 ms per node (test))")
-    assert re.fullmatch(r"\[ipp\] one-off done: demo table of 90000 nodes in 0\.[23] s "
+    assert re.fullmatch(r"\[ipp\] one-off done: demo table of 90000 nodes in [0-9.]+ s "
                         r"\([0-9.]+ s CPU in this process\)", lines[1])
-    assert cache.one_off_seconds() - before >= 0.2
+    after_miss = cache.one_off_seconds()
+    assert after_miss - before >= 0.2  # the compute's sleep, however loaded the machine
     cache.cached("demo", "k1", compute, directory=tmp_path, size=90_000)  # a hit: silent, not counted
-    assert capsys.readouterr().err == "" and cache.one_off_seconds() - before < 0.3
+    assert capsys.readouterr().err == "" and cache.one_off_seconds() == after_miss
     cache.cached("other", "k1", lambda: {"x": np.zeros(1)}, directory=tmp_path)  # not a one-off kind: silent
     assert capsys.readouterr().err == ""
 
