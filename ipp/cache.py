@@ -75,7 +75,8 @@ ONE_OFFS = {
     "prior-basis:nystrom": OneOff(
         "low-rank prior basis: geodesics from {rank} landmarks over {size} facets",
         lambda n, w, k: 0.003 * k * (n / 2000) ** 1.06,
-        "the heat method's all-pairs rate per source, 3 ms at 2k facets growing as F^1.06"),
+        "not measured: the heat method's all-pairs rate per source, 3 ms at 2k facets growing as F^1.06 (the "
+        "auto method above 4000 facets; exact MMP sources below cost ≈ 20× more)"),
     "esdf": OneOff("collision distance field (ESDF) on {size} grid nodes",
                    lambda n, w, k: 5e-6 * n, "1 s CPU for the tank box's 219k nodes at 0.5 m"),
     "library": OneOff("viewpoint library and its visibility over {size} facets",

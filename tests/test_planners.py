@@ -350,6 +350,29 @@ def _toward_obstacle(world: World, start: np.ndarray, clearance: float) -> np.nd
     return np.append(start[:3] + near * (target - start[:3]), start[3])
 
 
+def _far_from_the_library(world: World, distance: float) -> np.ndarray:
+    """A free pose (4,) of the flight box (clearance > 1 m) farther than ``distance`` from every library viewpoint:
+    the farthest node of a 25³ grid."""
+    lower, upper = world.esdf.box
+    axes = [np.linspace(lo + 0.7, hi - 0.7, 25) for lo, hi in zip(lower, upper, strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    far = np.linalg.norm(grid[:, None] - world.library.positions[None], axis=2).min(axis=1)
+    pick = np.argmax(np.where(world.esdf(grid) > 1.0, far, -np.inf))
+    assert far[pick] > distance
+    return np.append(grid[pick], 0.0)
+
+
+@pytest.mark.parametrize("name", ["ipp", "random"])
+def test_a_start_with_nowhere_to_go_is_one_clear_error(tank_world, name):
+    planner = (InformativePlanner(**FAST_IPP, max_range=8.0) if name == "ipp"
+               else RandomPlanner(max_range=8.0))
+    start = _far_from_the_library(tank_world, 8.0)
+    gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
+    with pytest.raises(RuntimeError, match=rf"^{name} planner: no library viewpoint within max_range 8 m and in "
+                                           r"line of sight of \["):
+        planner.plan(tank_world, gmap, start, 0.0, 60.0, np.random.default_rng(0))
+
+
 @pytest.mark.parametrize("where", ["near the mesh", "beyond max_range"])
 def test_a_cmaes_plan_ending_where_the_next_replan_cannot_leave_is_not_flown(tank_world, monkeypatch, where):
     """Regression (airliner sweep, commit 3f73a48: "ipp planner: no library viewpoint in line of sight of [-39.27
@@ -364,14 +387,8 @@ def test_a_cmaes_plan_ending_where_the_next_replan_cannot_leave_is_not_flown(tan
         end = _toward_obstacle(tank_world, start, tank_world.radius + 0.008)
         assert tank_world.radius < tank_world.esdf(end[None, :3])[0] < departure_clearance(tank_world.radius)
         assert not line_of_sight_many(tank_world.esdf, end[:3], tank_world.library.positions).any()
-    else:  # a free point of the box farther than max_range from the whole library
-        lower, upper = tank_world.esdf.box
-        axes = [np.linspace(lo + 0.7, hi - 0.7, 25) for lo, hi in zip(lower, upper, strict=True)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        far = np.linalg.norm(grid[:, None] - tank_world.library.positions[None], axis=2).min(axis=1)
-        pick = np.argmax(np.where(tank_world.esdf(grid) > 1.0, far, -np.inf))
-        assert far[pick] > planner.max_range
-        end = np.append(grid[pick], start[3])
+    else:
+        end = _far_from_the_library(tank_world, planner.max_range)
     assert tank_world.reachable(start, planner.max_range).any()  # from the start: yes
 
     def ends_there(self, world, objective, start_, initial, rng):

@@ -33,6 +33,13 @@ class CollisionError(RuntimeError):
     """No collision-free trajectory could be made from a plan: the mission stops rather than fly it."""
 
 
+def stranded(planner: str, start: np.ndarray, max_range: float) -> RuntimeError:
+    """The error of a planner whose route cannot leave ``start`` (4,): no library viewpoint within ``max_range``
+    and in line of sight (:meth:`World.reachable`)."""
+    return RuntimeError(f"{planner} planner: no library viewpoint within max_range {max_range:g} m and in line of "
+                        f"sight of {np.round(start, 2)}")
+
+
 def require_ring(scene: Scene, key: str, setting: str) -> None:
     """Raise a one-line ValueError naming ``setting`` if ``scene`` has no ring lattice ``scene.info[key]``
     (``"lattice"`` for ``library=lattice``, ``"coverage_lattice"`` for ``planner.viewpoints=ring``)."""

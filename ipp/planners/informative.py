@@ -10,7 +10,7 @@ import cma
 import numpy as np
 
 from ipp.map import SurfaceMap
-from ipp.planners.base import Evaluation, Objective, World
+from ipp.planners.base import Evaluation, Objective, World, stranded
 from ipp.trajectory import Trajectory
 
 GREEDY_TIMES = ("nfabian", "authors")
@@ -182,8 +182,7 @@ class InformativePlanner:
         self.report, self.notes = PlanReport(), []
         route = self.greedy(world, objective, start)
         if len(route) < 2:
-            raise RuntimeError(f"ipp planner: no library viewpoint within max_range {self.max_range:g} m and in line "
-                               f"of sight of {np.round(start, 2)}")
+            raise stranded("ipp", start, self.max_range)
         greedy_trajectory, repair = world.safe_trajectory(route)
 
         def greedy() -> Trajectory:  # a repair of the greedy plan is a fallback when that plan is flown

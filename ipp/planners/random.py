@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ipp.map import SurfaceMap
-from ipp.planners.base import World
+from ipp.planners.base import World, stranded
 from ipp.trajectory import Trajectory
 
 
@@ -37,7 +37,7 @@ class RandomPlanner:
                 break
             route.append(world.library.poses[rng.choice(candidates)])
         if len(route) < 2:
-            raise RuntimeError(f"random planner: no library viewpoint in line of sight of {np.round(start, 2)}")
+            raise stranded("random", start, self.max_range)
         trajectory, note = world.safe_trajectory(np.array(route))
         self.notes = [note] if note else []
         return trajectory
