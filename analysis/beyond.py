@@ -3,7 +3,7 @@
 - ``fleet``: per configuration (planner, UAVs, budget per UAV): Tr(P) and RMSE at 30 / 60 / 120 s and at the end
   (mean ± Student-t 95 % half-width), the replan wall time (median over every UAV's replans, and the largest), the
   closest approach of two UAVs over every trial (trial metadata ``min_separation``) and the fallbacks; written as
-  ``fleet.md``; ``fleet_<scene>.png`` draws Tr(P) and RMSE against time.
+  ``fleet.md``; ``fleet_<scene>.png`` draws Tr(P) and RMSE against time, one column per planner.
 - ``learn``: per configuration (the truth's length scale, fixed or learned): RMSE and NLL at 30 / 60 / 120 s and
   averaged over [0, T], the learned σ_f² and l at the end, the replan and learning wall times; ``learn.md``;
   ``learn_<scene>.png`` draws RMSE, NLL and the learned values against time (mean ± band), the truth's l dashed.
@@ -126,6 +126,50 @@ def _curves(records: pd.DataFrame, metrics: tuple[str, ...], path: Path, title: 
     plt.close(figure)
 
 
+def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
+    """Tr(P) and RMSE against time (rows), one column per planner, mean ± 95 % band per (UAVs, budget per UAV):
+    the colour is the number of UAVs, the line solid with the whole budget B per UAV (the largest budget of the
+    planner's arms) and dashed with less (the equal-total-time arm, B/N each), so that a colour or style means the
+    same in every panel; a dot ends each dashed curve. Returns the (closed) figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = ("trace", "rmse")
+    arms = claims.trial_arms(records).drop_duplicates(["planner", "config"])
+    shape = {(a.planner, a.config): (int(a.uavs), float(a.budget)) for a in arms.itertuples()}
+    bands = stats.band(stats.resample(records, 1.0, metrics), metrics)
+    planners = sorted(bands["planner"].unique())
+    figure, axes = plt.subplots(len(metrics), len(planners), figsize=(4.0 * len(planners), 3.0 * len(metrics)),
+                                squeeze=False, sharex=True, sharey="row")
+    for column, planner in enumerate(planners):
+        mine = bands[bands["planner"] == planner]
+        whole = max(budget for (p, _), (_, budget) in shape.items() if p == planner)
+        configs = sorted(mine["config"].unique(), key=lambda c: (shape[planner, c][0], -shape[planner, c][1]))
+        for row, metric in enumerate(metrics):
+            axis = axes[row][column]
+            for config in configs:
+                uavs, budget = shape[planner, config]
+                curve = mine[(mine["metric"] == metric) & (mine["config"] == config)]
+                colour = f"C{(uavs - 1) % 10}"
+                dashed = budget < whole
+                axis.plot(curve["t"], curve["mean"], color=colour, linestyle="--" if dashed else "-",
+                          label=f"{uavs} × {budget:g} s")
+                if dashed:  # its curve runs under the solid one of its colour until B/N: mark where it ends
+                    axis.plot(curve["t"].iloc[-1:], curve["mean"].iloc[-1:], "o", color=colour, markersize=4)
+                axis.fill_between(curve["t"], curve["lo"], curve["hi"], color=colour, alpha=0.15)
+            axis.set_title(planner if row == 0 else "", fontsize=9)
+            axis.set_ylabel(stats.METRIC_LABELS.get(metric, metric) if column == 0 else "")
+            axis.set_xlabel("t (s)" if row == len(metrics) - 1 else "")
+        axes[0][column].legend(fontsize=7, title="UAVs × B per UAV", title_fontsize=7)
+    figure.suptitle(title, fontsize=9)
+    figure.tight_layout()
+    figure.savefig(path, dpi=130)
+    plt.close(figure)
+    return figure
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m analysis.beyond", description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=("fleet", "learn"))
@@ -143,7 +187,7 @@ def main(argv=None) -> int:
     if args.experiment == "fleet":
         table = fleet_table(records, load.load_metadata(args.results_dir))
         for scene, part in records.groupby("scene"):
-            _curves(part, ("trace", "rmse"), out / f"fleet_{scene}.png", f"fleet, {scene}")
+            _fleet_curves(part, out / f"fleet_{scene}.png", f"fleet, {scene}: solid B per UAV, dashed B/N")
     else:
         table = learn_table(records)
         for scene, part in records.groupby("scene"):

@@ -222,3 +222,48 @@ def test_fleet_and_learn_claims_pair_the_right_arms():
     assert len(learn) == 1 and learn["mean"].iloc[0] == pytest.approx(0.0, abs=1e-12)
     value = table[(table["figure"] == "Learn") & (table["metric"] == "rmse") & (table["stat"] == "value")]
     assert value["t"].tolist() == [30.0] and value["mean"].iloc[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_fleet_table_and_figure_from_hand_made_records(tmp_path):
+    """analysis.beyond on hand-made records of 2 planners × (1 UAV with 120 s, 2 UAVs with 60 s) × 3 trials. The
+    replan time counts each (trial, UAV, replan) once although records repeat it on every image (per row the median
+    would be 1.0 s, per replan it is 5.0 s); the closest approach is the smallest over the trials' metadata; the
+    fallbacks are per trial, not per row; Tr(P) at the end is the mean ± Student-t half-width. The figure has one
+    column per planner, the B/N arm dashed in the colour of its number of UAVs."""
+    from scipy import stats as st
+
+    from analysis import beyond
+
+    rows, meta = [], []
+    for planner, (config, budget, uavs), i in itertools.product(
+            ("coverage", "ipp"), (("budget=120, fleet.size=1", 120.0, 1), ("budget=60, fleet.size=2", 60.0, 2)),
+            range(3)):
+        stem = f"{planner}-{uavs}-{i}"
+        images = [(0.0, 0, 0, np.nan), (10.0, 0, 1, 1.0), (15.0, 0, 1, 1.0), (20.0, 0, 1, 1.0)]
+        images += [(20.0, uavs - 1, 1 + (uavs == 1), 5.0), (budget, uavs - 1, 2 + (uavs == 1), 6.0)]
+        for t, uav, replan, plan_s in images:
+            rows.append({"experiment": "e", "scene": "s", "field": "f", "prior": "mgp", "planner": planner,
+                         "config": config, "seed": 0, "trial": i, "stem": stem, "budget": budget, "t": t,
+                         "trace": 200.0 if t < budget else 100.0 + i, "rmse": 0.5 if t < budget else 0.1,
+                         "uav": uav, "replan": replan, "plan_s": plan_s, "fallbacks": 2.0})
+        meta.append({"stem": stem, "meta": {"min_separation": (3.0, 2.5, 4.0)[i]} if uavs > 1 else {}})
+    records, meta = pd.DataFrame(rows), pd.DataFrame(meta)
+    table = beyond.fleet_table(records, meta).set_index(["planner", "UAVs"])
+    half = st.t.ppf(0.975, 2) * 1.0 / np.sqrt(3)
+    for planner in ("coverage", "ipp"):
+        one, two = table.loc[(planner, 1)], table.loc[(planner, 2)]
+        assert (one["n"], one["B per UAV (s)"], two["B per UAV (s)"], two["total (s)"]) == (3, "120", "60", "120")
+        assert two["Tr(P) @end"] == f"101 ± {half:.0f}" and two["RMSE @end"] == "0.100 ± 0.000"
+        assert two["Tr(P) @120"] == "—" and one["Tr(P) @30"] == "200 ± 0"
+        assert two["replan s (median / max)"] == "5.00 / 6.00"
+        assert one["replan s (median / max)"] == "5.00 / 6.00"
+        assert two["closest approach (m)"] == "2.50" and one["closest approach (m)"] == "—"
+        assert one["fallbacks"] == 6 and two["fallbacks"] == 6
+    figure = beyond._fleet_curves(records, tmp_path / "fleet.png", "fleet")
+    assert (tmp_path / "fleet.png").stat().st_size > 0
+    assert len(figure.axes) == 4 and [axis.get_title() for axis in figure.axes[:2]] == ["coverage", "ipp"]
+    for axis in figure.axes:
+        lines = {line.get_label(): line for line in axis.get_lines() if not line.get_label().startswith("_")}
+        assert set(lines) == {"1 × 120 s", "2 × 60 s"}
+        assert lines["1 × 120 s"].get_linestyle() == "-" and lines["2 × 60 s"].get_linestyle() == "--"
+        assert lines["1 × 120 s"].get_color() != lines["2 × 60 s"].get_color()
