@@ -123,3 +123,34 @@ def test_learner_follows_its_schedule_and_rejects_bad_settings(small_tank, kerne
         Learner(kernel, 1.8, 3.7, every=0)
     with pytest.raises(LearnError, match=r"prior.learn_variance=\[1.0, 1.0\], expected \[low, high\]"):
         Learner(kernel, 1.8, 3.7, variance_bounds=(1.0, 1.0))
+
+
+def test_learn_table_reads_the_last_estimate_and_each_replan_once():
+    """analysis.beyond's learning table on hand-made records (fixed vs learned, 3 trials of 120 s): σ_f² and l at the
+    end are the mean ± Student-t half-width of each trial's LAST estimate (the first ones, 9.0, would move it), the
+    learning time counts each replan once (records repeat it on every image) and skips the unlearned start (NaN),
+    RMSE at 30 s is the zero-order hold of the record before it, and a fixed prior has no learned columns."""
+    import pandas as pd
+    from scipy import stats as st
+
+    from analysis import beyond
+
+    rows = []
+    for learned, i in ((False, 0), (False, 1), (False, 2), (True, 0), (True, 1), (True, 2)):
+        config = f"field.lengthscale=1.8, prior.learn={str(learned).lower()}"
+        for t, replan, rmse, l_hat, learn_s in ((0.0, 0, 0.5, 9.0, np.nan), (20.0, 1, 0.3, 9.0, 1.0),
+                                                 (25.0, 1, 0.3, 9.0, 1.0), (40.0, 2, 0.2, 1.7 + 0.1 * i, 4.0),
+                                                 (120.0, 3, 0.1, 1.7 + 0.1 * i, 5.0)):
+            rows.append({"experiment": "e", "scene": "s", "field": "gp", "prior": "mgp", "planner": "ipp",
+                         "config": config, "seed": 0, "trial": i, "stem": f"{learned}-{i}", "budget": 120.0,
+                         "t": t, "trace": 1.0, "rmse": rmse + 0.01 * i, "nll": 1.0, "uav": 0, "replan": replan,
+                         "plan_s": 2.0, "variance_hat": 2.0 if learned else np.nan,
+                         "lengthscale_hat": l_hat if learned else np.nan, "learn_s": learn_s if learned else np.nan})
+    table = beyond.learn_table(pd.DataFrame(rows)).set_index("prior")
+    half = st.t.ppf(0.975, 2) * 0.1 / np.sqrt(3)
+    assert table.loc["learned", "l at end (m)"] == f"1.80 ± {half:.2f}"
+    assert table.loc["learned", "σ² at end"] == "2.00 ± 0.00"
+    assert table.loc["learned", "learn s (median / max)"] == "4.00 / 5.00"  # per replan 1, 4, 5; per row 1, 1, 4, 5
+    assert table.loc["fixed", "l at end (m)"] == "—" and table.loc["fixed", "learn s (median / max)"] == "—"
+    assert table.loc["fixed", "RMSE @30"] == f"0.310 ± {st.t.ppf(0.975, 2) * 0.01 / np.sqrt(3):.3f}"
+    assert (table["n"] == 3).all() and (table["plan s (median)"] == "2.00").all()
