@@ -100,6 +100,17 @@ def markdown(table: pd.DataFrame) -> str:
     return "\n".join(out) + "\n"
 
 
+def _save(figure, path: Path, title: str):
+    """Title, lay out, write and close ``figure``; returns it (closed, its artists still readable)."""
+    import matplotlib.pyplot as plt
+
+    figure.suptitle(title, fontsize=9)
+    figure.tight_layout()
+    figure.savefig(path, dpi=130)
+    plt.close(figure)
+    return figure
+
+
 def _curves(records: pd.DataFrame, metrics: tuple[str, ...], path: Path, title: str, truth=None) -> None:
     import matplotlib
 
@@ -120,10 +131,7 @@ def _curves(records: pd.DataFrame, metrics: tuple[str, ...], path: Path, title: 
         axis.set_xlabel("t (s)")
         axis.set_ylabel(stats.METRIC_LABELS.get(metric, metric))
     axes[0][0].legend(fontsize=6)
-    figure.suptitle(title, fontsize=9)
-    figure.tight_layout()
-    figure.savefig(path, dpi=130)
-    plt.close(figure)
+    _save(figure, path, title)
 
 
 def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
@@ -163,11 +171,7 @@ def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
             axis.set_ylabel(stats.METRIC_LABELS.get(metric, metric) if column == 0 else "")
             axis.set_xlabel("t (s)" if row == len(metrics) - 1 else "")
         axes[0][column].legend(fontsize=7, title="UAVs × B per UAV", title_fontsize=7)
-    figure.suptitle(title, fontsize=9)
-    figure.tight_layout()
-    figure.savefig(path, dpi=130)
-    plt.close(figure)
-    return figure
+    return _save(figure, path, title)
 
 
 def main(argv=None) -> int:
