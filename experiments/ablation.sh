@@ -8,10 +8,9 @@ set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 out=${1:?usage: experiments/ablation.sh RESULTS_DIR [overrides] [--dry-run]}
 export PYTHONPATH="$here/..${PYTHONPATH:+:$PYTHONPATH}"  # the driver imports analysis/ (not installed)
-status=0
-python "$here/ablation.py" "$@" || status=$?
-for arg in "$@"; do [[ $arg == --dry-run ]] && exit "$status"; done
-(( status == 2 )) && exit 2
+source "$here/sweep.sh"
 # Some trials failed (status 1): the table still shows the others, with their n; the status stays 1.
+allow_failed_trials python "$here/ablation.py" "$@"
+for arg in "$@"; do [[ $arg == --dry-run ]] && exit "$status"; done
 python -m analysis.ablation table "$out" --out "$out/ablation.md"
 exit "$status"

@@ -8,9 +8,7 @@
 #   PER_UAV_TRIALS (environment) trials of the same-budget-per-UAV arm, default TRIALS: its N = 3 cells fly 3× the
 #   images of the others and cost about 8× the N = 1 cell, so a shorter run can give that arm fewer trials
 set -euo pipefail
-status=0
-# A sweep with failed trials exits 1 once the rest are written: still draw and report, then exit 1. Bad input (2) stops.
-sweep() { python -m ipp.sweep "$@" || { s=$?; [ "$s" -eq 1 ] || exit "$s"; status=1; }; }
+source "$(dirname "$0")/sweep.sh"
 out=${1:?usage: experiments/fleet.sh RESULTS_DIR [TRIALS] [SCENES] [PLANNERS] [extra overrides]}
 trials=${2:-30}
 per_uav_trials=${PER_UAV_TRIALS:-$trials}

@@ -5,9 +5,7 @@
 # time (analysis.beyond learn) and the claims report (learned < fixed in RMSE and NLL).
 # Usage: experiments/learn.sh RESULTS_DIR [TRIALS] [extra Hydra overrides]
 set -euo pipefail
-status=0
-# A sweep with failed trials exits 1 once the rest are written: still draw and report, then exit 1. Bad input (2) stops.
-sweep() { python -m ipp.sweep "$@" || { s=$?; [ "$s" -eq 1 ] || exit "$s"; status=1; }; }
+source "$(dirname "$0")/sweep.sh"
 out=${1:?usage: experiments/learn.sh RESULTS_DIR [TRIALS] [extra overrides]}
 trials=${2:-30}
 sweep experiment_name=learn planner=ipp field=gp \

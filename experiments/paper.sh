@@ -6,10 +6,12 @@
 # both tank sweeps write to one folder under one experiment name, so the second finds those trials already
 # complete and runs only identity and SPD; the figures command draws Fig. 4 and Fig. 6 from that folder.
 set -euo pipefail
+source "$(dirname "$0")/sweep.sh"
 root=${1:-results}
 here=$(dirname "$0")
 tank="$root/tank"
-python -m ipp.sweep experiment=planners experiment_name=tank results_dir="$tank" "${@:2}"
-python -m ipp.sweep experiment=priors experiment_name=tank results_dir="$tank" "${@:2}"
+sweep experiment=planners experiment_name=tank results_dir="$tank" "${@:2}"
+sweep experiment=priors experiment_name=tank results_dir="$tank" "${@:2}"
 python -m analysis.figures "$tank" --out "$tank/_figures"
-"$here/fig8_airliner.sh" "$root/fig8" "${@:2}"
+allow_failed_trials "$here/fig8_airliner.sh" "$root/fig8" "${@:2}"
+exit $status
