@@ -47,7 +47,7 @@ from ipp import checks
 from ipp.cache import cached, content_hash
 from ipp.scenes import Scene
 
-RESOLUTION = 0.5  # m, the authors' ESDF voxel size (DESIGN "collision")
+RESOLUTION = 0.5  # m, the voxel size of the authors' ESDF (hai-zhu/mGP_planner)
 UAV_RADIUS = 0.6  # m, paper §V: a pose is collision-free when its clearance is >= the UAV radius
 FINE_STEP = 0.02  # m, line of sight's second look at segments near the radius (the flight check's spacing)
 ESDF_VERSION = 1  # bump when the construction changes: it is part of the cache key

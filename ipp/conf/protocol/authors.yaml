@@ -1,6 +1,6 @@
 # @package _global_
 # The authors' protocol: what their published MATLAB code ran, where it differs from the paper's text (their
-# code drew the paper's figures; DESIGN.md "What the authors' code actually ran"). The same keys as paper.yaml.
+# code, hai-zhu/mGP_planner, drew the paper's figures). The same keys as paper.yaml.
 # Analysis options that are not part of a trial: `python -m analysis.figures --level 0.9 --step 5` (90 % bands,
 # tinv(0.95); zero-order hold on a 5 s grid). The airliner's Euclidean Matérn prior is `prior=matern_euclidean`
 # and its start `scene.start=[...]`: a scene's own settings, not switched here.

@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's protocol (its text): the default. Every key here is a switch: authors.yaml sets the same keys to
-# what the authors' published code ran (docs: DESIGN.md "What the authors' code actually ran"); one key at a time
+# what the authors' published code ran (hai-zhu/mGP_planner); one key at a time
 # is an override (`protocol=authors mission.clock=continuous`). ipp.protocol.switches() reads the two files.
 # Keep the two files' keys equal, and these values equal to the defaults of the groups and config.yaml
 # The library group is switched by authors.yaml's `override /library: lattice` (so `library=lattice` on the command

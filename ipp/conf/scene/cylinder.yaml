@@ -1,5 +1,6 @@
 # @package _global_
-# The paper's cylinder storage tank (§V): 2190 facets, budget 120 s.
+# The paper's cylinder storage tank (§V), budget 120 s. `facets` is the paper's count, a target: the mesher
+# meets it to within a ring, 2224 facets (2190 requested), of which the flat bottom's are unmapped.
 scene:
   _target_: ipp.scenes.cylinder_tank
   radius: 6.0
