@@ -470,7 +470,7 @@ def learner_for(cfg, scene=None):
                          "(the mesh kernel)")
     if str(cfg.map.kind) != "dense":
         raise LearnError(f"prior.learn=true with map={cfg.map.kind}, expected map=dense (the prior is rebuilt F×F)")
-    kernel = GeodesicMatern(scene, node.mean, cfg.cache_dir) if scene is not None else None
+    kernel = GeodesicMatern(scene, node.mean, cfg.cache_dir, node.geodesic_method) if scene is not None else None
     return Learner(kernel, float(node.variance), float(node.lengthscale), every=node.learn_every,
                    variance_bounds=tuple(node.learn_variance), lengthscale_bounds=tuple(node.learn_lengthscale),
                    per_octave=node.learn_per_octave)
