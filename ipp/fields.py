@@ -225,13 +225,14 @@ matrix has eigenvalues clipped to exactly 0, which a Cholesky factorisation does
 
 def gp(scene: Scene, seed: int | np.random.Generator, lengthscale: float | None = None,
        variance: float | None = None, mean: float | None = None, kernel: str = "mgp", normalized: bool = False,
-       cache: str | None = None) -> np.ndarray:
+       cache: str | None = None, geodesic_method: str = "auto") -> np.ndarray:
     """A draw ``f = μ0 + L z`` from the mesh GP prior ``kernel`` (``"mgp"``: ``ipp.priors.mgp``, the geodesic
     Matérn 3/2 repaired to PSD; ``"lbmatern"``: ``ipp.priors.lbmatern``) with σ_f² ``variance``, length scale
     ``lengthscale`` m and constant mean ``mean`` (None: the prior defaults ``ipp.priors.VARIANCE``,
     ``LENGTHSCALE``, ``MEAN``). ``L`` is the Cholesky factor of the prior covariance + ``GP_JITTER``·σ_f²·I and
     ``z`` (F,) standard normal from ``seed`` (a seed or a generator). The covariance comes from the prior cache
-    (``cache``; built on a miss).
+    (``cache``; built on a miss). ``geodesic_method`` (``geodesic.method``) computes the mGP kernel's d_g, as for
+    the map's own mGP prior; the Laplace–Beltrami kernel uses no geodesics, so it ignores the setting.
 
     Returns:
         (F,) values; min-max normalised to [0, 1] only if ``normalized=True`` (then σ_f² no longer describes it).
@@ -246,10 +247,13 @@ def gp(scene: Scene, seed: int | np.random.Generator, lengthscale: float | None 
     _check_positive("gp", lengthscale=lengthscale, variance=variance)
     if not np.isfinite(mean):
         raise FieldError(f"gp: mean={mean!r}, expected a finite number")
-    build = mgp if kernel == "mgp" else lbmatern
     # σ_f² scales the unit-variance prior exactly (the PSD repair and lbmatern's normalisation commute with it),
     # and the unit matrices are the cache entries the in-flight learner reads too (ipp.learn)
-    cov = float(variance) * build(scene, variance=1.0, lengthscale=float(lengthscale), cache=cache).cov
+    if kernel == "mgp":
+        unit = mgp(scene, variance=1.0, lengthscale=float(lengthscale), cache=cache, geodesic_method=geodesic_method)
+    else:
+        unit = lbmatern(scene, variance=1.0, lengthscale=float(lengthscale), cache=cache)
+    cov = float(variance) * unit.cov
     cov[np.diag_indices_from(cov)] += GP_JITTER * variance
     factor = np.linalg.cholesky(cov)
     values = float(mean) + factor @ np.random.default_rng(seed).standard_normal(scene.n_facets)

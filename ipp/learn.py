@@ -6,8 +6,9 @@ re-fuses every measurement, so that the map is the exact posterior under the new
   PSD matrix), so the likelihood is exactly that of the prior the map is rebuilt from. The geodesic kernel is
   not positive definite before the repair (at long length scales ``K_VV + R`` is indefinite even with the
   noise), and each repair is an F×F eigendecomposition, so l ranges over a grid (:func:`lengthscale_grid`:
-  the prior's l times 2^(k/``per_octave``), within the bounds; each grid value's repaired unit-variance matrix
-  is an mGP cache entry, built once per scene) while σ_f² is continuous: ``mgp(σ_f², l) = σ_f² · mgp(1, l)``
+  the configured prior's l, ``prior.lengthscale``, times 2^(k/``per_octave``), within the bounds; each grid
+  value's repaired unit-variance matrix is an mGP cache entry on the geodesics of ``geodesic.method``, built once
+  per scene) while σ_f² is continuous: ``mgp(σ_f², l) = σ_f² · mgp(1, l)``
   (the repair commutes with scaling).
 - Data: all readings so far, repeated facets merged (precisions add, values precision-weighted). The merged
   likelihood differs from the likelihood of the raw readings by a constant that does not depend on the
@@ -76,8 +77,12 @@ def merge_readings(facets, values, noise_var) -> tuple[np.ndarray, np.ndarray, n
 def lengthscale_grid(bounds=LENGTHSCALE_BOUNDS, per_octave: int = PER_OCTAVE,
                      anchor: float = LENGTHSCALE) -> np.ndarray:
     """The length scales l may take: ``anchor · 2^(k / per_octave)`` for every integer k within ``bounds``
-    (ascending; the anchor, the prior's default l, is on it, so is 2× and 0.5× of it)."""
+    (ascending; the anchor, the configured prior's l (:class:`Learner` passes ``prior.lengthscale``), is on it
+    when within the bounds, so are 2× and 0.5× of it)."""
     low, high = check_bounds("prior.learn_lengthscale", bounds)
+    if isinstance(anchor, bool) or not (isinstance(anchor, int | float | np.floating) and math.isfinite(anchor)
+                                        and anchor > 0):
+        raise LearnError(f"prior.lengthscale={anchor!r}, expected a positive number (the grid's anchor)")
     if isinstance(per_octave, bool) or not isinstance(per_octave, int | np.integer) or per_octave < 1:
         raise LearnError(f"prior.learn_per_octave={per_octave!r}, expected a positive integer")
     steps = np.arange(math.ceil(per_octave * math.log2(low / anchor) - 1e-9),
@@ -90,19 +95,24 @@ def lengthscale_grid(bounds=LENGTHSCALE_BOUNDS, per_octave: int = PER_OCTAVE,
 
 class GeodesicMatern:
     """The mGP prior of ``scene`` as a function of (σ_f², l): ``σ_f² · mgp(scene, 1, l)`` (the repaired unit-variance
-    matrix from the mGP cache, kept in memory once read), with constant mean ``mean``."""
+    matrix from the mGP cache, kept in memory once read), with constant mean ``mean``, on the geodesics of
+    ``geodesic_method`` (``geodesic.method``: the refit rebuilds the map's own mGP prior)."""
 
-    def __init__(self, scene, mean: float, cache=None):
-        self.scene, self.mean, self.cache = scene, float(mean), cache
+    def __init__(self, scene, mean: float, cache=None, geodesic_method: str = "auto"):
+        from ipp.geodesic import resolve_method
+
+        resolve_method(geodesic_method, 1)  # a bad method is named before anything is computed
+        self.scene, self.mean, self.cache, self.geodesic_method = scene, float(mean), cache, geodesic_method
         self._units: dict[float, Prior] = {}
 
     def unit(self, lengthscale: float) -> Prior:
-        """``ipp.priors.mgp(scene, variance=1, lengthscale)`` (cached on disk and here)."""
+        """``ipp.priors.mgp(scene, variance=1, lengthscale, geodesic_method=...)`` (cached on disk and here)."""
         from ipp.priors import mgp
 
         key = float(lengthscale)
         if key not in self._units:
-            self._units[key] = mgp(self.scene, variance=1.0, lengthscale=key, mean=self.mean, cache=self.cache)
+            self._units[key] = mgp(self.scene, variance=1.0, lengthscale=key, mean=self.mean, cache=self.cache,
+                                   geodesic_method=self.geodesic_method)
         return self._units[key]
 
     def prior(self, variance: float, lengthscale: float) -> Prior:
@@ -158,11 +168,11 @@ class Fit:
 def fit(kernel: GeodesicMatern, facets, values, noise_var, start: tuple[float, float],
         variance_bounds=VARIANCE_BOUNDS, grid: np.ndarray | None = None) -> Fit:
     """Maximise log p(y | σ_f², l) (module docstring): σ_f² continuous within ``variance_bounds``, l on ``grid``
-    (default :func:`lengthscale_grid`) by hill-climbing from the grid value nearest ``start[1]``. Readings may
-    repeat facets: they are merged first."""
+    (default :func:`lengthscale_grid` anchored at ``start[1]``) by hill-climbing from the grid value nearest
+    ``start[1]``. Readings may repeat facets: they are merged first."""
     facets, values, noise_var = merge_readings(facets, values, noise_var)
     bounds = check_bounds("prior.learn_variance", variance_bounds)
-    grid = lengthscale_grid() if grid is None else np.asarray(grid, dtype=float)
+    grid = lengthscale_grid(anchor=start[1]) if grid is None else np.asarray(grid, dtype=float)
     profiles: dict[int, tuple[float, float]] = {}
 
     def profile(k: int) -> tuple[float, float]:
@@ -185,7 +195,8 @@ def fit(kernel: GeodesicMatern, facets, values, noise_var, start: tuple[float, f
 class Learner:
     """The in-flight schedule: every ``every``-th call of :meth:`maybe_refit` (one per replan) re-estimates
     (σ_f², l) from every reading so far and returns the prior rebuilt there; the mission then re-fuses the
-    readings into a map made from it (:func:`refit_map`). ``history`` has one :class:`Fit` per re-estimate."""
+    readings into a map made from it (:func:`refit_map`). ``history`` has one :class:`Fit` per re-estimate.
+    The l grid is anchored at the initial ``lengthscale``, the configured ``prior.lengthscale``."""
 
     kernel: GeodesicMatern
     variance: float
@@ -201,7 +212,7 @@ class Learner:
         if isinstance(self.every, bool) or not isinstance(self.every, int | np.integer) or self.every < 1:
             raise LearnError(f"prior.learn_every={self.every!r}, expected a positive integer (replans per re-estimate)")
         self.variance_bounds = check_bounds("prior.learn_variance", self.variance_bounds)
-        self.grid = lengthscale_grid(self.lengthscale_bounds, self.per_octave)
+        self.grid = lengthscale_grid(self.lengthscale_bounds, self.per_octave, anchor=self.lengthscale)
 
     def maybe_refit(self, facets, values, noise_var) -> Prior | None:
         """Count one replan; on schedule, re-estimate from the readings (facets, values, noise_var) and return

@@ -308,7 +308,10 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
                 built[("folder", name, str(folder))] = step(name, lambda n=name, f=folder: _check_writable(n, f))
         scene_key = OmegaConf.to_yaml(cfg.scene) + f"margin: {cfg.sensor.max_range}"  # the box grows by the range
         if ("scene", scene_key) not in built:
-            built[("scene", scene_key)] = step("scene", lambda: instantiate(cfg.scene, margin=cfg.sensor.max_range))
+            from ipp.sweep import component  # here: ipp.sweep imports this module
+
+            built[("scene", scene_key)] = step("scene", lambda: instantiate(component(cfg, "scene"),
+                                                                            margin=cfg.sensor.max_range))
         scene = built[("scene", scene_key)]
         from ipp.planners.base import require_ring
 

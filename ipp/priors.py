@@ -141,39 +141,46 @@ def mgp(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCA
     return prior
 
 
-def mgp_trace(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, cache=None) -> float:
-    """Tr of the scene's mGP prior with these hyperparameters (§V-B), from its scalar cache entry; on a miss
-    from the cached mGP covariance, built (geodesics, PSD repair) only if that is missing too."""
+def mgp_trace(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, cache=None,
+              geodesic_method: str = "auto") -> float:
+    """Tr of the scene's mGP prior with these hyperparameters and ``geodesic_method`` (§V-B), from its scalar
+    cache entry; on a miss from the cached mGP covariance, built (geodesics, PSD repair) only if that is missing
+    too. The repair changes the trace, so it depends on the geodesics, not only on ``F · variance``."""
+    resolve_method(geodesic_method, 1)
     _check_hyper("mgp", variance, lengthscale, scene)
-    key = _mgp_key(scene, variance, lengthscale)
-    return _trace_entry(key, lambda: np.trace(_mgp_entry(scene, variance, lengthscale, key, cache)["cov"]), cache)
+    key = _mgp_key(scene, variance, lengthscale, geodesic_method)
+    return _trace_entry(key, lambda: np.trace(_mgp_entry(scene, variance, lengthscale, key, cache,
+                                                         geodesic_method)["cov"]), cache)
 
 
 def _target_trace(name: str, scene: Scene, trace: float | None, variance: float, lengthscale: float,
-                  cache) -> float:
-    """The trace to match: given, or that of the scene's mGP prior with ``variance`` and ``lengthscale``."""
+                  cache, geodesic_method: str) -> float:
+    """The trace to match: given, or that of the scene's mGP prior with ``variance``, ``lengthscale`` and
+    ``geodesic_method``."""
     _check_hyper(name, variance, lengthscale)  # also when a trace is given: a bad setting is never silent
+    resolve_method(geodesic_method, 1)
     if trace is not None and (isinstance(trace, bool) or not (np.isfinite(trace) and trace > 0)):
         raise ValueError(f"{name}: trace={trace!r}, expected a positive number")
     _check_hyper(name, variance, lengthscale, scene)  # the scene's size last: pre-flight's stand-in stops here
     if trace is None:
-        return mgp_trace(scene, variance, lengthscale, cache=cache)
+        return mgp_trace(scene, variance, lengthscale, cache=cache, geodesic_method=geodesic_method)
     return float(trace)
 
 
 def identity(scene: Scene, trace: float | None = None, variance: float = VARIANCE, lengthscale: float = LENGTHSCALE,
-             mean: float = MEAN, cache=None) -> Prior:
+             mean: float = MEAN, cache=None, geodesic_method: str = "auto") -> Prior:
     """Uncorrelated prior ``(Tr / F) I`` (paper §V-B, "identity"), ``Tr`` = ``trace`` or by default that of
-    the mGP prior with ``variance`` and ``lengthscale`` (:func:`mgp_trace`)."""
-    level = _target_trace("identity", scene, trace, variance, lengthscale, cache) / scene.n_facets
+    the mGP prior with ``variance``, ``lengthscale`` and ``geodesic_method`` (:func:`mgp_trace`)."""
+    level = _target_trace("identity", scene, trace, variance, lengthscale, cache, geodesic_method) / scene.n_facets
     return Prior("identity", _constant_mean(scene, mean), np.eye(scene.n_facets) * level, level, 0.0)
 
 
 def spd(scene: Scene, rng: np.random.Generator, trace: float | None = None, dof: int | None = None,
         method: str = "wishart", variance: float = VARIANCE, lengthscale: float = LENGTHSCALE, mean: float = MEAN,
-        cache=None) -> Prior:
+        cache=None, geodesic_method: str = "auto") -> Prior:
     """Random SPD prior (paper §V-B, "random SPD") with the trace ``trace``, by default that of the mGP
-    prior with ``variance`` and ``lengthscale`` (:func:`mgp_trace`). ``method`` (one of ``SPD_METHODS``):
+    prior with ``variance``, ``lengthscale`` and ``geodesic_method`` (:func:`mgp_trace`). ``method`` (one of
+    ``SPD_METHODS``):
 
     - ``"wishart"`` (default): a Wishart draw ``G Gᵀ`` with ``G`` (F, dof) standard normal from ``rng``
       (default dof = F): random correlations of typical size 1/√dof between all facet pairs, unrelated to
@@ -191,7 +198,7 @@ def spd(scene: Scene, rng: np.random.Generator, trace: float | None = None, dof:
         raise ValueError(f"spd: dof={dof!r}, expected a positive integer")
     if dof is not None and method == "authors":
         raise ValueError(f"spd: dof={dof!r} with method='authors', expected dof=None (only the Wishart draw has one)")
-    target = _target_trace("spd", scene, trace, variance, lengthscale, cache)
+    target = _target_trace("spd", scene, trace, variance, lengthscale, cache, geodesic_method)
     n = scene.n_facets
     if method == "wishart":
         dof = n if dof is None else int(dof)

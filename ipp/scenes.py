@@ -355,18 +355,19 @@ def cylinder_tank(radius: float = 6.0, height: float = 20.0, dome_height: float 
 # ----------------------------------------------------------------------------------------------------
 
 def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, facets: int = 3616,
-             margin: float = CAMERA_MAX_RANGE, start=None) -> Scene:
+             margin: float = CAMERA_MAX_RANGE, start=None, cache=None) -> Scene:
     """A coarse Boeing-747-like airliner (paper §V-C, Fig. 7): fuselage with nose and tail cones, swept
     wings, tailplane and fin, unioned into one watertight mesh; the underside facing the ground is unmapped.
 
     The belly is 1.5 m above the ground (z = 0). Flight box: the bounds grown by ``margin`` (the camera's
     maximal range, 8 m by default), floor 2 m above the ground. The mission starts 5 m ahead of the nose,
-    facing it (paper §V-C), unless ``start`` [x, y, z, yaw] (m, rad, inside the box) is given.
+    facing it (paper §V-C), unless ``start`` [x, y, z, yaw] (m, rad, inside the box) is given. ``cache``: the
+    cache folder of a mesh above :data:`AIRLINER_CACHE_FACETS` facets (the sweep passes ``cache_dir``).
     """
     margin = _check_margin("airliner", margin)
     if isinstance(facets, bool) or not isinstance(facets, (int, np.integer)) or not facets <= MAX_FACETS:
         raise SceneError(f"airliner: facets={facets!r}, expected an integer of at most {MAX_FACETS}")
-    mesh, mapped = _airliner_mesh(length, span, height, facets)
+    mesh, mapped = _airliner_mesh(length, span, height, facets, cache)
     box = _grown_box(mesh.bounds, margin)
     box[0, 2] = FLOOR_CLEARANCE  # the aircraft stands on its gear: the ground is z = 0, not its belly
     # The paper's UAV "starts from the head of the airplane": 5 m ahead of the nose tip, facing it.
@@ -376,8 +377,10 @@ def airliner(length: float = 70.7, span: float = 64.0, height: float = 16.0, fac
     return _scene("airliner", mesh, mapped, box, start=start, length=length, span=span, height=height)
 
 
-def _airliner_mesh(length: float, span: float, height: float, facets: int) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """:func:`ipp._airliner.airliner_mesh`, cached on disk (``$IPP_CACHE_DIR``) above
+def _airliner_mesh(length: float, span: float, height: float, facets: int,
+                   cache=None) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """:func:`ipp._airliner.airliner_mesh`, cached on disk (in ``cache``, the sweep's ``cache_dir``; None:
+    ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``, :func:`ipp.cache.cache_dir`) above
     :data:`AIRLINER_CACHE_FACETS` facets: its clean-up passes run in Python, 45 s at 100k facets, and every
     trial of a sweep builds its scene. The key holds the arguments and the recipe's source file, so editing
     ``ipp/_airliner.py`` rebuilds; the entry holds exactly the arrays the recipe returned."""
@@ -393,7 +396,7 @@ def _airliner_mesh(length: float, span: float, height: float, facets: int) -> tu
     else:
         recipe = Path(_airliner.__file__).read_bytes()
         key = content_hash("airliner-mesh", recipe, float(length), float(span), float(height), int(facets))
-        arrays = cached("airliner-mesh", key, build, keys=("vertices", "faces", "mapped"))
+        arrays = cached("airliner-mesh", key, build, directory=cache, keys=("vertices", "faces", "mapped"))
     mesh = trimesh.Trimesh(arrays["vertices"], arrays["faces"], process=False)
     return mesh, np.asarray(arrays["mapped"], dtype=bool)
 

@@ -112,10 +112,13 @@ def config_hash(cfg: DictConfig) -> str:
 
 def component(cfg: DictConfig, group: str) -> DictConfig:
     """``cfg[group]`` resolved, without the keys the sweep reads itself (:data:`SWEEP_KEYS`): what its
-    ``_target_`` is called with."""
+    ``_target_`` is called with. A node declaring ``cache: null`` gets ``cache_dir`` there (where the target
+    caches, not a setting: the hash sees only the null)."""
     plain = OmegaConf.to_container(cfg[group], resolve=True)
     for key in SWEEP_KEYS.get(group, ()):
         plain.pop(key, None)
+    if "cache" in plain and plain["cache"] is None:
+        plain["cache"] = cfg.cache_dir
     return OmegaConf.create(plain)
 
 
@@ -284,7 +287,8 @@ def run_trial(cfg: DictConfig) -> Outcome:
     started = time.perf_counter()
     try:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
-        scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)  # flight box: the camera's range beyond the mesh
+        # flight box: the camera's range beyond the mesh
+        scene = instantiate(component(cfg, "scene"), margin=cfg.sensor.max_range)
         truth = _call(component(cfg, "field"), streams["field"], scene=scene)
         map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
         prior = build_prior(map_settings, scene, lambda: _call(component(cfg, "prior"), streams["prior"], scene=scene,

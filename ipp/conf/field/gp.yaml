@@ -7,4 +7,5 @@ variance: null          # σ_f²; null = ipp.priors.VARIANCE (1.82)
 mean: null              # null = ipp.priors.MEAN (0.5)
 kernel: mgp             # mgp (geodesic Matérn 3/2, repaired) | lbmatern (Laplace-Beltrami Matérn)
 normalized: false       # true: min-max to [0, 1] like the other fields (σ_f² then no longer describes it)
-cache: ${cache_dir}     # the prior cache the covariance comes from
+cache: null             # the prior cache the covariance comes from: the sweep passes cache_dir (not hashed)
+geodesic_method: ${oc.select:geodesic.method,auto}  # d_g of kernel=mgp (as prior=mgp); lbmatern uses none

@@ -4,3 +4,4 @@ trace: null             # null = the trace of the scene's mGP prior with the hyp
 variance: 1.822118800390509   # of that mGP prior (as conf/prior/mgp.yaml): set both to compare like with like
 lengthscale: 3.6692966676192444
 mean: 0.5
+geodesic_method: ${oc.select:geodesic.method,auto}  # d_g of the mGP prior whose trace is matched

@@ -7,3 +7,4 @@ method: ${options.spd_method}  # wishart = G Gᵀ (ours); authors = (U + Uᵀ)/2
 variance: 1.822118800390509   # of that mGP prior (as conf/prior/mgp.yaml): set both to compare like with like
 lengthscale: 3.6692966676192444
 mean: 0.5
+geodesic_method: ${oc.select:geodesic.method,auto}  # d_g of the mGP prior whose trace is matched

@@ -7,4 +7,5 @@ scene:
   height: 16.0
   facets: 3616
   start: null            # [x, y, z, yaw] (m, rad) inside the box; null = 5 m ahead of the nose, facing it
+  cache: null            # where a mesh above 20k facets is cached: the sweep passes cache_dir (not hashed)
 budget: 240.0
