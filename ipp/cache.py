@@ -14,12 +14,18 @@ and its PSD repair, the ESDF, the viewpoint library, the best-yaw table, ...) a 
 computed and roughly how long it takes (a measured rate × the size the caller passes), and another one how long
 it took. The time a process spends in them (or waiting for another process computing one) adds up in
 :func:`one_off_seconds`, which the sweep's ETA leaves out.
+
+Entries are keyed on the code that computes them: a producing module puts :func:`code_key` of itself into its
+keys (a hash of its source and of every ``ipp`` module it imports, transitively), so editing the ESDF or the
+library construction misses the cache with no constant to bump.
 """
 
 from __future__ import annotations
 
+import ast
 import fcntl
 import fnmatch
+import functools
 import glob
 import hashlib
 import logging
@@ -163,6 +169,76 @@ def content_hash(*parts: object) -> str:
         else:
             digest.update(repr(part).encode())
         digest.update(b"\x00")
+    return digest.hexdigest()
+
+
+_PACKAGE = Path(__file__).resolve().parent  # the ipp package (this module's folder): the code that keys entries
+
+
+def _module_file(name: str) -> Path | None:
+    """The source file of ``ipp`` module ``name`` (``ipp.map.dense`` -> ``ipp/map/dense.py``, a package ->
+    its ``__init__.py``), found by path alone (no import: a module calls :func:`code_key` while it imports), or
+    None when ``name`` is not an ``ipp`` module."""
+    head, *rest = name.split(".")
+    if head != _PACKAGE.name:
+        return None
+    base = _PACKAGE.joinpath(*rest)
+    for candidate in ((base.parent / f"{base.name}.py") if rest else None, base / "__init__.py"):
+        if candidate is not None and candidate.is_file():
+            return candidate
+    return None
+
+
+def _imported(name: str, tree: ast.Module) -> set[str]:
+    """The ``ipp`` modules module ``name`` imports anywhere in ``tree`` (function-level imports too):
+    ``from ipp import checks`` names ``ipp.checks``, ``from ipp.cache import cached`` names ``ipp.cache``."""
+    package = name if _module_file(name).name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: from the package, one level up per extra dot
+                anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([node.module] if node.module else []))
+            submodules = {f"{base}.{alias.name}" for alias in node.names if _module_file(f"{base}.{alias.name}")}
+            found.update(submodules)
+            if len(submodules) < len(node.names):  # some names are attributes of base itself
+                found.add(base)
+    return {module for module in found if _module_file(module) is not None}
+
+
+@functools.cache
+def _tree(module: str) -> ast.Module:
+    return ast.parse(_module_file(module).read_bytes())
+
+
+def code_modules(name: str) -> list[str]:
+    """``name`` and the ``ipp`` modules it imports, transitively, sorted: what :func:`code_key` covers."""
+    if _module_file(name) is None:
+        raise ValueError(f"code_key: name={name!r}, expected an ipp module (e.g. 'ipp.geometry')")
+    seen, todo = set(), [name]
+    while todo:
+        module = todo.pop()
+        if module not in seen:
+            seen.add(module)
+            todo.extend(_imported(module, _tree(module)) - seen)
+    return sorted(seen)
+
+
+@functools.cache
+def code_key(name: str) -> str:
+    """SHA-256 of the source of ``ipp`` module ``name`` and of every ``ipp`` module it imports, transitively
+    (:func:`code_modules`; function-level imports too: a missed dependency would serve stale entries), each as
+    its path and bytes: the part of a cache key that names the code computing the entry, in place of hand-bumped
+    ``*_VERSION`` constants. Memoised per process: the key of the code this process imported (about 0.1 s once).
+    Packages outside ``ipp`` (numpy, scipy) are not part of it: the records' ``versions`` and ``numeric_env``
+    name them.
+    """
+    digest = hashlib.sha256()
+    for module in code_modules(name):
+        digest.update(f"{module}\x00".encode() + _module_file(module).read_bytes() + b"\x00")
     return digest.hexdigest()
 
 
