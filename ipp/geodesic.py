@@ -52,14 +52,14 @@ import pygeodesic.geodesic as pygeodesic
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from ipp.cache import available_cpus, cached, content_hash
+from ipp.cache import available_cpus, cached, code_key, content_hash
 from ipp.scenes import Scene
 
 log = logging.getLogger(__name__)
 
-ALGORITHM = "mmp-centroid-v1"
-"""Part of the exact method's cache key: change it whenever the method changes, so stale entries are not reused."""
-HEAT_ALGORITHM = "heat-potpourri3d-robust-centroid-v1"
+ALGORITHM = "mmp-centroid-" + code_key(__name__)
+"""Part of the exact method's cache key: its name and its code (ipp.cache.code_key), so stale entries are not reused."""
+HEAT_ALGORITHM = "heat-potpourri3d-robust-centroid-" + code_key(__name__)
 """The heat method's part of the cache key (as :data:`ALGORITHM` for the exact one)."""
 METHODS = ("exact", "heat", "auto")
 AUTO_EXACT_MAX_FACETS = 4000

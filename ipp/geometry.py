@@ -44,13 +44,13 @@ import numpy as np
 from scipy import ndimage
 
 from ipp import checks
-from ipp.cache import cached, content_hash
+from ipp.cache import cached, code_key, content_hash
 from ipp.scenes import Scene
 
 RESOLUTION = 0.5  # m, the voxel size of the authors' ESDF (hai-zhu/mGP_planner)
 UAV_RADIUS = 0.6  # m, paper §V: a pose is collision-free when its clearance is >= the UAV radius
 FINE_STEP = 0.02  # m, line of sight's second look at segments near the radius (the flight check's spacing)
-ESDF_VERSION = 1  # bump when the construction changes: it is part of the cache key
+ESDF_VERSION = code_key(__name__)  # the code computing the ESDF (ipp.cache.code_key): part of its cache key
 MAX_NODES = 16_000_000
 """Largest grid accepted: building peaks at ~320 bytes per node (positions, candidate closest points, EDT
 indices, the inside test), about 5 GB at this size; the airliner at 0.5 m has 1.5 M nodes (0.5 GB)."""

@@ -24,7 +24,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 import scipy.spatial.distance as ssd
 
-from ipp.cache import cached, content_hash
+from ipp.cache import cached, code_key, content_hash
 from ipp.geodesic import facet_distances, geodesic_key, resolve_method
 from ipp.map.dense import MAX_FACETS, check_dense_size  # noqa: F401 (MAX_FACETS: the limit, re-exported)
 from ipp.scenes import Scene
@@ -33,9 +33,9 @@ from ipp.scenes import Scene
 VARIANCE = float(np.exp(0.3) ** 2)  # σ_f² = 1.822118800390509, the authors' log-hyperparameter 0.3
 LENGTHSCALE = float(np.exp(1.3))  # l = 3.6692966676192444 m, the authors' log-hyperparameter 1.3
 MEAN = 0.5  # constant prior mean of a field normalised to [0, 1]
-MGP_VERSION = "mgp-v2"  # part of the mGP cache keys: bump when the kernel or the repair changes
+MGP_VERSION = code_key(__name__)  # the code computing this module's entries (ipp.cache.code_key): in their keys
 SPD_METHODS = ("wishart", "authors")  # how spd draws its matrix
-EUCLIDEAN_VERSION = "matern-euclidean-v1"  # part of the key of matern_euclidean's min-eigenvalue entry
+EUCLIDEAN_VERSION = code_key(__name__)  # part of the key of matern_euclidean's min-eigenvalue entry, likewise
 PSD_RTOL = 1e-10
 """An eigenvalue of a kernel that is PSD in theory may be negative by round-off up to about this times the
 largest; below that :func:`matern_euclidean` raises instead of using a matrix that is not PSD."""
@@ -279,7 +279,8 @@ def lbmatern(scene: Scene, variance: float = VARIANCE, lengthscale: float = LENG
         cov *= variance * scene.n_facets / np.trace(cov)
         return {"cov": 0.5 * (cov + cov.T)}
 
-    key = content_hash("lbmatern-v2", scene.geometry_key, variance, lengthscale, nu, eigenpairs)  # geometry only
+    key = content_hash("lbmatern", MGP_VERSION, scene.geometry_key, variance, lengthscale, nu,
+                       eigenpairs)  # geometry only
     entry = cached("prior", key, compute, directory=cache, keys=("cov",), size=scene.n_facets)
     return Prior("lbmatern", _constant_mean(scene, mean), entry["cov"], 0.0, 0.0)
 
@@ -334,7 +335,8 @@ def lbmatern_lowrank(scene: Scene, rank: int, variance: float = VARIANCE, length
         eigenvalues, functions = laplace_beltrami(scene, int(rank))
         return {"eigenvalues": eigenvalues, "functions": functions}
 
-    key = content_hash("lbmatern-basis-v1", scene.geometry_key, int(rank))  # geometry only: hyperparameters are C
+    key = content_hash("lbmatern-basis", MGP_VERSION, scene.geometry_key,
+                       int(rank))  # geometry only: hyperparameters are C
     entry = cached("prior-basis", key, compute, directory=cache, keys=("eigenvalues", "functions"),
                    size=scene.n_facets, variant="laplace_beltrami", rank=int(rank))
     eigenvalues, functions = np.asarray(entry["eigenvalues"]), np.asarray(entry["functions"], dtype=np.float64)
@@ -384,7 +386,7 @@ def mgp_nystrom(scene: Scene, landmarks: int, variance: float = VARIANCE, length
     def compute():
         return {"distances": distances_from(scene, chosen, method=geodesic_method).astype(np.float32)}
 
-    key = content_hash("mgp-landmarks-v1", geodesic_key(scene, geodesic_method), chosen.tobytes())
+    key = content_hash("mgp-landmarks", MGP_VERSION, geodesic_key(scene, geodesic_method), chosen.tobytes())
     distances = np.asarray(cached("prior-basis", key, compute, directory=cache, keys=("distances",),
                                   size=scene.n_facets, variant="nystrom", rank=len(chosen))["distances"],
                            dtype=np.float64)  # (L, F)

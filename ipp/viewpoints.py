@@ -38,7 +38,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ipp import checks
-from ipp.cache import cached, content_hash
+from ipp.cache import cached, code_key, content_hash
 from ipp.geometry import ESDF, UAV_RADIUS
 from ipp.scenes import Scene
 from ipp.sensors import Camera, Views
@@ -47,9 +47,9 @@ SPACING = 4.0  # m between library viewpoints (the authors' lattice: 4 m in heig
 BAND = (3.0, 5.0)  # m from the mesh: around the authors' 4 m from the wall, inside the camera's [2, 8] m
 N_YAWS = 36  # yaw candidates, 10° apart
 MARGIN = 0.4  # m of clearance beyond the UAV radius: library poses are safely free, not just touching
-LIBRARY_VERSION = 1  # bump when the recipe changes: it is part of the cache key
+LIBRARY_VERSION = code_key(__name__)  # the code computing the library (ipp.cache.code_key): part of its cache key
 YAW_SPACING = 1.5  # m between nodes of the best-yaw table
-YAW_TABLE_VERSION = 1
+YAW_TABLE_VERSION = code_key(__name__)  # the code computing the best-yaw table, likewise
 
 
 def yaw_grid(n_yaws: int = N_YAWS) -> np.ndarray:
