@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse
 from scipy.spatial import cKDTree
 
-from ipp import checks
+from ipp import checks, ties
 from ipp.scenes import Scene
 
 CHUNK_PAIRS = 1 << 20
@@ -212,17 +212,20 @@ class Camera:
         lateral = cy * v[:, 1] - sy * v[:, 0]
         depth = cp * ahead - sp * v[:, 2]
         vertical = sp * ahead + cp * v[:, 2]
+        # Every boundary is inclusive up to ties.LENGTH_ATOL (all three tests compare lengths in m): on the
+        # symmetric tank facets lie exactly on a frustum, range or incidence boundary, and the last bits of
+        # cos/sin (SIMD-dependent) must not decide them.
         # (i) rectangular pyramid: |atan(lateral/depth)| <= fov_h/2 ⇔ |lateral| <= depth·tan(fov_h/2)
         # for depth > 0 (fov < 180° keeps the tangent finite); likewise vertically.
         ok = depth > 0.0
-        ok &= np.abs(lateral) <= depth * tan_h
-        ok &= np.abs(vertical) <= depth * tan_v
+        ok &= ties.at_most(np.abs(lateral), depth * tan_h)
+        ok &= ties.at_most(np.abs(vertical), depth * tan_v)
         # (ii) range, with the distance from the camera-frame components (one rounding path for all).
         d = np.sqrt(depth * depth + lateral * lateral + vertical * vertical)
-        ok &= (d >= self.min_range) & (d <= self.max_range)
+        ok &= ties.at_least(d, self.min_range) & ties.at_most(d, self.max_range)
         # (iii) incidence: cos α = n · (o − c) / d >= cos α_max, and > 0 so that α_max = 90° still
         # rejects edge-on and back-facing facets.
-        ok &= (facing >= d * math.cos(math.radians(self.max_incidence_deg))) & (facing > 0.0)
+        ok &= ties.at_least(facing, d * math.cos(math.radians(self.max_incidence_deg))) & (facing > 0.0)
         return ok, d
 
     def views(self, scene: Scene, poses) -> Views:
@@ -314,7 +317,8 @@ class Camera:
             # Yaw-free prefilter (range floor, incidence, back faces), conservative by 1e-9 relative: the exact
             # per-yaw tests below, on the camera-frame distance, decide; this only drops pairs none can pass.
             length = np.sqrt(np.einsum("ij,ij->i", v, v))
-            near = (facing > 0.0) & (length >= self.min_range * (1 - 1e-9)) & (facing >= length * cos_inc * (1 - 1e-9))
+            slack = 1e-9 * (1 + length) + ties.LENGTH_ATOL  # wider than _frame_tests' tolerance: never stricter
+            near = (facing > 0.0) & (length >= self.min_range - slack) & (facing >= length * cos_inc - slack)
             p_idx, f_idx, v, facing = p_idx[near], f_idx[near], v[near], facing[near]
             seen = np.zeros((len(p_idx), len(yaws)), dtype=bool)
             any_seen = np.zeros(len(p_idx), dtype=bool)

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ipp import checks
+from ipp import checks, ties
 from ipp.cache import cached, code_key, content_hash
 from ipp.geometry import ESDF, UAV_RADIUS
 from ipp.scenes import Scene
@@ -166,16 +166,17 @@ def shell_positions(esdf: ESDF, spacing: float = SPACING, band=BAND, radius: flo
     """(M, 3) scene-generic viewpoint positions: ESDF nodes in the distance band, free by radius + margin,
     thinned to a Poisson-disk set ``spacing`` apart, nearest to the band's middle first (module docstring).
 
-    Deterministic: ties in distance are taken in node order.
+    Deterministic: ties in distance (up to :data:`ipp.ties.LENGTH_ATOL`) are taken in node order, and the band
+    and clearance tests are inclusive up to it.
     """
     spacing = checks.positive("spacing", spacing, "m")
     low, high = _band(band)
     nodes = esdf.nodes()
     distance = esdf.values.ravel().astype(np.float64)
-    free = np.minimum(distance, esdf.obstacle_distance(nodes)) >= _clearance_needed(radius, margin)
-    keep = (distance >= low) & (distance <= high) & free
+    free = ties.at_least(np.minimum(distance, esdf.obstacle_distance(nodes)), _clearance_needed(radius, margin))
+    keep = ties.at_least(distance, low) & ties.at_most(distance, high) & free
     pool, distance = nodes[keep], distance[keep]
-    order = np.argsort(np.abs(distance - (low + high) / 2), kind="stable")
+    order = np.argsort(ties.sort_key(np.abs(distance - (low + high) / 2)), kind="stable")
     return pool[_poisson_disk(pool, order, spacing)]
 
 
@@ -275,7 +276,7 @@ _LIBRARY_KEYS = ("poses", "indptr", "facets", "distances", "seen", "source")
 def _library_arrays(scene: Scene, camera: Camera, esdf: ESDF, candidates: np.ndarray, n_yaws: int,
                     needed: float) -> dict[str, np.ndarray]:
     """Best-yaw poses of the free candidates (K, 3) that see a mapped facet, with their visibility rows."""
-    source = np.flatnonzero(esdf(candidates) >= needed) if len(candidates) else np.zeros(0, np.int64)
+    source = np.flatnonzero(ties.at_least(esdf(candidates), needed)) if len(candidates) else np.zeros(0, np.int64)
     counts = _yaw_counts(scene, camera, candidates[source], n_yaws)
     best = counts.argmax(axis=1) if len(source) else np.zeros(0, np.int64)
     seen = counts[np.arange(len(source)), best]
@@ -341,7 +342,7 @@ def lattice_library(scene: Scene, camera: Camera | None = None, which: str = "la
     poses = lattice_poses(lattice)
     needed = _clearance_needed(radius, margin)
     clearance = esdf(poses[:, :3])
-    blocked = np.flatnonzero(clearance < needed)
+    blocked = np.flatnonzero(~ties.at_least(clearance, needed))
     if len(blocked):
         raise ValueError(f"lattice_library: {len(blocked)} of {len(poses)} poses of scene {scene.name!r}'s "
                          f"{which} have clearance below {needed:g} m, e.g. {poses[blocked[0], :3].round(3).tolist()} "

@@ -13,7 +13,7 @@ from ipp.fields import heat
 from ipp.map import GaussianMap
 from ipp.mission import run_mission
 from ipp.planners import CoveragePlanner, InformativePlanner, Objective, RandomPlanner, World
-from ipp.planners.coverage import max_coverage
+from ipp.planners.coverage import max_coverage, spiral_order
 from ipp.priors import mgp
 from ipp.scenes import CAMERA_MAX_RANGE, _grown_box, _scene
 from ipp.sensors import Views
@@ -166,6 +166,45 @@ def test_ring_is_the_scenes_coverage_lattice_in_a_spiral(tank_world):
     route = planner.route(tank_world, tank_world.scene.start)
     np.testing.assert_array_equal(route[1:], ring[_rows_of(route[1:], ring)])
     assert np.all(np.diff(route[1:, 2]) >= 0)  # band by band, upward from the start at 4 m
+
+
+def _authors_ring() -> np.ndarray:
+    """The authors' 32 coverage poses in their order, written out by hand from DESIGN.md ("spiral order
+    starting at 225° on the lowest band, first image at (−7.07, −7.07, 6)"): r = 10 m about the axis,
+    heights 6/12/18/24 m, each band by increasing azimuth (45° steps) from where the last one ended, yaw
+    facing the axis."""
+    bands = [(6.0, [225, 270, 315, 0, 45, 90, 135, 180]),
+             (12.0, [180, 225, 270, 315, 0, 45, 90, 135]),
+             (18.0, [135, 180, 225, 270, 315, 0, 45, 90]),
+             (24.0, [90, 135, 180, 225, 270, 315, 0, 45])]
+    rows = [(10 * math.cos(math.radians(a)), 10 * math.sin(math.radians(a)), z, math.radians(a) - math.pi)
+            for z, azimuths in bands for a in azimuths]
+    return np.array(rows)
+
+
+def test_ring_route_is_the_authors_32_poses_in_their_order(tank_world, small_tank):
+    """Issue 24 item 11: the old spiral_order put the 225° pose above the start LAST in its band ((az − heading)
+    mod 2π = 2π − ε), so the ring started at 270°. The route is the start, then the authors' list."""
+    route = CoveragePlanner(viewpoints="ring").route(tank_world, small_tank.start)
+    np.testing.assert_array_equal(route[0], small_tank.start)
+    authors = _authors_ring()
+    assert len(route) == 33, len(route)  # every pair of consecutive ring poses is in line of sight: no detour
+    np.testing.assert_allclose(route[1:, :3], authors[:, :3], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.cos(route[1:, 3] - authors[:, 3]), 1.0, rtol=0, atol=1e-12)  # yaw mod 2π
+    np.testing.assert_allclose(route[1, :3], [-7.0710678, -7.0710678, 6.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("offset", [-1e-13, 0.0, 1e-13])
+def test_spiral_order_starts_at_the_pose_at_the_starts_azimuth_whatever_its_last_bits(offset):
+    """A start a few ulps either side of a ring pose's azimuth (the paper's −7.07 vs the ring's −7.0710678)
+    begins the band at that pose; the old code sent it to the band's end for a negative offset."""
+    ring = lattice_poses({"center": (0.0, 0.0), "radius": 10.0, "n_azimuths": 8, "heights": (6.0, 12.0)})
+    angle = math.radians(225) + offset
+    start = np.array([7.07 * math.cos(angle) * math.sqrt(2), 7.07 * math.sin(angle) * math.sqrt(2), 4.0])
+    order = spiral_order(ring[:, :3], np.zeros(2), start, 6.0)
+    azimuths = np.degrees(np.arctan2(ring[order, 1], ring[order, 0])) % 360
+    np.testing.assert_allclose(azimuths, [225, 270, 315, 0, 45, 90, 135, 180, 180, 225, 270, 315, 0, 45, 90, 135],
+                               atol=1e-9)
 
 
 def test_viewpoint_sets_differ_in_what_they_leave_unseen(tank_world):

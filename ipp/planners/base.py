@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ipp import ties
 from ipp.geometry import ESDF, UAV_RADIUS, line_of_sight_many
 from ipp.imaging import Imaging, next_measurement_offset  # noqa: F401 (the mission clock, re-exported)
 from ipp.map import SurfaceMap, information_gain
@@ -38,6 +39,13 @@ def stranded(planner: str, start: np.ndarray, max_range: float) -> RuntimeError:
     and in line of sight (:meth:`World.reachable`)."""
     return RuntimeError(f"{planner} planner: no library viewpoint within max_range {max_range:g} m and in line of "
                         f"sight of {np.round(start, 2)}")
+
+
+def short_route_note(planner: str, end: np.ndarray, count: int, waypoints: int, max_range: float) -> str:
+    """The counted note of a planner whose route stops at ``end`` (4,) with ``count`` of its ``waypoints``
+    (start included): no library viewpoint within ``max_range`` and in line of sight of ``end``."""
+    return (f"{planner}: route cut to {count} of {waypoints} waypoints, no library viewpoint within max_range "
+            f"{max_range:g} m and in line of sight of {np.round(end, 2).tolist()}")
 
 
 def require_ring(scene: Scene, key: str, setting: str) -> None:
@@ -128,8 +136,9 @@ class World:
         return float(values.min())
 
     def is_safe(self, trajectory: Trajectory) -> bool:
-        """Whether every flight-check sample of ``trajectory`` has clearance >= the UAV radius."""
-        return self.clearance(trajectory) >= self.radius
+        """Whether every flight-check sample of ``trajectory`` has clearance >= the UAV radius (up to
+        :data:`ipp.ties.LENGTH_ATOL`: a clearance computed a few ulps below an exact radius still passes)."""
+        return bool(ties.at_least(self.clearance(trajectory), self.radius))
 
     def straight_trajectory(self, waypoints: np.ndarray) -> Trajectory:
         """Straight rest-to-rest segments through ``waypoints`` (N, 4): each segment is the single-segment
@@ -159,12 +168,12 @@ class World:
         Raises :class:`CollisionError` if neither passes: a colliding trajectory is never returned.
         """
         clearance = self.clearance(trajectory)
-        if clearance >= self.radius:
+        if ties.at_least(clearance, self.radius):
             return trajectory, ""
         waypoints, repaired = np.array(trajectory.waypoints, dtype=float), trajectory
         for round_ in range(1, REPAIR_ROUNDS + 1):
             times, values = self.clearances(repaired)
-            hits = times[values < self.radius]
+            hits = times[~ties.at_least(values, self.radius)]
             colliding = np.unique(np.clip(np.searchsorted(repaired.times, hits, side="right") - 1, 0,
                                           len(repaired.segment_times) - 1))
             waypoints = _with_midpoints(waypoints, colliding)
@@ -174,7 +183,7 @@ class World:
                                   f" {len(waypoints) - len(trajectory.waypoints)} midpoints in {round_} rounds")
         straight = self.straight_trajectory(trajectory.waypoints)
         straight_clearance = self.clearance(straight)
-        if straight_clearance >= self.radius:
+        if ties.at_least(straight_clearance, self.radius):
             return straight, (f"trajectory replaced by straight rest-to-rest segments: clearance "
                               f"{clearance:.2f} m < radius {self.radius:.2f} m, midpoint repair failed")
         raise CollisionError(f"no collision-free trajectory through {len(trajectory.waypoints)} waypoints: "
@@ -188,10 +197,11 @@ class World:
         return segment_times(distances, self.limits, self.time_rule, yaw_changes=yaw_changes)
 
     def reachable(self, start: np.ndarray, max_range: float) -> np.ndarray:
-        """(L,) bool: library poses in line of sight of ``start`` and within ``max_range`` m (§IV-D.4)."""
+        """(L,) bool: library poses in line of sight of ``start`` and within ``max_range`` m (§IV-D.4; a pose
+        at exactly ``max_range``, up to :data:`ipp.ties.LENGTH_ATOL`, is within it)."""
         positions = self.library.positions
         distances = np.linalg.norm(positions - start[:3], axis=1)
-        near = (distances <= max_range) & (distances > 1e-6)  # not the pose itself
+        near = ties.at_most(distances, max_range) & (distances > 1e-6)  # not the pose itself
         clear = np.zeros(len(positions), dtype=bool)
         if near.any():
             clear[near] = line_of_sight_many(self.esdf, start[:3], positions[near], self.radius)
@@ -270,7 +280,7 @@ class Objective:
         gains = self._informations([self.images(trajectory) for trajectory in trajectories])
         out = []
         for trajectory, distances, gain in zip(trajectories, clearances, gains, strict=True):
-            collisions = int(np.count_nonzero(distances < self.world.radius))
+            collisions = int(np.count_nonzero(~ties.at_least(distances, self.world.radius)))
             utility = gain / max(trajectory.duration, 1e-9) - self.collision_weight * collisions
             out.append(Evaluation(utility, gain, trajectory.duration, collisions, float(distances.min())))
         return out

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
+from ipp import ties
 from ipp.geometry import line_of_sight_many
 from ipp.map import SurfaceMap
 from ipp.planners.base import World, require_ring
@@ -56,10 +57,12 @@ def set_cover(views: Views, mapped: np.ndarray) -> tuple[np.ndarray, int]:
 
 def max_coverage(views: Views, mapped: np.ndarray, areas: np.ndarray, count: int) -> np.ndarray:
     """Greedy weighted max-coverage: up to ``count`` pose indices whose views together see the largest
-    mapped area (``areas`` (F,) m²). Each step takes the pose adding the most still-unseen mapped area
-    (ties: lowest index); it stops early once every mapped facet the poses can see is seen (more poses add
-    nothing), so fewer than ``count`` come back only then. Greedy reaches at least (1 − 1/e) of the
-    optimum (Nemhauser, Wolsey & Fisher 1978); exact on instances such as tests/test_coverage.py's.
+    mapped area (``areas`` (F,) m²). Each step takes the pose adding the most still-unseen mapped area, areas
+    within :data:`ipp.ties.SCORE_RTOL` of the most counting as tied (ties: lowest index; on the symmetric tank
+    congruent views add mathematically equal areas whose float sums differ in the last bits); it stops early
+    once every mapped facet the poses can see is seen (more poses add nothing), so fewer than ``count`` come
+    back only then. Greedy reaches at least (1 − 1/e) of the optimum (Nemhauser, Wolsey & Fisher 1978); exact
+    on instances such as tests/test_coverage.py's.
     """
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
         raise ValueError(f"max_coverage: count={count!r}, expected a non-negative integer")
@@ -70,7 +73,7 @@ def max_coverage(views: Views, mapped: np.ndarray, areas: np.ndarray, count: int
     unseen, chosen = np.where(observable, areas, 0.0), []
     while len(chosen) < count and unseen.any():
         gains = np.array([unseen[facets].sum() for facets in sets])
-        best = int(np.argmax(gains))
+        best = ties.argbest(gains)
         if not gains[best] > 0:
             break  # only zero-area facets left: nothing more to image
         chosen.append(best)
@@ -87,15 +90,21 @@ def unseen_by(views: Views, chosen: np.ndarray, mapped: np.ndarray) -> int:
 
 
 def spiral_order(positions: np.ndarray, centre: np.ndarray, start: np.ndarray, band: float) -> np.ndarray:
-    """Indices sweeping height bands of ``band`` m from the start's height outward, each band by azimuth
-    about ``centre`` (2,), continuing round in one direction from where the last band ended."""
+    """Indices (K,) of ``positions`` (K, 3) sweeping height bands of ``band`` m from the start's (3,) height
+    outward, each band by increasing azimuth about ``centre`` (2,), starting at the start's azimuth and each
+    next band at the azimuth where the last one ended (the authors' ring on the tank: 225° on the 6 m band
+    first, the pose above the start).
+
+    A pose at the heading's azimuth (within :data:`ipp.ties.ANGLE_ATOL`) comes first in its band, not last:
+    (az − heading) mod 2π of a pose a few ulps behind the heading is 2π − ε.
+    """
     bands = np.round((positions[:, 2] - start[2]) / band).astype(int)
     azimuth = np.arctan2(positions[:, 1] - centre[1], positions[:, 0] - centre[0])
     heading = np.arctan2(start[1] - centre[1], start[0] - centre[0])
     order = []
     for level in sorted(set(bands), key=lambda b: (abs(b), b)):
         members = np.flatnonzero(bands == level)
-        ahead = (azimuth[members] - heading) % (2 * np.pi)
+        ahead = (azimuth[members] - heading + ties.ANGLE_ATOL) % (2 * np.pi)
         members = members[np.argsort(ahead, kind="stable")]
         order.extend(members)
         heading = azimuth[members[-1]]
@@ -108,9 +117,9 @@ def tour_order(distances: np.ndarray) -> np.ndarray:
     ``distances`` (n, n) symmetric. Returns the visiting order of nodes 1..n−1 (node 0 is the start).
     """
     n = len(distances)
-    tour, left = [0], set(range(1, n))
+    tour, left = [0], list(range(1, n))  # ascending: ties within SCORE_RTOL go to the lowest node
     while left:
-        nearest = min(left, key=lambda j: (distances[tour[-1], j], j))
+        nearest = left[ties.argleast(distances[tour[-1], left])]
         tour.append(nearest)
         left.remove(nearest)
     improved = True
@@ -122,7 +131,7 @@ def tour_order(distances: np.ndarray) -> np.ndarray:
                 c, d = tour[j], tour[j + 1] if j + 1 < n else None
                 before = distances[a, b] + (distances[c, d] if d is not None else 0.0)
                 after = distances[a, c] + (distances[b, d] if d is not None else 0.0)
-                if after < before - 1e-9:
+                if after < before - ties.LENGTH_ATOL:  # round-off never counts as shorter
                     tour[i:j + 1] = tour[i:j + 1][::-1]
                     improved = True
     return np.array(tour[1:], dtype=np.int64)

@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 import cma
 import numpy as np
 
+from ipp import ties
 from ipp.map import SurfaceMap
-from ipp.planners.base import Evaluation, Objective, World, stranded
+from ipp.planners.base import Evaluation, Objective, World, short_route_note, stranded
 from ipp.trajectory import Trajectory
 
 GREEDY_TIMES = ("nfabian", "authors")
@@ -81,7 +82,10 @@ class InformativePlanner:
 
         ``I(c)`` is the gain of all images chosen so far plus c's, minus that of those chosen so far, on
         the map at planning time: the batch update is order-free, so this equals the paper's gain on a
-        map copy updated after each choice, without copying the F×F covariance.
+        map copy updated after each choice, without copying the F×F covariance. Scores within
+        :data:`ipp.ties.SCORE_RTOL` of the best tie, and the tie goes to the lowest library index. A route that
+        cannot go on (no library pose reachable from its last waypoint) is flown shorter, with one line of
+        ``self.notes`` saying so.
         """
         library, views = world.library, world.library.views
         noise = world.camera.noise_var(views.distances)
@@ -89,7 +93,10 @@ class InformativePlanner:
         base_gain, route = 0.0, [np.asarray(start, dtype=float)]
         for _ in range(self.waypoints - 1):
             candidates = np.flatnonzero(world.reachable(route[-1], self.max_range))
-            if len(candidates) == 0:
+            if len(candidates) == 0:  # a shorter plan, counted (plan() raises if not even one waypoint is left)
+                if len(route) > 1:
+                    self.notes.append(short_route_note("ipp greedy", route[-1], len(route), self.waypoints,
+                                                       self.max_range))
                 break
             scores = np.empty(len(candidates))
             times = self.greedy_times(world, route[-1], library.poses[candidates])
@@ -98,7 +105,7 @@ class InformativePlanner:
                 gain = objective.gain(np.concatenate([chosen_facets, views.facets[span]]),
                                       np.concatenate([chosen_noise, noise[span]]))
                 scores[k] = (gain - base_gain) / times[k]
-            best = candidates[int(np.argmax(scores))]
+            best = candidates[ties.argbest(scores)]  # gains of congruent views tie up to round-off: lowest index
             span = slice(views.indptr[best], views.indptr[best + 1])
             chosen_facets = np.concatenate([chosen_facets, views.facets[span]])
             chosen_noise = np.concatenate([chosen_noise, noise[span]])
@@ -209,7 +216,8 @@ class InformativePlanner:
         if evaluation.utility > greedy_utility:
             optimized = world.trajectory(waypoints)
             clearance = world.clearance(optimized)
-            if clearance < world.radius:  # scored at the objective's coarser samples, it collides at the flight check's
+            # scored at the objective's coarser samples, it may collide at the flight check's
+            if not ties.at_least(clearance, world.radius):
                 self._abandon(f"its plan fails the flight check (clearance {clearance:.2f} m < radius "
                               f"{world.radius:.2f} m)")
             elif not world.reachable(waypoints[-1], self.max_range).any():

@@ -8,14 +8,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ipp.map import SurfaceMap
-from ipp.planners.base import World, stranded
+from ipp.planners.base import World, short_route_note, stranded
 from ipp.trajectory import Trajectory
 
 
 @dataclass
 class RandomPlanner:
     """Random planner: ``waypoints`` N including the start; candidates within ``max_range`` m and in line
-    of sight of the previous waypoint, as for the ipp planner's greedy search."""
+    of sight of the previous waypoint, as for the ipp planner's greedy search. A route that cannot go on
+    (no candidate from its last waypoint) is flown shorter, with one line of ``notes`` saying so."""
 
     waypoints: int = 4
     max_range: float = 16.0
@@ -30,14 +31,15 @@ class RandomPlanner:
 
     def plan(self, world: World, gmap: SurfaceMap, start: np.ndarray, elapsed: float, remaining: float,
              rng: np.random.Generator) -> Trajectory:
-        route = [np.asarray(start, dtype=float)]
+        route, self.notes = [np.asarray(start, dtype=float)], []
         for _ in range(self.waypoints - 1):
             candidates = np.flatnonzero(world.reachable(route[-1], self.max_range))
             if len(candidates) == 0:
+                if len(route) < 2:
+                    raise stranded("random", start, self.max_range)
+                self.notes.append(short_route_note("random", route[-1], len(route), self.waypoints, self.max_range))
                 break
             route.append(world.library.poses[rng.choice(candidates)])
-        if len(route) < 2:
-            raise stranded("random", start, self.max_range)
         trajectory, note = world.safe_trajectory(np.array(route))
-        self.notes = [note] if note else []
+        self.notes += [note] if note else []
         return trajectory
