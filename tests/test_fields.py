@@ -291,3 +291,31 @@ def test_gp_field_bad_arguments(small_tank):
         gp(small_tank, 0, kernel="rbf")
     with pytest.raises(FieldError, match="gp: lengthscale=-1.0, expected a positive number"):
         gp(small_tank, 0, lengthscale=-1.0)
+
+
+def test_gp_field_uses_the_configured_geodesic_method_and_cache_dir(small_tank, tmp_path):
+    """Issue 24 item 5: field=gp with ``geodesic.method=heat`` draws μ0 + L z with L the Cholesky factor of the
+    repaired Matérn of the heat method's distances (+ jitter; built here from the distances, to 1e-9), z from the
+    seed; the prior cache is ``cache_dir`` (the entries land there), and ``cache_dir`` is not a setting: the
+    config hash does not change with it (it did while field.cache interpolated it)."""
+    from hydra import compose, initialize_config_module
+
+    from ipp.fields import GP_JITTER
+    from ipp.geodesic import facet_distances
+    from ipp.priors import MEAN, VARIANCE, matern32, nearest_psd
+    from ipp.sweep import _call, component, config_hash, trial_streams
+
+    def composed(cache):
+        with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+            return compose(config_name="config", overrides=["field=gp", "geodesic.method=heat", f"cache_dir={cache}"])
+
+    cfg = composed(tmp_path / "cache")
+    truth = _call(component(cfg, "field"), trial_streams(0, 0)["field"], scene=small_tank)
+    assert list((tmp_path / "cache" / "prior").glob("*.npz"))  # the field's prior entry is in cache_dir
+    distances = facet_distances(small_tank, cache=tmp_path / "cache", method="heat")
+    cov = VARIANCE * nearest_psd(matern32(distances, 1.0))[0] + GP_JITTER * VARIANCE * np.eye(small_tank.n_facets)
+    z = trial_streams(0, 0)["field"].standard_normal(small_tank.n_facets)
+    np.testing.assert_allclose(truth, MEAN + np.linalg.cholesky(cov) @ z, rtol=0, atol=1e-9)
+    exact = nearest_psd(matern32(facet_distances(small_tank, cache=tmp_path / "cache", method="exact"), 1.0))[0]
+    assert np.abs(cov - VARIANCE * exact).max() > 1e-3  # auto (the old default) is exact on 388 facets
+    assert config_hash(cfg) == config_hash(composed(tmp_path / "elsewhere"))

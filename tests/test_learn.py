@@ -154,3 +154,48 @@ def test_learn_table_reads_the_last_estimate_and_each_replan_once():
     assert table.loc["fixed", "l at end (m)"] == "—" and table.loc["fixed", "learn s (median / max)"] == "—"
     assert table.loc["fixed", "RMSE @30"] == f"0.310 ± {st.t.ppf(0.975, 2) * 0.01 / np.sqrt(3):.3f}"
     assert (table["n"] == 3).all() and (table["plan s (median)"] == "2.00").all()
+
+
+def _composed(*overrides: str):
+    from hydra import compose, initialize_config_module
+
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        return compose(config_name="config", overrides=["prior.learn=true", *overrides])
+
+
+def test_the_grid_is_anchored_at_the_configured_lengthscale(small_tank):
+    """Issue 24 item 5: ``prior.lengthscale=2.5`` puts 2.5·2^(k/4) on the learner's grid (k from
+    ⌈4 log2(1/2.5)⌉ = −5 to ⌊4 log2(15/2.5)⌋ = 10, to 1e-12), not 3.669·2^(k/4) (the module default, which has no
+    value within 1 % of 2.5); ``fit`` without a grid anchors at its start likewise."""
+    from ipp.fleet import learner_for
+
+    learner = learner_for(_composed("prior.lengthscale=2.5"))
+    np.testing.assert_allclose(learner.grid, 2.5 * 2.0 ** (np.arange(-5, 11) / 4), rtol=1e-12)
+    assert np.abs(np.log(lengthscale_grid() / 2.5)).min() > 0.01  # the old anchor's grid misses 2.5
+    kernel = GeodesicMatern(small_tank, 0.5)
+    rng = np.random.default_rng(8)
+    facets, values, noise = _readings(small_tank, gp(small_tank, 9, lengthscale=2.5), rng, 200)
+    result = fit(kernel, facets, values, noise, start=(1.0, 2.5))
+    steps = 4 * math.log2(result.lengthscale / 2.5)
+    assert abs(steps - round(steps)) < 1e-9
+    with pytest.raises(LearnError, match=r"prior.lengthscale=-1.0, expected a positive number"):
+        lengthscale_grid(anchor=-1.0)
+
+
+def test_the_refit_uses_the_configured_geodesic_method(small_tank, tmp_path):
+    """Issue 24 item 5: with ``geodesic.method=heat`` the learner's kernel is the repaired Matérn of the heat
+    method's distances (built here from the distances, to 1e-12), as the map's own prior=mgp is; the exact one
+    differs by more than 1e-3 on this 388-facet tank (where ``auto``, the old default, means exact)."""
+    from ipp.fleet import learner_for
+    from ipp.geodesic import facet_distances
+    from ipp.priors import nearest_psd
+
+    learner = learner_for(_composed("geodesic.method=heat", f"cache_dir={tmp_path}"), small_tank)
+    unit = learner.kernel.unit(LENGTHSCALE).cov
+    heat = nearest_psd(matern32(facet_distances(small_tank, cache=tmp_path, method="heat"), 1.0, LENGTHSCALE))[0]
+    exact = nearest_psd(matern32(facet_distances(small_tank, cache=tmp_path, method="exact"), 1.0, LENGTHSCALE))[0]
+    np.testing.assert_allclose(unit, heat, rtol=0, atol=1e-12)
+    assert np.abs(unit - exact).max() > 1e-3
+    np.testing.assert_allclose(learner.kernel.prior(0.7, LENGTHSCALE).cov, 0.7 * heat, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match=r"geodesic.method='fast', expected one of exact, heat, auto"):
+        GeodesicMatern(small_tank, 0.5, tmp_path, "fast")

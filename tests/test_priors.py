@@ -403,3 +403,24 @@ def test_geodesic_method_reaches_the_mgp_prior(small_tank, tmp_path):
     np.testing.assert_allclose(heat.cov, exact.cov, atol=0.2)  # but it is the same kernel on the same mesh
     with pytest.raises(ValueError, match=r"geodesic.method='fast', expected one of exact, heat, auto"):
         mgp(small_tank, geodesic_method="fast", cache=tmp_path)
+
+
+@pytest.mark.parametrize("option", ["identity", "spd"])
+def test_geodesic_method_reaches_the_baselines_target_trace(small_tank, tmp_path, option):
+    """Issue 24 item 5: with ``geodesic.method=heat`` prior=identity / spd match the trace of the repaired Matérn of
+    the heat method's distances (built here from the distances, to 1e-12 relative), not the exact one's: on this
+    388-facet tank at the default l the exact kernel needs no repair (trace F·σ_f²) and the heat one does (+0.1 %)."""
+    from hydra import compose, initialize_config_module
+
+    from ipp.sweep import _call, component, trial_streams
+
+    with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"prior={option}", "geodesic.method=heat"])
+    prior = _call(component(cfg, "prior"), trial_streams(0, 0)["prior"], scene=small_tank, cache=str(tmp_path))
+    heat = np.trace(nearest_psd(matern32(facet_distances(small_tank, cache=tmp_path, method="heat")))[0])
+    exact = np.trace(nearest_psd(matern32(facet_distances(small_tank, cache=tmp_path, method="exact")))[0])
+    assert prior.trace == pytest.approx(heat, rel=1e-12)
+    assert abs(heat / exact - 1) > 1e-4
+    assert mgp_trace(small_tank, cache=tmp_path, geodesic_method="heat") == pytest.approx(heat, rel=1e-12)
+    with pytest.raises(ValueError, match=r"geodesic.method='fast', expected one of exact, heat, auto"):
+        identity(small_tank, cache=tmp_path, geodesic_method="fast")

@@ -348,3 +348,34 @@ def test_large_airliners_are_read_back_from_the_cache(tmp_path, monkeypatch):
         airliner(facets=1300)  # other arguments: another entry
     with pytest.raises(SceneError, match="airliner: facets=2000001, expected an integer of at most 2000000"):
         airliner(facets=2_000_001)
+
+
+def test_the_airliner_mesh_cache_is_cache_dir(tmp_path, monkeypatch):
+    """Issue 24 item 5: scene=airliner above the caching threshold (lowered here to 1000 facets, so a 2000-facet
+    airliner is cached) stores its mesh in ``cache_dir``, not in ``$IPP_CACHE_DIR``; the cached mesh is the
+    recipe's exactly, and ``cache_dir`` does not enter the config hash."""
+    from hydra import compose, initialize_config_module
+    from hydra.utils import instantiate
+
+    import ipp.scenes as scenes
+    from ipp import _airliner
+    from ipp.sweep import component, config_hash
+
+    monkeypatch.setattr(scenes, "AIRLINER_CACHE_FACETS", 1000)
+    monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "default"))
+
+    def composed(cache):
+        with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
+            return compose(config_name="config", overrides=["scene=airliner", "scene.facets=2000",
+                                                            f"cache_dir={cache}"])
+
+    cfg = composed(tmp_path / "chosen")
+    for _ in range(2):  # built, then read back from the entry
+        scene = instantiate(component(cfg, "scene"), margin=cfg.sensor.max_range)
+        assert len(list((tmp_path / "chosen" / "airliner-mesh").glob("*.npz"))) == 1
+        assert not (tmp_path / "default").exists()
+        mesh, mapped = _airliner.airliner_mesh(facets=2000)
+        np.testing.assert_array_equal(scene.vertices, mesh.vertices)
+        np.testing.assert_array_equal(scene.faces, mesh.faces)
+        np.testing.assert_array_equal(scene.mapped, mapped)
+    assert config_hash(cfg) == config_hash(composed(tmp_path / "elsewhere"))
