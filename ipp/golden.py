@@ -68,16 +68,19 @@ def baseline_env() -> dict[str, str]:
     return {**env, "NPY_DISABLE_CPU_FEATURES": " ".join(off)}
 
 
-def compute(env: dict[str, str], workdir: Path | None = None) -> dict:
-    """Run the :data:`OVERRIDES` sweep in a subprocess with ``env`` and an empty cache and results dir (under
-    ``workdir``, default a temporary folder, removed), and return its digest: {"overrides", "code_version",
-    "numeric_env_id", "dispatch", "seconds", "values": {planner: {trial: {"trace", "rmse", "t"}}}}."""
+def compute(env: dict[str, str], keep: Path | None = None) -> dict:
+    """Run the :data:`OVERRIDES` sweep in a subprocess with ``env`` and an empty cache and results dir (in a
+    temporary folder, removed; the results are kept in the new folder ``keep`` if given), and return its digest:
+    {"overrides", "code_version", "numeric_env_id", "dispatch", "seconds", "values": {planner: {trial: {"trace",
+    "rmse", "t"}}}}."""
     import pandas as pd
 
     from ipp import records
 
-    with tempfile.TemporaryDirectory(dir=workdir) as folder:
-        results, cache = Path(folder, "results"), Path(folder, "cache")
+    with tempfile.TemporaryDirectory() as folder:
+        results, cache = Path(keep) if keep else Path(folder, "results"), Path(folder, "cache")
+        if results.exists():
+            raise FileExistsError(f"golden: keep={results} exists, expected a new folder (the sweep would resume)")
         cache.mkdir()
         started = time.perf_counter()
         run = subprocess.run([sys.executable, "-m", "ipp.sweep", *OVERRIDES, f"results_dir={results}",
@@ -126,8 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     action.add_argument("--write", type=Path, metavar="JSON", help="recompute the digest and write it here")
     action.add_argument("--check", type=Path, metavar="JSON", help="recompute and compare with this digest")
     parser.add_argument("--baseline", action="store_true", help="under the baseline dispatch (BASELINE_OFF off)")
+    parser.add_argument("--keep", type=Path, metavar="DIR", help="keep the sweep's results in this new folder")
     args = parser.parse_args(argv)
-    digest = compute(baseline_env() if args.baseline else own_env())
+    digest = compute(baseline_env() if args.baseline else own_env(), args.keep)
     if args.write:
         args.write.parent.mkdir(parents=True, exist_ok=True)
         args.write.write_text(json.dumps(digest, indent=1, sort_keys=True) + "\n")
