@@ -19,11 +19,25 @@ learned in flight (``prior.learn``, :mod:`ipp.learn`); with one UAV and no learn
   every :data:`SEPARATION_STEP` s from now until the last commitment ends; a UAV whose trajectory has ended is
   where it ended (it replans there at once, or has finished). The check asks for d plus the distance the two can
   close between samples, (v_a + v_b)·Δt/2 with their sampled peak speeds, so the separation holds between
-  samples too. A plan that fails is replanned (``fleet.retries`` times, the planner's next random draw), then
-  replaced by hovering where the UAV is for one camera period (safe by construction: every other plan was
-  checked against this UAV waiting there); each replacement is a fallback (a planner note). A hover that fails
-  raises :class:`SeparationError` rather than fly it. ``min_separation`` (trial metadata) is the closest approach
-  over the mission, resampled independently of the check every :data:`AUDIT_STEP` s.
+  samples too. A plan that fails is replanned (``fleet.retries`` times, the planner's next random draw); a replan
+  that repeats a rejected plan exactly (coverage: its plan is a function of the pose) is no alternative and ends
+  the retries. Then the UAV **waits only as long as the conflict lasts**: it hovers where it is for the shortest
+  wait (a multiple of :data:`WAIT_STEP` s) after which one of its rejected plans keeps the separation, and flies
+  that plan (one commitment: hover, then the plan, checked as a whole). A planner without an alternative waits as
+  long as it must (up to the last other commitment's end: beyond it the others stand still and waiting changes
+  nothing); one with random draws waits at most one camera period, beyond which hovering that period and drawing
+  afresh is the better bet. If no wait helps it hovers until another UAV replans next (at least
+  :data:`WAIT_STEP`, at most one camera period; safe by construction: every other plan was checked against this UAV
+  waiting there) and replans; a hover that fails raises :class:`SeparationError`
+  rather than fly it. ``min_separation`` (trial metadata) is the closest approach over the mission, resampled
+  independently of the check every :data:`AUDIT_STEP` s.
+- **Fallbacks, counted where they happen**: ``planner_notes`` (the trial's ``fallbacks``) holds the notes of the
+  plans flown only (the planner's, the collision repair's) plus one ``fleet:`` line per replan that did not fly its
+  first plan at once (flew a retry, waited, or hovered). A plan the separation check rejected and that is never
+  flown is counted apart: one line each in ``rejected_plan_notes`` (with the notes it carried) and their number in
+  ``rejected_plans`` (trial metadata, :attr:`FleetResult.meta`). A UAV whose planner returns a plan of at most
+  :data:`ipp.mission.MIN_PROGRESS` s ends its flight early with budget left: a counted note
+  (:func:`ipp.mission.early_end`), as the single UAV's mission.
 - **Coverage** splits its viewpoint set (⌊N·B·f⌋ for ``budgeted``: the fleet's images) by a balanced partition of
   the tour: the tour from UAV 0's start cut into N consecutive pieces, each assigned to a UAV, minimising the
   longest (approach from that UAV's start to the nearer end of its piece + the piece's length); each UAV then
@@ -40,6 +54,7 @@ learning). ``replan`` counts each UAV's own replans; ``plan_s`` excludes the lea
 from __future__ import annotations
 
 import copy
+import functools
 import itertools
 import math
 import time
@@ -49,7 +64,7 @@ import numpy as np
 
 from ipp.frames import Frames
 from ipp.map import from_prior
-from ipp.mission import MIN_PROGRESS, PATH_STEP, TRACES, MissionResult, _arc_lengths, default_start
+from ipp.mission import MIN_PROGRESS, PATH_STEP, TRACES, MissionResult, _arc_lengths, default_start, early_end
 from ipp.planners.base import Planner, World
 from ipp.planners.coverage import CoveragePlanner, sight_graph, spiral_order, tour_order
 from ipp.trajectory import Trajectory
@@ -57,6 +72,7 @@ from ipp.trajectory import Trajectory
 START_RULES = ("nearest", "spread")
 SEPARATION_STEP = 0.05  # s between the separation check's samples
 AUDIT_STEP = 0.01  # s between the samples of the recorded closest approach (independent of the check)
+WAIT_STEP = 0.25  # s: waits for a conflict to pass are multiples of this (1/20 of the paper's camera period)
 
 
 class SeparationError(RuntimeError):
@@ -201,6 +217,21 @@ def hover(world: World, pose: np.ndarray, duration: float) -> Trajectory:
     return Trajectory(np.array([duration]), knots, world.derivative, waypoints=np.array([pose, pose]))
 
 
+def wait_then(trajectory: Trajectory, wait: float) -> Trajectory:
+    """``trajectory`` flown after holding its start pose for ``wait`` s: one hover segment prepended (its two knots
+    are the start knot, at rest: every trajectory here starts at rest, rest-to-rest or a hover)."""
+    knots = trajectory.knot_derivatives
+    if np.any(knots[0, 1:] != 0):
+        raise ValueError("wait_then: the trajectory does not start at rest, expected derivatives 1.. zero at t = 0")
+    return Trajectory(np.append(wait, trajectory.segment_times), np.concatenate([knots[:1], knots]),
+                      trajectory.derivative, waypoints=np.vstack([trajectory.waypoints[:1], trajectory.waypoints]))
+
+
+def _same(a: Trajectory, b: Trajectory) -> bool:
+    """Whether two plans are the same trajectory exactly (a replan that is no alternative)."""
+    return (np.array_equal(a.segment_times, b.segment_times) and np.array_equal(a.knot_derivatives, b.knot_derivatives))
+
+
 @dataclass
 class _Commitment:
     """A trajectory flown from mission time ``t0`` for ``until`` s; before t0 and after t0 + until the UAV is at
@@ -239,13 +270,15 @@ def closest_approach(mine: _Commitment, others: list[_Commitment], start: float,
 
 @dataclass
 class FleetResult(MissionResult):
-    """:class:`MissionResult` (``path``: UAV 0's) plus every UAV's flown ``paths`` ((K, 5) each), the ``starts``
-    (N, 4), the closest approach ``min_separation`` (m, inf for one UAV) and the learner's ``learned`` history."""
+    """:class:`MissionResult` (``path``: UAV 0's; ``planner_notes``: the flown fallbacks) plus every UAV's flown
+    ``paths`` ((K, 5) each), the ``starts`` (N, 4), the closest approach ``min_separation`` (m, inf for one UAV),
+    the learner's ``learned`` history and the ``rejected`` plans (notes, never flown; module docstring)."""
 
     paths: list[np.ndarray] = field(default_factory=list)
     starts: np.ndarray | None = None
     min_separation: float = math.inf
     learned: list = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)  # one line per plan the separation check rejected, never flown
 
     @property
     def meta(self) -> dict:
@@ -254,7 +287,7 @@ class FleetResult(MissionResult):
                  "n_facets": f.n_facets, "visited": f.visited} for f in self.learned]
         return {"fleet_starts": None if self.starts is None else self.starts.tolist(),
                 "min_separation": self.min_separation if math.isfinite(self.min_separation) else None,
-                "learned": fits}
+                "learned": fits, "rejected_plans": len(self.rejected), "rejected_plan_notes": list(self.rejected)}
 
 
 @dataclass
@@ -287,7 +320,8 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
     records: list[dict] = []
     snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
     paths: list[list[np.ndarray]] = [[] for _ in range(n)]
-    notes: list[str] = []
+    notes: list[str] = []  # the flown fallbacks
+    rejected: list[str] = []  # plans the separation check rejected, never flown
     observed = np.zeros(scene.n_facets, dtype=bool)
     n_mapped = int(np.count_nonzero(scene.mapped))
     frames = Frames()
@@ -353,36 +387,16 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
         started = time.perf_counter()
         planning = _planning_map(world, gmap, [s for s in pending if s.uav != k])
         others = [commitments[j] for j in range(n) if j != k]
-        horizon = max([c.end for c in others] + [now])
-        trajectory, attempt = None, 0
-        while True:
-            attempt += 1
-            candidate = planners[k].plan(world, planning, poses[k], now, budget - now, planner_rng)
-            notes.extend(f"{tag}: {note}" for note in getattr(planners[k], "notes", ()))
-            candidate, note = world.ensure_safe(candidate)
-            if note:
-                notes.append(f"{tag}: mission: {note}")
-            mine = _Commitment(candidate, now, min(candidate.duration, budget - now))
-            margin, raw = closest_approach(mine, others, now, min(max(horizon, mine.end), budget), SEPARATION_STEP)
-            if margin >= settings.separation:
-                trajectory = candidate
-                break
-            why = f"plan {attempt} comes within {raw:.2f} m of another UAV (separation {settings.separation:g} m)"
-            if attempt <= settings.retries:
-                notes.append(f"{tag}: fleet: {why}, replanned")
-                continue
-            waiting = hover(world, poses[k], camera.period)
-            mine = _Commitment(waiting, now, min(waiting.duration, budget - now))
-            margin, raw = closest_approach(mine, others, now, min(max(horizon, mine.end), budget), SEPARATION_STEP)
-            if margin < settings.separation:
-                raise SeparationError(f"uav {k} at t = {now:.2f} s: hovering comes within {raw:.2f} m of another UAV, "
-                                      f"expected at least fleet.separation={settings.separation:g} m; refusing to fly")
-            notes.append(f"{tag}: fleet: {why}, hovered {camera.period:g} s instead")
-            trajectory = waiting
-            break
+        propose = functools.partial(_propose, world, planners[k], planning, poses[k], now, budget, planner_rng, tag)
+        next_replan = min([ready[j] for j in candidates if j != k] + [math.inf])
+        trajectory, flown_notes, rejected_notes = _separated(world, propose, poses[k], others, now, budget,
+                                                             settings, tag, next_replan)
+        notes.extend(flown_notes)
+        rejected.extend(rejected_notes)
         plan_s = time.perf_counter() - started
         until = min(trajectory.duration, budget - now)
-        if until <= MIN_PROGRESS:
+        if until <= MIN_PROGRESS:  # budget is left (the candidates' test): a counted note, not a silent end
+            notes.append(f"{tag}: {early_end(trajectory.duration, budget - now)}")
             active[k] = False
             continue
         times, shots = imaging.images(trajectory, camera.frequency, imaging.first_image(now, camera.period),
@@ -409,8 +423,80 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
     flown_paths = [np.vstack(p) for p in paths]
     result = FleetResult(records, snapshots, flown_paths[0], gmap, notes, len(notes), frames, paths=flown_paths,
                          starts=starts, min_separation=_audit(audit, starts, budget),
-                         learned=[] if learner is None else list(learner.history))
+                         learned=[] if learner is None else list(learner.history), rejected=rejected)
     return result
+
+
+def _propose(world: World, planner: Planner, planning, pose: np.ndarray, now: float, budget: float,
+             rng: np.random.Generator, tag: str) -> tuple[Trajectory, list[str]]:
+    """``planner``'s next plan from ``pose`` at ``now`` on the ``planning`` map, made safe (the mission's flight
+    check), and its notes (flown fallbacks if it is flown, else carried by its rejection line)."""
+    candidate = planner.plan(world, planning, pose, now, budget - now, rng)
+    own = [f"{tag}: {note}" for note in getattr(planner, "notes", ())]
+    candidate, note = world.ensure_safe(candidate)
+    return candidate, own + ([f"{tag}: mission: {note}"] if note else [])
+
+
+def _separated(world: World, propose, pose: np.ndarray, others: list[_Commitment], now: float, budget: float,
+               settings: FleetSettings, tag: str, next_replan: float) -> tuple[Trajectory, list[str], list[str]]:
+    """The trajectory a UAV at ``pose`` (4,) flies from mission time ``now`` that keeps ``settings.separation``
+    from ``others`` (module docstring, "Separation": the first plan, a retry, a wait then a rejected plan, or a
+    hover), its notes (the flown fallbacks) and one note per rejected plan that is not flown. ``propose()`` gives
+    the planner's next plan and its notes; ``next_replan`` the time another UAV replans next (inf if none will)."""
+    d, period = settings.separation, world.camera.period
+    horizon = max([c.end for c in others] + [now])
+
+    def check(trajectory: Trajectory) -> tuple[float, float]:
+        mine = _Commitment(trajectory, now, min(trajectory.duration, budget - now))
+        return closest_approach(mine, others, now, min(max(horizon, mine.end), budget), SEPARATION_STEP)
+
+    tried: list[tuple[Trajectory, list[str], float]] = []  # rejected plans: (plan, its notes, closest approach)
+    repeated = False
+    for attempt in range(1, settings.retries + 2):
+        candidate, own = propose()
+        if any(_same(candidate, plan) for plan, _, _ in tried):
+            repeated = True  # the planner has no other plan from here: waiting is the alternative
+            break
+        margin, raw = check(candidate)
+        if margin >= d:
+            flown = [f"{tag}: fleet: flew plan {attempt}: {_why(tried, d)}"] if tried else []
+            return candidate, own + flown, _rejections(tried, range(len(tried)), d, tag)
+        tried.append((candidate, own, raw))
+    limit = min(budget - now if repeated else period, horizon - now + WAIT_STEP, budget - now - MIN_PROGRESS)
+    for step in range(1, int(math.floor(limit / WAIT_STEP + 1e-9)) + 1):
+        wait = step * WAIT_STEP  # shortest first; ties: the earliest plan
+        for j, (candidate, own, _) in enumerate(tried):
+            delayed = wait_then(candidate, wait)
+            if check(delayed)[0] >= d:
+                flown = [f"{tag}: fleet: waited {wait:g} s, then flew plan {j + 1}: {_why(tried, d)}"]
+                return delayed, own + flown, _rejections(tried, [i for i in range(len(tried)) if i != j], d, tag)
+    # No wait for the plans in hand helps: what can change is another UAV's next plan (it may stand in the way
+    # only until it replans) or, for a planner with random draws, its own next draw.
+    held = min(period, max(WAIT_STEP, next_replan - now))
+    waiting = hover(world, pose, held)
+    margin, raw = check(waiting)
+    if margin < d:
+        raise SeparationError(f"{tag} at t = {now:.2f} s: hovering comes within {raw:.2f} m of another UAV, "
+                              f"expected at least fleet.separation={d:g} m; refusing to fly")
+    flown = [f"{tag}: fleet: hovered {held:g} s: {_why(tried, d)}, and no wait up to {max(limit, 0):g} s helped"]
+    return waiting, flown, _rejections(tried, range(len(tried)), d, tag)
+
+
+def _why(tried: list[tuple[Trajectory, list[str], float]], separation: float) -> str:
+    """Why a UAV did not fly its first plan at once: how many plans broke the separation and how closely."""
+    closest = min(raw for _, _, raw in tried)
+    return (f"{len(tried)} plan(s) came within {closest:.2f} m of another UAV (separation {separation:g} m)")
+
+
+def _rejections(tried: list[tuple[Trajectory, list[str], float]], which, separation: float, tag: str) -> list[str]:
+    """One line per rejected, never-flown plan of ``tried`` (indices ``which``), with the notes it carried."""
+    lines = []
+    for i in which:
+        _, own, raw = tried[i]
+        carried = f"; its notes: {' | '.join(own)}" if own else ""
+        lines.append(f"{tag}: fleet: plan {i + 1} not flown: it comes within {raw:.2f} m of another UAV "
+                     f"(separation {separation:g} m){carried}")
+    return lines
 
 
 def _planning_map(world: World, gmap, committed: list[_Image]):

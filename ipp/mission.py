@@ -32,7 +32,8 @@ class MissionResult:
     (:class:`ipp.frames.Frames`: per image the facets it saw and the map mean / variance after it, float32).
 
     ``planner_notes`` has one line per fallback of the mission ("replan k: ..."; a collision repair or
-    replacement, CMA-ES abandoned for the greedy plan) and ``fallbacks`` counts them."""
+    replacement, CMA-ES abandoned for the greedy plan, a flight ended early with budget left: :func:`early_end`)
+    and ``fallbacks`` counts them."""
 
     records: list[dict]
     snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]]
@@ -55,6 +56,13 @@ def default_start(world: World) -> np.ndarray:
         return np.asarray(world.scene.start, dtype=float)
     corner = world.esdf.box[0]
     return world.library.poses[int(np.argmin(np.linalg.norm(world.library.positions - corner, axis=1)))].copy()
+
+
+def early_end(duration: float, left: float) -> str:
+    """The note of a flight that ends with ``left`` s of its budget unflown because its planner's plan lasts
+    ``duration`` s, at most :data:`MIN_PROGRESS` (one home for :func:`run_mission` and :func:`ipp.fleet.run_fleet`)."""
+    return (f"mission: the plan lasts {duration:.3g} s (at most {MIN_PROGRESS:g} s), the flight ended with "
+            f"{left:.3g} s of the budget left")
 
 
 def _arc_lengths(trajectory: Trajectory, times: np.ndarray, until: float) -> np.ndarray:
@@ -119,7 +127,8 @@ def run_mission(world: World, planner: Planner, prior: Prior, truth: np.ndarray,
             notes.append(f"replan {replan}: mission: {note}")
         plan_s = time.perf_counter() - started
         until = min(trajectory.duration, budget - elapsed)  # the last trajectory is cut at B
-        if until <= MIN_PROGRESS:
+        if until <= MIN_PROGRESS:  # budget is left (the loop's test): a counted note, not a silent end
+            notes.append(f"replan {replan}: {early_end(trajectory.duration, budget - elapsed)}")
             break
         times, poses = imaging.images(trajectory, camera.frequency, imaging.first_image(elapsed, camera.period),
                                       world.yaws)

@@ -267,3 +267,147 @@ def test_fleet_table_and_figure_from_hand_made_records(tmp_path):
         assert set(lines) == {"1 × 120 s", "2 × 60 s"}
         assert lines["1 × 120 s"].get_linestyle() == "-" and lines["2 × 60 s"].get_linestyle() == "--"
         assert lines["1 × 120 s"].get_color() != lines["2 × 60 s"].get_color()
+
+
+class ScriptedPlanner:
+    """A test planner: from a start within 1e-6 m of a key of ``script`` it flies straight to the next target of that
+    key's list (one note per plan naming it), from anywhere else (or when the list is used up) it hovers for the rest
+    of the budget, without a note. ``repeat``: the same target at every call from a start (a plan that is a function
+    of the pose, as coverage's), else the list is consumed. ``calls`` counts the plans per start key."""
+
+    name = "scripted"
+
+    def __init__(self, script: dict, repeat: bool = False):
+        self.script, self.repeat, self.notes, self.calls = script, repeat, [], {}
+
+    def plan(self, world, gmap, start, elapsed, remaining, rng):
+        key = next((k for k in self.script if np.linalg.norm(np.subtract(k, start[:3])) < 1e-6), None)
+        targets = self.script.get(key, [])
+        used = self.calls.get(key, 0)
+        self.calls[key] = used + 1
+        index = 0 if self.repeat else used
+        if key is None or index >= len(targets):
+            self.notes = []
+            return hover(world, np.asarray(start, dtype=float), remaining)
+        target = np.array([*targets[index], start[3]])
+        self.notes = [f"scripted to {targets[index]}"]
+        return world.straight_trajectory(np.array([start, target]))
+
+
+def test_rejected_plans_are_counted_apart_from_the_flown_fallbacks(setup):
+    """UAV 0 flies (−10, −10, 10) → (−10, 0, 10) and stays; UAV 1's first plan, (−10, 10, 10) → (−10, 1, 10), would
+    end 1.00 m from it (separation 2 m): rejected, never flown. Its note is not among the flown fallbacks (on the old
+    code it was, with a 'replanned' line); the retry, to (−10, 12, 10), is flown; the counts are exact: 3 flown
+    fallbacks (two planners' notes and one fleet line), 1 rejected plan carrying its note."""
+    world, prior, truth = setup
+    script = {(-10.0, -10.0, 10.0): [(-10.0, 0.0, 10.0)],
+              (-10.0, 10.0, 10.0): [(-10.0, 1.0, 10.0), (-10.0, 12.0, 10.0)]}
+    settings = FleetSettings(size=2, starts=((-10.0, -10.0, 10.0, 0.0), (-10.0, 10.0, 10.0, 0.0)))
+    result = run_fleet(world, ScriptedPlanner(script), prior, truth, 12.0, np.random.default_rng(1),
+                       np.random.default_rng(2), settings=settings)
+    assert result.planner_notes == [
+        "uav 0 replan 1: scripted to (-10.0, 0.0, 10.0)",
+        "uav 1 replan 1: scripted to (-10.0, 12.0, 10.0)",
+        "uav 1 replan 1: fleet: flew plan 2: 1 plan(s) came within 1.00 m of another UAV (separation 2 m)"]
+    assert result.fallbacks == 3
+    assert result.rejected == ["uav 1 replan 1: fleet: plan 1 not flown: it comes within 1.00 m of another UAV "
+                               "(separation 2 m); its notes: uav 1 replan 1: scripted to (-10.0, 1.0, 10.0)"]
+    assert result.meta["rejected_plans"] == 1 and result.meta["rejected_plan_notes"] == result.rejected
+    flown = result.paths[1]  # UAV 1 never went below y = 10 (the rejected plan was not flown)
+    assert flown[:, 2].min() == pytest.approx(10.0, abs=1e-9) and flown[-1, 2] == pytest.approx(12.0, abs=1e-9)
+    assert result.min_separation >= 2.0
+
+
+def test_wait_then_holds_the_start_then_flies_the_plan(setup):
+    world, _, _ = setup
+    from ipp.fleet import wait_then
+
+    plan = world.straight_trajectory(np.array([[-10.0, 0, 10, 0], [-10.0, 5, 12, 0.3]]))
+    delayed = wait_then(plan, 1.75)
+    assert delayed.duration == pytest.approx(plan.duration + 1.75, abs=1e-12)
+    held = delayed.sample(np.linspace(0.0, 1.75, 8))
+    np.testing.assert_allclose(held.position, np.tile([-10.0, 0, 10], (8, 1)), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(held.velocity, 0.0, rtol=0, atol=1e-12)
+    after = np.linspace(0.0, plan.duration, 50)
+    np.testing.assert_allclose(delayed.sample(after + 1.75).position, plan.sample(after).position, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="does not start at rest"):
+        wait_then(plan.__class__(plan.segment_times, plan.knot_derivatives + 0.1, plan.derivative), 1.0)
+
+
+def test_a_plan_without_alternative_waits_only_as_long_as_the_conflict(setup):
+    """UAV 0 flies along x = −10 from y = −3 to y = 3; UAV 1's one plan (the same at every call from its pose, as
+    coverage's) crosses that line at y = 0 from (−13, 0, 10) to (−7, 0, 10), as long a hop: both would be there
+    at once. The old code replanned the identical plan twice and hovered 5 s (three 'fleet:' notes); now the repeat
+    ends the retries and UAV 1 waits the shortest multiple of WAIT_STEP that the check accepts, then flies the plan:
+    one flown fallback, no rejected plan (it was flown).
+    Against a brute-force resample every 1 ms: the wait keeps the separation, and one step less would not have."""
+    world, prior, truth = setup
+    a0, a1, b0, b1 = (-10.0, -3.0, 10.0), (-10.0, 3.0, 10.0), (-13.0, 0.0, 10.0), (-7.0, 0.0, 10.0)
+    planner = ScriptedPlanner({a0: [a1], b0: [b1]}, repeat=True)
+    settings = FleetSettings(size=2, starts=((*a0, 0.0), (*b0, 0.0)))
+    result = run_fleet(world, planner, prior, truth, 20.0, np.random.default_rng(1), np.random.default_rng(2),
+                       settings=settings)
+    fleet_notes = [note for note in result.planner_notes if "fleet:" in note]
+    assert len(fleet_notes) == 1 and fleet_notes[0].startswith("uav 1 replan 1: fleet: waited ")
+    assert result.rejected == [] and result.fallbacks == 3  # the two plans' notes and the wait
+    from ipp.fleet import WAIT_STEP  # (after the behaviour: on the old code the asserts above fail first)
+
+    wait = float(fleet_notes[0].split("waited ")[1].split(" s")[0])
+    assert wait / WAIT_STEP == pytest.approx(round(wait / WAIT_STEP), abs=1e-9) and 0 < wait < 5.0
+    first = world.straight_trajectory(np.array([[*a0, 0.0], [*a1, 0.0]]))
+    cross = world.straight_trajectory(np.array([[*b0, 0.0], [*b1, 0.0]]))
+
+    def closest(delay):  # brute force: both flights every 1 ms over the window, UAV 1 held at its start until delay
+        t = np.arange(0.0, 20.0, 0.001)
+        here = first.sample(np.clip(t, 0.0, first.duration)).position
+        there = cross.sample(np.clip(t - delay, 0.0, cross.duration)).position
+        return float(np.linalg.norm(here - there, axis=1).min())
+
+    assert closest(wait) >= 2.0 and closest(0.0) < 2.0
+    assert closest(wait - WAIT_STEP) < 2.0  # the shortest safe wait on the grid
+    flown = result.paths[1]  # held at the start for the wait, then the plan
+    assert np.allclose(flown[flown[:, 0] <= wait + 1e-9, 1:4], b0, atol=1e-9)
+    assert flown[-1, 1:4] == pytest.approx(b1, abs=1e-9) and result.min_separation >= 2.0
+
+
+class _Brief:
+    """A test planner: one straight hop of 2 m along +x, then a plan of 1e-7 s (at most MIN_PROGRESS)."""
+
+    name = "brief"
+    notes: list = []
+
+    def __init__(self):
+        self.calls = 0
+
+    def plan(self, world, gmap, start, elapsed, remaining, rng):
+        self.calls += 1
+        if self.calls == 1:
+            return world.straight_trajectory(np.array([start, start + np.array([2.0, 0, 0, 0])]))
+        return hover(world, np.asarray(start, dtype=float), 1e-7)
+
+
+def test_a_flight_that_ends_with_budget_left_is_a_counted_note(setup):
+    """The planner's second plan lasts 1e-7 s: the mission ends after the first hop with the rest of the budget
+    unflown. It used to end silently (no note, 0 fallbacks); now one counted note says how much was left, in
+    run_mission and in run_fleet (one UAV: the same note, bit for bit; two: that UAV stops, the other flies on)."""
+    world, prior, truth = setup
+    hop = world.straight_trajectory(np.array([world.scene.start, world.scene.start + np.array([2.0, 0, 0, 0])]))
+    left = 25.0 - hop.duration
+    note = (f"replan 2: mission: the plan lasts 1e-07 s (at most 1e-06 s), the flight ended with {left:.3g} s of "
+            "the budget left")
+    single = run_mission(world, _Brief(), prior, truth, 25.0, np.random.default_rng(1), np.random.default_rng(2))
+    assert single.planner_notes == [note] and single.fallbacks == 1
+    assert single.path[-1, 0] == pytest.approx(hop.duration, abs=1e-12)
+    one = run_fleet(world, _Brief(), prior, truth, 25.0, np.random.default_rng(1), np.random.default_rng(2))
+    assert one.planner_notes == [note] and [r["t"] for r in one.records] == [r["t"] for r in single.records]
+    starts = ((-10.0, -10.0, 10.0, 0.0), (-10.0, 10.0, 10.0, 0.0))
+    planner = ScriptedPlanner({starts[0][:3]: [(-10.0, -6.0, 10.0)] * 50})  # UAV 0 hops on, UAV 1 stops at once
+    two = run_fleet(world, planner, prior, truth, 25.0, np.random.default_rng(1), np.random.default_rng(2),
+                    settings=FleetSettings(size=2, starts=starts))
+    assert two.planner_notes == ["uav 0 replan 1: scripted to (-10.0, -6.0, 10.0)"]  # the hover lasts the rest
+    brief = run_fleet(world, _Brief(), prior, truth, 25.0, np.random.default_rng(1), np.random.default_rng(2),
+                      settings=FleetSettings(size=2, starts=starts))
+    ends = [n for n in brief.planner_notes if "the flight ended with" in n]
+    assert len(ends) == 2 and brief.fallbacks == 2  # each UAV's copy: one hop, then the brief plan
+    assert ends[0].startswith("uav 0 replan 2: mission: the plan lasts 1e-07 s")
+    assert f"ended with {25.0 - hop.duration:.3g} s" in ends[0]
