@@ -18,9 +18,11 @@ import re
 
 import numpy as np
 
-__all__ = ["count", "non_negative", "points", "poses", "positive", "real", "rows", "show"]
+__all__ = ["count", "file_part", "non_negative", "points", "poses", "positive", "real", "rows", "show"]
 
 _SHOW_CHARS = 80  # longest value repr quoted in a message
+FILE_PART_CHARS = 32  # longest file-name part: five of them, seed, trial and hash stay far below 255 bytes
+_FILE_PART = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # portable file-name characters (POSIX), no leading . or -
 
 
 def show(value) -> str:
@@ -114,3 +116,15 @@ def points(name: str, value) -> np.ndarray:
 def poses(name: str, value) -> np.ndarray:
     """(P, 4) finite float64 poses from a (P, 4) or (4,) array-like."""
     return rows(name, value, 4, "poses [x, y, z, yaw]")
+
+
+def file_part(name: str, value) -> str:
+    """``value``, a name that becomes part of a file name (a trial's stem), checked to stay one plain name in
+    its folder: letters, digits, ``_``, ``-`` and ``.``, starting with a letter or digit (no path separator,
+    no ``..``, no NUL or other control character, not hidden), at most :data:`FILE_PART_CHARS` characters."""
+    if not (isinstance(value, str) and _FILE_PART.fullmatch(value) and ".." not in value
+            and len(value) <= FILE_PART_CHARS):
+        raise ValueError(f"{name}={show(value)}, expected a name of letters, digits, '_', '-' and '.' (starting with "
+                         f"a letter or digit, no '..', at most {FILE_PART_CHARS} characters): it becomes part of "
+                         "file names in results_dir")
+    return value

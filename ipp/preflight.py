@@ -296,6 +296,9 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
     try:
         step("settings", lambda: _check_settings(cfg))  # first: its messages say more (budget in s, ...)
         _check_kinds(cfg)
+        from ipp.sweep import trial_stem  # here: ipp.sweep imports this module
+
+        step("settings", lambda: trial_stem(cfg, "0" * 64))  # every part one plain file name (issue 24 item 13)
         step("sensor", lambda: instantiate(cfg.sensor))
         step("trajectory", lambda: _check_trajectory(cfg))
         step("planner", lambda: instantiate(cfg.planner))

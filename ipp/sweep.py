@@ -47,7 +47,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from threadpoolctl import threadpool_limits
 
-from ipp import records
+from ipp import checks, records
 from ipp.cache import available_cpus, kill_point, one_off_seconds
 from ipp.frames import frame_cap
 from ipp.map import build_prior
@@ -58,9 +58,18 @@ STREAMS = ("field", "prior", "noise", "planner")
 the same field and measurement noise in trial i (common random numbers)."""
 
 HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records")  # which, where,
-# how (records: what _aux/ keeps for the viewer): not what is computed (analysis.load.NOT_SETTINGS mirrors it).
+# how (records: what _aux/ keeps for the viewer): not what is computed.
 # The protocol group (conf/protocol/) records no name or node of its own: it only sets leaves, so equal leaves are
 # equal configurations whatever set them.
+NOT_SETTINGS = (*HASH_EXCLUDED, "seed")
+"""Top-level config keys that are not settings: the hash-excluded ones, and the seed (with the trial index it names
+a trial's random draws, not a configuration). Recorded in every trial (``not_settings``): analysis reads it there."""
+INPUT_DIGESTS = "input_sha256"
+"""Top-level key of :func:`recorded_config`: SHA-256 of every input file a setting names (:func:`input_files`), so
+editing the file changes the configuration hash (its trials rerun) and the settings analysis compares."""
+STEM_PARTS = ("experiment_name", "scene", "field", "prior", "planner")
+"""What a trial's file name is made of (:func:`trial_stem`), besides seed, trial and hash: each is checked to be one
+plain name (:func:`ipp.checks.file_part`), so nothing is written outside results_dir."""
 SWEEP_KEYS = {"field": ("fixed",), "prior": ("learn", "learn_every", "learn_variance", "learn_lengthscale",
                                              "learn_per_octave")}
 """Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
@@ -69,8 +78,12 @@ OPTIONS = "options"
 """Top-level node of settings of one option of a group (``options.greedy_time`` for planner=ipp), taken by that
 option's yaml as ``${options.<key>}``, so that one override composes with every option of the group."""
 _OPTION_REFERENCE = re.compile(r"\$\{" + OPTIONS + r"\.(\w+)\}")
-PACKAGES = ("ipp", "numpy", "scipy", "trimesh", "embreex", "pygeodesic", "cma", "hydra-core", "pandas",
-            "pyarrow", "joblib")
+PACKAGES = ("ipp", "numpy", "scipy", "threadpoolctl", "trimesh", "embreex", "rtree", "networkx", "manifold3d",
+            "pygeodesic", "potpourri3d", "robust-laplacian", "cma", "hydra-core", "omegaconf", "pandas", "pyarrow",
+            "joblib")
+"""Every package whose version can change a result (the imports of ipp/: numerics, meshes and their ray casting,
+proximity, normals repair and booleans, geodesics, the Laplacian, CMA-ES, config composition, records), recorded per
+trial as ``versions``."""
 PROGRESS_ENV = "IPP_SWEEP_PROGRESS"
 EXIT_FAILED = 1  # some trial failed (see results_dir/_failed/), or an internal error
 STALE_NOTE = ("{n} complete trials are from another code version (ipp source changed since they ran): kept; "
@@ -89,16 +102,50 @@ def trial_streams(seed: int, trial: int, fixed_field: bool = False) -> dict[str,
     return streams
 
 
+def input_files(plain: dict) -> dict[str, str]:
+    """The input files a resolved configuration names: ``{dotted key: path}`` for every string leaf called ``path``
+    or ``*_path`` (``scene.path``, ``field.path``), outside :data:`HASH_EXCLUDED`."""
+    found = {}
+
+    def walk(node: dict, prefix: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(value, f"{prefix}{key}.")
+            elif isinstance(value, str) and (key == "path" or str(key).endswith("_path")):
+                found[f"{prefix}{key}"] = value
+
+    walk({k: v for k, v in plain.items() if k not in HASH_EXCLUDED}, "")
+    return found
+
+
+def file_digest(path: str) -> str | None:
+    """SHA-256 of the file's bytes (``path`` as the components open it: ``~`` expanded, relative to the working
+    folder), or None if it cannot be read (its trial then fails on opening it, and says so)."""
+    digest = hashlib.sha256()
+    try:
+        with open(Path(path).expanduser(), "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
 def recorded_config(cfg: DictConfig) -> dict:
     """The resolved configuration a trial records and hashes: every leaf, except the :data:`OPTIONS` leaves that
     none of its other settings refers to (a coverage trial's ``options.greedy_time``). So a switch of an option
-    this trial does not use leaves it equal (reused on resume), and the trial records only the options it ran."""
+    this trial does not use leaves it equal (reused on resume), and the trial records only the options it ran.
+    A configuration naming input files (``scene.path``) gains :data:`INPUT_DIGESTS`, their contents' SHA-256
+    (:func:`input_files`): the path says where, the digest what was read."""
     plain = OmegaConf.to_container(cfg, resolve=True)
     if OPTIONS in plain:
         raw = OmegaConf.to_container(cfg, resolve=False)
         raw.pop(OPTIONS)
         used = set(_OPTION_REFERENCE.findall(json.dumps(raw, default=str)))
         plain[OPTIONS] = {key: value for key, value in plain[OPTIONS].items() if key in used}
+    files = input_files(plain)
+    if files:  # only then: the hash of every other configuration is what it was
+        plain[INPUT_DIGESTS] = {key: file_digest(path) for key, path in files.items()}
     return plain
 
 
@@ -133,8 +180,11 @@ def mission_settings(cfg: DictConfig):
     return Imaging(**OmegaConf.to_container(cfg.mission, resolve=True)), str(cfg.metrics.trace)
 
 
-def _choices() -> dict[str, str]:
-    """The config-group options of this job (``planner=...`` etc.); outside Hydra, the targets' names."""
+def _choices(cfg: DictConfig | None = None) -> dict[str, str]:
+    """The config-group options of this job (``planner=...`` etc.): from ``cfg.hydra`` where the configuration
+    holds it (the sweep's pre-flight composes every job with it), else Hydra's running job's; outside Hydra, {}."""
+    if cfg is not None and "hydra" in cfg:
+        return dict(cfg.hydra.runtime.choices)
     try:
         return dict(HydraConfig.get().runtime.choices)
     except ValueError:
@@ -151,11 +201,15 @@ def _labels(cfg: DictConfig, scene_name: str, digest: str) -> dict:
 
 
 def trial_stem(cfg: DictConfig, digest: str) -> str:
-    """File name of a trial: readable labels plus the configuration hash (so changed settings rerun)."""
-    choices = _choices()
-    parts = [cfg.experiment_name, choices.get("scene", "scene"), choices.get("field", "field"),
-             choices.get("prior", "prior"), choices.get("planner", "planner")]
-    return "-".join(parts) + f"-seed{int(cfg.seed)}-trial{int(cfg.trial):03d}-{digest[:10]}"
+    """File name of a trial: readable labels (:data:`STEM_PARTS`: the experiment name and the group choices) plus
+    the configuration hash (so changed settings rerun). A part that is not one plain name (a path separator,
+    ``..``, NUL: :func:`ipp.checks.file_part`) raises a one-line ValueError naming it: nothing may land outside
+    results_dir."""
+    choices = _choices(cfg)
+    parts = {key: cfg.experiment_name if key == "experiment_name" else choices.get(key, key) for key in STEM_PARTS}
+    for key, value in parts.items():
+        checks.file_part(key, value)
+    return "-".join(parts.values()) + f"-seed{int(cfg.seed)}-trial{int(cfg.trial):03d}-{digest[:10]}"
 
 
 def _git_sha() -> str:
@@ -309,8 +363,8 @@ def run_trial(cfg: DictConfig) -> Outcome:
                   f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
         table = records.trial_table(result.records, _labels(cfg, scene.name, digest))
         meta = {"config": recorded_config(cfg), "config_hash": digest,
-                "code_version": version, "git_sha": _git_sha(),
-                "versions": _versions(), "prior_min_eigenvalue": prior.min_eigenvalue,
+                "code_version": version, "git_sha": _git_sha(), "not_settings": list(NOT_SETTINGS),
+                "versions": _versions(), **records.numeric_provenance(), "prior_min_eigenvalue": prior.min_eigenvalue,
                 "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
                 "status": "ok", "budget": float(cfg.budget),
                 "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
