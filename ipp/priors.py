@@ -294,7 +294,9 @@ class LowRankPrior:
     ``P = Φ C Φᵀ`` (never formed), and, for ``map.planning=proxy``, ``proxy`` (:mod:`ipp.map.proxy`).
     ``info`` is what the trial metadata records (``map``): the basis, the rank, how it was chosen and
     ``captured``, the fraction of the full prior's trace the basis holds (its truncation error is
-    ``1 − captured``). ``min_eigenvalue`` / ``correction`` as :class:`Prior`'s."""
+    ``1 − captured``). ``min_eigenvalue`` / ``correction`` as :class:`Prior`'s. ``residual`` (F,): the prior
+    variance the basis does not hold, k(i, i) − (Φ C Φᵀ)_ii (the predictive-process nugget of
+    :mod:`ipp.map.lowrank`; None: none)."""
 
     name: str
     mean: np.ndarray
@@ -304,6 +306,7 @@ class LowRankPrior:
     correction: float
     info: dict
     proxy: tuple[np.ndarray, np.ndarray] | None = None  # map.planning=proxy: patch labels (F,), rows (P, K)
+    residual: np.ndarray | None = None  # (F,) k(i, i) − (Φ C Φᵀ)_ii, set by ipp.map.lowrank.prior
 
     @property
     def trace(self) -> float:

@@ -48,13 +48,14 @@ def patch_rows(labels: np.ndarray, areas: np.ndarray, basis: np.ndarray) -> np.n
 
 class ProxyGain:
     """Eq. 5 on the patch proxy: a reading of facet i is a reading of its patch ``labels[i]``, scored by
-    :class:`ipp.map.lowrank.LowRankGain` on the patch rows (whose merge adds the precisions per patch)."""
+    :class:`ipp.map.lowrank.LowRankGain` on the patch rows (whose merge adds the precisions per patch); the
+    nugget's share of a reading (its effective precision and its own variance reduction) stays per facet."""
 
     def __init__(self, gmap, labels: np.ndarray, rows: np.ndarray):
         from ipp.map.lowrank import LowRankGain
 
         self.labels = labels
-        self.gain = LowRankGain(gmap, rows=rows)
+        self.gain = LowRankGain(gmap, rows=rows, labels=labels)
 
     def __call__(self, facets, noise_var) -> float:
-        return self.gain(self.labels[np.asarray(facets, dtype=np.int64)], noise_var)
+        return self.gain(facets, noise_var)
