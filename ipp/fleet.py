@@ -27,8 +27,9 @@ learned in flight (``prior.learn``, :mod:`ipp.learn`); with one UAV and no learn
   long as it must (up to the last other commitment's end: beyond it the others stand still and waiting changes
   nothing); one with random draws waits at most one camera period, beyond which hovering that period and drawing
   afresh is the better bet. If no wait helps it hovers until another UAV replans next (at least
-  :data:`WAIT_STEP`, at most one camera period; safe by construction: every other plan was checked against this UAV
-  waiting there) and replans; a hover that fails raises :class:`SeparationError`
+  :data:`WAIT_STEP`, at most one camera period, and one camera period if it hovered at its last replan too: two UAVs
+  each standing in the other's way take turns in periods, not in WAIT_STEPs; safe by construction: every other plan
+  was checked against this UAV waiting there) and replans; a hover that fails raises :class:`SeparationError`
   rather than fly it. ``min_separation`` (trial metadata) is the closest approach over the mission, resampled
   independently of the check every :data:`AUDIT_STEP` s.
 - **Fallbacks, counted where they happen**: ``planner_notes`` (the trial's ``fallbacks``) holds the notes of the
@@ -360,6 +361,7 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
     active = [True] * n
     flown = [0.0] * n
     replans = [0] * n
+    stuck = [False] * n  # whether a UAV's last replan ended in a hover (no plan kept the separation)
     for k, pose in enumerate(poses):
         pending.append(_Image(0.0, k, imaging.oriented(pose, world.yaws)[0], 0.0, float(world.esdf(pose[:3])[0]),
                               0.0, nan, 0))
@@ -388,9 +390,11 @@ def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: 
         planning = _planning_map(world, gmap, [s for s in pending if s.uav != k])
         others = [commitments[j] for j in range(n) if j != k]
         propose = functools.partial(_propose, world, planners[k], planning, poses[k], now, budget, planner_rng, tag)
-        next_replan = min([ready[j] for j in candidates if j != k] + [math.inf])
-        trajectory, flown_notes, rejected_notes = _separated(world, propose, poses[k], others, now, budget,
-                                                             settings, tag, next_replan)
+        # after a hover, a UAV still in the way hovers a whole camera period (two UAVs each standing in the other's
+        # way would otherwise take turns in WAIT_STEPs until the budget ends)
+        next_replan = math.inf if stuck[k] else min([ready[j] for j in candidates if j != k] + [math.inf])
+        trajectory, flown_notes, rejected_notes, stuck[k] = _separated(world, propose, poses[k], others, now,
+                                                                       budget, settings, tag, next_replan)
         notes.extend(flown_notes)
         rejected.extend(rejected_notes)
         plan_s = time.perf_counter() - started
@@ -438,11 +442,12 @@ def _propose(world: World, planner: Planner, planning, pose: np.ndarray, now: fl
 
 
 def _separated(world: World, propose, pose: np.ndarray, others: list[_Commitment], now: float, budget: float,
-               settings: FleetSettings, tag: str, next_replan: float) -> tuple[Trajectory, list[str], list[str]]:
+               settings: FleetSettings, tag: str, next_replan: float) -> tuple[Trajectory, list[str], list[str], bool]:
     """The trajectory a UAV at ``pose`` (4,) flies from mission time ``now`` that keeps ``settings.separation``
     from ``others`` (module docstring, "Separation": the first plan, a retry, a wait then a rejected plan, or a
-    hover), its notes (the flown fallbacks) and one note per rejected plan that is not flown. ``propose()`` gives
-    the planner's next plan and its notes; ``next_replan`` the time another UAV replans next (inf if none will)."""
+    hover), its notes (the flown fallbacks), one note per rejected plan that is not flown, and whether it hovers.
+    ``propose()`` gives the planner's next plan and its notes; ``next_replan`` the time another UAV replans next
+    (inf if none will)."""
     d, period = settings.separation, world.camera.period
     horizon = max([c.end for c in others] + [now])
 
@@ -460,7 +465,7 @@ def _separated(world: World, propose, pose: np.ndarray, others: list[_Commitment
         margin, raw = check(candidate)
         if margin >= d:
             flown = [f"{tag}: fleet: flew plan {attempt}: {_why(tried, d)}"] if tried else []
-            return candidate, own + flown, _rejections(tried, range(len(tried)), d, tag)
+            return candidate, own + flown, _rejections(tried, range(len(tried)), d, tag), False
         tried.append((candidate, own, raw))
     limit = min(budget - now if repeated else period, horizon - now + WAIT_STEP, budget - now - MIN_PROGRESS)
     for step in range(1, int(math.floor(limit / WAIT_STEP + 1e-9)) + 1):
@@ -469,7 +474,7 @@ def _separated(world: World, propose, pose: np.ndarray, others: list[_Commitment
             delayed = wait_then(candidate, wait)
             if check(delayed)[0] >= d:
                 flown = [f"{tag}: fleet: waited {wait:g} s, then flew plan {j + 1}: {_why(tried, d)}"]
-                return delayed, own + flown, _rejections(tried, [i for i in range(len(tried)) if i != j], d, tag)
+                return delayed, own + flown, _rejections(tried, [i for i in range(len(tried)) if i != j], d, tag), False
     # No wait for the plans in hand helps: what can change is another UAV's next plan (it may stand in the way
     # only until it replans) or, for a planner with random draws, its own next draw.
     held = min(period, max(WAIT_STEP, next_replan - now))
@@ -479,7 +484,7 @@ def _separated(world: World, propose, pose: np.ndarray, others: list[_Commitment
         raise SeparationError(f"{tag} at t = {now:.2f} s: hovering comes within {raw:.2f} m of another UAV, "
                               f"expected at least fleet.separation={d:g} m; refusing to fly")
     flown = [f"{tag}: fleet: hovered {held:g} s: {_why(tried, d)}, and no wait up to {max(limit, 0):g} s helped"]
-    return waiting, flown, _rejections(tried, range(len(tried)), d, tag)
+    return waiting, flown, _rejections(tried, range(len(tried)), d, tag), True
 
 
 def _why(tried: list[tuple[Trajectory, list[str], float]], separation: float) -> str:

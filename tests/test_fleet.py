@@ -411,3 +411,30 @@ def test_a_flight_that_ends_with_budget_left_is_a_counted_note(setup):
     assert len(ends) == 2 and brief.fallbacks == 2  # each UAV's copy: one hop, then the brief plan
     assert ends[0].startswith("uav 0 replan 2: mission: the plan lasts 1e-07 s")
     assert f"ended with {25.0 - hop.duration:.3g} s" in ends[0]
+
+
+def test_two_uavs_in_each_others_way_hover_short_then_whole_periods(setup):
+    """UAV 0 at (−10, −3, 10) would fly to (−10, 3, 10) through UAV 1's start (−10, 1, 10), UAV 1 to (−10, −5, 10)
+    through UAV 0's: each plan the same at every call, no wait helps. Each UAV first hovers only until the other
+    replans (WAIT_STEP: the other may be gone by then), then, still stuck, a whole camera period (5 s; on the old
+    code every hover was 5 s). Near the end of the 16 s budget UAV 1's plan, cut at the budget, stops short of UAV 0:
+    it waits 3.75 s and flies it; UAV 0 then flies its own. Every hover is a flown fallback, every plan not flown is
+    counted once per replan (the repeat is not), and the separation holds."""
+    from ipp.fleet import WAIT_STEP
+
+    world, prior, truth = setup
+    a0, a1, b0, b1 = (-10.0, -3.0, 10.0), (-10.0, 3.0, 10.0), (-10.0, 1.0, 10.0), (-10.0, -5.0, 10.0)
+    planner = ScriptedPlanner({a0: [a1], b0: [b1]}, repeat=True)
+    result = run_fleet(world, planner, prior, truth, 16.0, np.random.default_rng(1), np.random.default_rng(2),
+                       settings=FleetSettings(size=2, starts=((*a0, 0.0), (*b0, 0.0))))
+    hovers = [note for note in result.planner_notes if "fleet: hovered" in note]
+    held = [(note.split(" replan")[0], float(note.split("hovered ")[1].split(" s")[0])) for note in hovers]
+    first, then = [("uav 0", WAIT_STEP), ("uav 1", WAIT_STEP)], [("uav 0", 5.0), ("uav 1", 5.0)]
+    assert held == first + then * 2 + [("uav 0", 5.0)]
+    assert result.planner_notes[len(hovers):] == [
+        "uav 1 replan 4: scripted to (-10.0, -5.0, 10.0)",
+        "uav 1 replan 4: fleet: waited 3.75 s, then flew plan 1: 1 plan(s) came within 0.07 m of another UAV "
+        "(separation 2 m)",
+        "uav 0 replan 5: scripted to (-10.0, 3.0, 10.0)"]
+    assert len(result.rejected) == len(hovers) == 7 and result.meta["rejected_plans"] == 7
+    assert result.min_separation >= 2.0
