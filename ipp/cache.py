@@ -189,12 +189,14 @@ def _module_file(name: str) -> Path | None:
     return None
 
 
-def _imported(name: str, tree: ast.Module) -> set[str]:
-    """The ``ipp`` modules module ``name`` imports anywhere in ``tree`` (function-level imports too):
-    ``from ipp import checks`` names ``ipp.checks``, ``from ipp.cache import cached`` names ``ipp.cache``."""
-    package = name if _module_file(name).name == "__init__.py" else name.rpartition(".")[0]
+@functools.cache
+def _imported(name: str) -> frozenset[str]:
+    """The ``ipp`` modules module ``name`` imports anywhere (function-level imports too): ``from ipp import
+    checks`` names ``ipp.checks``, ``from ipp.cache import cached`` names ``ipp.cache``. Parsed once per process."""
+    path = _module_file(name)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(path.read_bytes())):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -206,12 +208,7 @@ def _imported(name: str, tree: ast.Module) -> set[str]:
             found.update(submodules)
             if len(submodules) < len(node.names):  # some names are attributes of base itself
                 found.add(base)
-    return {module for module in found if _module_file(module) is not None}
-
-
-@functools.cache
-def _tree(module: str) -> ast.Module:
-    return ast.parse(_module_file(module).read_bytes())
+    return frozenset(module for module in found if _module_file(module) is not None)
 
 
 def code_modules(name: str) -> list[str]:
@@ -223,7 +220,7 @@ def code_modules(name: str) -> list[str]:
         module = todo.pop()
         if module not in seen:
             seen.add(module)
-            todo.extend(_imported(module, _tree(module)) - seen)
+            todo.extend(_imported(module) - seen)
     return sorted(seen)
 
 
