@@ -21,12 +21,12 @@ learned in flight (``prior.learn``, :mod:`ipp.learn`); with one UAV and no learn
   close between samples, (v_a + v_b)·Δt/2 with their sampled peak speeds, so the separation holds between
   samples too. A plan that fails is replanned (``fleet.retries`` times, the planner's next random draw); a replan
   that repeats a rejected plan exactly (coverage: its plan is a function of the pose) is no alternative and ends
-  the retries. Then the UAV **waits only as long as the conflict lasts**: it hovers where it is for the shortest
-  wait (a multiple of :data:`WAIT_STEP` s) after which one of its rejected plans keeps the separation, and flies
-  that plan (one commitment: hover, then the plan, checked as a whole). A planner without an alternative waits as
-  long as it must (up to the last other commitment's end: beyond it the others stand still and waiting changes
-  nothing); one with random draws waits at most one camera period, beyond which hovering that period and drawing
-  afresh is the better bet. If no wait helps it hovers until another UAV replans next (at least
+  the retries. Then the UAV **waits only as long as the conflict lasts**: it hovers where it is for the shortest wait
+  (a multiple of :data:`WAIT_STEP` s) after which one of its rejected plans keeps the separation, and flies that plan
+  (one commitment: hover, then the plan, checked as a whole). A planner without an alternative (a retry repeated a
+  plan) waits as long as it must (up to the last other commitment's end: beyond it the others stand still and waiting
+  changes nothing); one with random draws waits at most one camera period, beyond which hovering that period and
+  drawing afresh is the better bet. If no wait helps it hovers until another UAV replans next (at least
   :data:`WAIT_STEP`, at most one camera period, and one camera period if it hovered at its last replan too: two UAVs
   each standing in the other's way take turns in periods, not in WAIT_STEPs; safe by construction: every other plan
   was checked against this UAV waiting there) and replans; a hover that fails raises :class:`SeparationError`
