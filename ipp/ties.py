@@ -21,6 +21,8 @@ rather than what every symmetric tie is.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SCORE_RTOL = 1e-9
@@ -53,6 +55,13 @@ def argleast(scores, rtol: float = SCORE_RTOL) -> int:
     """Index of the smallest of ``scores`` (K,) up to ``rtol`` relative, ties to the lowest index (:func:`argbest`
     of the negated scores)."""
     return argbest(-np.asarray(scores, dtype=np.float64), rtol)
+
+
+def beats(score: float, incumbent: float, rtol: float = SCORE_RTOL) -> bool:
+    """Whether ``score`` is larger than ``incumbent`` by more than ``rtol`` relative: a candidate replaces the
+    best so far (or the greedy plan) only by a real margin, never by round-off (ties keep the incumbent)."""
+    margin = _tolerance(incumbent, rtol) if math.isfinite(incumbent) else 0.0  # −inf: any finite score beats it
+    return bool(score > incumbent + margin)
 
 
 def at_least(values, threshold, atol: float = LENGTH_ATOL):

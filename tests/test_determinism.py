@@ -48,6 +48,13 @@ def test_argbest_edge_cases():
         ties.argbest([np.nan])
 
 
+def test_beats_needs_a_real_margin():
+    """CMA-ES's best-so-far and its plan against the greedy one change only by more than SCORE_RTOL relative."""
+    assert not ties.beats(1.0 + 1e-12, 1.0) and not ties.beats(1.0, 1.0) and ties.beats(1.0 + 1e-6, 1.0)
+    assert ties.beats(-1.0, -1.0 - 1e-6) and not ties.beats(-1.0, -1.0 - 1e-13)
+    assert ties.beats(0.0, -math.inf) and not ties.beats(math.nan, 0.0)
+
+
 def test_thresholds_are_inclusive_up_to_the_tolerance():
     np.testing.assert_array_equal(ties.at_least([0.6 - 1e-12, 0.6 - 1e-6, 0.6], 0.6), [True, False, True])
     np.testing.assert_array_equal(ties.at_most([16 + 1e-12, 16 + 1e-6, 16.0], 16.0), [True, False, True])

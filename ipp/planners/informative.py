@@ -170,7 +170,7 @@ class InformativePlanner:
                     scores.append(1e300)  # ranked last; never the answer
                     continue
                 scores.append(-evaluation.utility)
-                if best_eval is None or evaluation.utility > best_eval.utility:
+                if best_eval is None or ties.beats(evaluation.utility, best_eval.utility):
                     best_x, best_eval = np.array(x), evaluation
             strategy.tell(candidates, scores)
         if best_eval is None:
@@ -213,7 +213,7 @@ class InformativePlanner:
         self.report.cmaes_s = time.perf_counter() - started - self.report.greedy_s
         self.report.optimized, self.report.evaluations = evaluation, count
         greedy_utility = self.report.greedy.utility if np.isfinite(self.report.greedy.utility) else -np.inf
-        if evaluation.utility > greedy_utility:
+        if ties.beats(evaluation.utility, greedy_utility):  # a tie up to round-off flies the greedy plan
             optimized = world.trajectory(waypoints)
             clearance = world.clearance(optimized)
             # scored at the objective's coarser samples, it may collide at the flight check's
