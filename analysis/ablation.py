@@ -226,15 +226,16 @@ def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Swit
 
     Returns (rows, notes): rows with label, base, key, value, the group keys (claims.KEYS), metric, t, n, mean,
     half, direction (−1/0/+1), base_direction (the same cell of the configuration's base; NaN without one) and
-    changed (bool); notes name the configurations without trials. Raises InputError when a configuration's trials
-    differ in settings beyond the switches (two ablations in one folder).
+    changed (bool); notes: the records' :func:`analysis.load.notes`, then the configurations without trials.
+    Raises InputError when a configuration's trials differ in settings beyond the switches (two ablations in one
+    folder).
     """
     claims.check_level(level)
     runs = plan(switches)
     stems = members(records, metadata, switches, runs)
     values = claims.at_requested(stats.trial_values(records, times, METRICS), times)
     values = values[values["stat"] == "value"]
-    frames, notes = [], []
+    frames, notes = [], list(load.notes(records))  # skipped files and mixed provenance first
     for run in runs:
         sub = values[values["stem"].isin(stems[run.label])]
         diffs = claims.paired(sub, "planner", REFERENCE, BASELINES, METRICS, level) if len(sub) else sub.iloc[:0]

@@ -48,14 +48,23 @@ def _values(group: pd.DataFrame, metric: str, stat: str, t: float) -> list[float
     return [claims._trial_value(trial, metric, stat, t) for _, trial in group.groupby("stem", sort=True)]
 
 
+def _group_row(key: tuple) -> dict:
+    """The leading cells of a table row: the group's choices and its settings label (every setting: never pooled)."""
+    return dict(zip(load.GROUP, key, strict=True))
+
+
 def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
+    """One row per group (:data:`analysis.load.GROUP`, every setting): UAVs, budget per UAV and in total, Tr(P) and
+    RMSE at TIMES and at the end (mean ± Student-t 95 % half-width), replan wall times, closest approach and
+    fallbacks."""
     arms = claims.trial_arms(records)
     separation = {row.stem: row.meta.get("min_separation") for row in meta.itertuples()}
     rows = []
-    for (scene, planner, uavs, budget), trials in arms.groupby(["scene", "planner", "uavs", "budget"], sort=True):
+    for key, trials in arms.groupby(load.GROUP, sort=True):
         group = records[records["stem"].isin(trials["stem"])]
-        row = {"scene": scene, "planner": planner, "UAVs": uavs, "B per UAV (s)": f"{budget:g}",
-               "total (s)": f"{uavs * budget:g}", "n": len(trials)}
+        uavs, budget = int(trials["uavs"].max()), float(trials["budget"].max())
+        row = {**_group_row(key), "UAVs": uavs, "B per UAV (s)": f"{budget:g}", "total (s)": f"{uavs * budget:g}",
+               "n": len(trials)}
         for metric, digits in (("trace", 0), ("rmse", 3)):
             label = stats.METRIC_LABELS[metric]
             for t in TIMES:
@@ -72,12 +81,15 @@ def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
 
 
 def learn_table(records: pd.DataFrame) -> pd.DataFrame:
+    """One row per group (every setting: planner, prior, field and the truth's length scale included): fixed or
+    learned, RMSE and NLL at TIMES and averaged over [0, T], the learned σ_f² and l at the end, wall times."""
     arms = claims.trial_arms(records)
     rows = []
-    for (scene, config, learned), trials in arms.groupby(["scene", "config", "learned"], sort=True):
+    for key, trials in arms.groupby(load.GROUP, sort=True):
         group = records[records["stem"].isin(trials["stem"])]
-        budget = float(trials["budget"].iloc[0])
-        row = {"scene": scene, "config": config, "prior": "learned" if learned else "fixed", "n": len(trials)}
+        learned = bool(trials["learned"].any())
+        budget = float(trials["budget"].max())
+        row = {**_group_row(key), "learns": "learned" if learned else "fixed", "n": len(trials)}
         for metric, digits in (("rmse", 3), ("nll", 2)):
             label = stats.METRIC_LABELS[metric]
             for t in TIMES:
@@ -93,9 +105,11 @@ def learn_table(records: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def markdown(table: pd.DataFrame) -> str:
+def markdown(table: pd.DataFrame, notes=()) -> str:
+    """``table`` as a Markdown table, after one "**warning:**" line per note (:func:`analysis.load.notes`)."""
     head = list(table.columns)
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out = [f"**warning:** {note}" for note in notes] + ([""] if notes else [])
+    out += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     out += ["| " + " | ".join(str(v).replace("|", "\\|") for v in row) + " |" for row in table.itertuples(index=False)]
     return "\n".join(out) + "\n"
 
@@ -145,25 +159,32 @@ def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
     import matplotlib.pyplot as plt
 
     metrics = ("trace", "rmse")
-    arms = claims.trial_arms(records).drop_duplicates(["planner", "config"])
-    shape = {(a.planner, a.config): (int(a.uavs), float(a.budget)) for a in arms.itertuples()}
+    arms = claims.trial_arms(records).groupby(load.GROUP, sort=True).agg(uavs=("uavs", "max"),
+                                                                         budget=("budget", "max"))
+    shape = {key: (int(a.uavs), float(a.budget)) for key, a in zip(arms.index, arms.itertuples(), strict=True)}
     bands = stats.band(stats.resample(records, 1.0, metrics), metrics)
     planners = sorted(bands["planner"].unique())
+    # A curve per group: its label names the choices and settings beyond UAVs and budget that vary in the figure.
+    varying = [c for c in ("experiment", "field", "prior") if bands[c].nunique() > 1]
     figure, axes = plt.subplots(len(metrics), len(planners), figsize=(4.0 * len(planners), 3.0 * len(metrics)),
                                 squeeze=False, sharex=True, sharey="row")
     for column, planner in enumerate(planners):
         mine = bands[bands["planner"] == planner]
-        whole = max(budget for (p, _), (_, budget) in shape.items() if p == planner)
-        configs = sorted(mine["config"].unique(), key=lambda c: (shape[planner, c][0], -shape[planner, c][1]))
+        keys = sorted({k for k in shape if k[4] == planner}, key=lambda k: (shape[k][0], -shape[k][1], k))
+        whole = max(shape[k][1] for k in keys)
         for row, metric in enumerate(metrics):
             axis = axes[row][column]
-            for config in configs:
-                uavs, budget = shape[planner, config]
-                curve = mine[(mine["metric"] == metric) & (mine["config"] == config)]
+            for key in keys:
+                uavs, budget = shape[key]
+                curve = mine[(mine["metric"] == metric)
+                             & np.logical_and.reduce([mine[c] == v for c, v in zip(load.GROUP, key, strict=True)])]
                 colour = f"C{(uavs - 1) % 10}"
                 dashed = budget < whole
+                rest = claims.without_arm_keys(key[5], ("fleet.size", "budget"))
+                extra = " ".join([*(str(v) for c, v in zip(load.GROUP, key, strict=False) if c in varying),
+                                  *([f"[{rest}]"] if rest else [])])
                 axis.plot(curve["t"], curve["mean"], color=colour, linestyle="--" if dashed else "-",
-                          label=f"{uavs} × {budget:g} s")
+                          label=f"{uavs} × {budget:g} s" + (f" {extra}" if extra else ""))
                 if dashed:  # its curve runs under the solid one of its colour until B/N: mark where it ends
                     axis.plot(curve["t"].iloc[-1:], curve["mean"].iloc[-1:], "o", color=colour, markersize=4)
                 axis.fill_between(curve["t"], curve["lo"], curve["hi"], color=colour, alpha=0.15)
@@ -202,7 +223,7 @@ def main(argv=None) -> int:
                                 for c in learned["config"].unique() if "field.lengthscale=" in c})
                 _curves(learned, ("variance_hat", "lengthscale_hat"), out / f"learned_{scene}.png",
                         f"learned hyperparameters, {scene} (truth's l dashed)", truth)
-    text = markdown(table)
+    text = markdown(table, load.notes(records))
     print(text)
     return claims.write_output("--out", out / f"{args.experiment}.md", text)
 

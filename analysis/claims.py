@@ -23,9 +23,18 @@ Beyond the paper (issue 16), when the results hold the arms:
   time-average over [0, T] (stat ``average``; NLL can be negative, so no normalised area).
 
 Verdicts: ``holds`` when the CI lies entirely on the claimed side of 0 (< 0 for every claim here), ``fails`` when it
-lies entirely on the other side, ``inconclusive`` when it includes 0 (or is undefined: n < 2). A claim is listed
-only where the results hold both arms; requested times beyond a group's horizon are skipped (not clipped). Groups
-are the loader's (:data:`analysis.load.GROUP`, settings included): configurations are never pooled.
+lies entirely on the other side, ``inconclusive`` when it includes 0 (or is undefined: n < 2).
+
+``by construction`` instead of a verdict, listed apart and not counted: a Tr(P) claim that cannot fail. With fixed
+hyperparameters the Kalman update only subtracts variance, and Tr(P) depends only on which images were taken (R
+depends on the range only), never on the values read: so Tr(P) is lower, or equal, whenever one arm's images up
+to its time include the other's (:func:`sees_more`). That is Fig. 8's "Tr(P) falls" of every group that does not
+learn its hyperparameters (the images up to T include those up to 0), and a fleet claim at a time before the
+fleet's UAV 0 left the single UAV's path (it plans first, from the same map and draws). With learned
+hyperparameters (``prior.learn=true``) the prior itself changes in flight and every claim is a verdict.
+
+A claim is listed only where the results hold both arms; requested times beyond a group's horizon are skipped (not
+clipped). Groups are the loader's (:data:`analysis.load.GROUP`, settings included): configurations are never pooled.
 
 Output, one line per claim, then a count::
 
@@ -51,6 +60,8 @@ import pandas as pd
 from . import load, stats
 
 VERDICTS = ("holds", "fails", "inconclusive")
+BY_CONSTRUCTION = "by construction"
+"""The verdict column of a claim that cannot fail (module docstring): listed apart, not counted as a verdict."""
 LOWER = -1
 """The claimed side of every paper claim here: the difference is below 0 (the claimed better arm is lower)."""
 FIG4 = ("Fig.4", "planner", "ipp", ("coverage", "random"), ("trace", "rmse"))
@@ -60,7 +71,8 @@ FIG8_METRICS = ("trace", "rmse")
 KEYS = [*load.GROUP, "baseline", "baseline_config"]
 """Group keys of a claim: the claimed arm's GROUP (for Fig. 8 the group itself), the rival and its settings label
 ("" for Fig. 8)."""
-COLUMNS = ["verdict", "figure", "claim", "metric", "stat", "t", "mean", "half", "lo", "hi", "n", "level", *KEYS]
+COLUMNS = ["verdict", "figure", "claim", "metric", "stat", "t", "mean", "half", "lo", "hi", "n", "level", *KEYS,
+           "by_construction"]
 
 
 class InputError(ValueError):
@@ -141,38 +153,49 @@ def _paired_claims(values: pd.DataFrame, level: float) -> list[dict]:
     return out
 
 
+def learning_groups(records: pd.DataFrame) -> set[tuple]:
+    """GROUP keys of the groups that learn their hyperparameters in flight (a trial recorded ``variance_hat``)."""
+    if "variance_hat" not in records:
+        return set()
+    learned = records[records["variance_hat"].notna()]
+    return set(learned.drop_duplicates(load.GROUP)[load.GROUP].itertuples(index=False, name=None))
+
+
 def _mission_claims(records: pd.DataFrame, level: float) -> tuple[list[dict], int]:
     changes = mission_changes(records)
     summary = stats.summarise(changes, level)
+    learning = learning_groups(records)
     out = [{**{k: r[k] for k in load.GROUP}, "baseline": "", "baseline_config": "", "figure": "Fig.8",
             "claim": f"{r['planner']} falls", "metric": r["metric"], "stat": r["stat"], "t": float(r["t"]),
-            "mean": float(r["mean"]), "half": float(r["half"]), "n": int(r["n"])}
+            "mean": float(r["mean"]), "half": float(r["half"]), "n": int(r["n"]),
+            "by_construction": r["metric"] == "trace" and tuple(r[k] for k in load.GROUP) not in learning}
            for _, r in summary.iterrows()]
     return out, undefined_values(changes)
 
 
 FLEET, LEARN = "Fleet", "Learn"
-ARM_KEYS = ("fleet.", "budget", "prior.learn")
-"""Settings that define the arms of the Fleet and Learn claims (dotted prefixes of the records' config labels)."""
+IMAGE_POSE = ["x", "y", "z", "yaw"]
+POSE_DECIMALS = 9  # m and rad: equal poses are bit-equal here (one code path computes both); rounding only merges
 
 
-def _rest(config: str) -> str:
-    """A config label ("budget=60, fleet.size=2, x=1") without the keys of :data:`ARM_KEYS` ("x=1")."""
+def without_arm_keys(config: str, keys: Sequence[str]) -> str:
+    """A settings label ("budget=60, fleet.size=2, x=1") without ``keys`` ("x=1"): for legends that show the arm
+    keys otherwise; labels never group trials (the loader's GROUP does)."""
     parts = [p for p in str(config or "").split(", ") if p]
-    return ", ".join(p for p in parts if not p.split("=", 1)[0].startswith(ARM_KEYS))
+    return ", ".join(p for p in parts if p.split("=", 1)[0] not in keys)
 
 
 def trial_arms(records: pd.DataFrame) -> pd.DataFrame:
-    """One row per trial: CHOICES, config, seed, trial, stem, ``budget``, ``uavs`` (1 + the largest ``uav``; 1 for
-    records without the column), ``learned`` (any ``variance_hat`` recorded) and ``rest`` (:func:`_rest`)."""
-    keys = [*load.CHOICES, "config", "seed", "trial", "stem", "budget"]
+    """One row per trial: CHOICES, config, seed, trial, stem, ``budget``, ``pair_fleet`` and ``pair_learn`` (the
+    settings without what those comparisons vary, :data:`analysis.load.PAIR_DIMENSIONS`), ``uavs`` (1 + the
+    largest ``uav``; 1 for records without the column) and ``learned`` (any ``variance_hat`` recorded)."""
+    keys = [*load.CHOICES, "config", "seed", "trial", "stem", "budget", "pair_fleet", "pair_learn"]
     frame = records.assign(uav=records["uav"] if "uav" in records else 0,
                            variance_hat=records["variance_hat"] if "variance_hat" in records else np.nan)
     trials = frame.groupby(keys, sort=True, dropna=False).agg(uavs=("uav", "max"), learned=("variance_hat", "count"))
     trials = trials.reset_index()
     trials["uavs"] = trials["uavs"].fillna(0).astype(int) + 1
     trials["learned"] = trials["learned"] > 0
-    trials["rest"] = trials["config"].map(_rest)
     return trials
 
 
@@ -185,9 +208,26 @@ def _trial_value(trial: pd.DataFrame, metric: str, stat: str, t: float) -> float
     return float(stats.zoh(series_t, series_y, [t])[0])
 
 
-def _arm_rows(records, pairs, figure, claim, metrics, points, level, config_a, config_b, baseline) -> list[dict]:
+def sees_more(a: pd.DataFrame, b: pd.DataFrame, t_a: float, t_b: float) -> bool:
+    """Whether trial ``a``'s images up to ``t_a`` include (as a multiset of poses x, y, z, yaw) trial ``b``'s up to
+    ``t_b``: then, with fixed hyperparameters, Tr(P) of ``a`` at ``t_a`` is at most ``b``'s at ``t_b`` whatever the
+    planners (module docstring). False when a record lacks a pose."""
+    def poses(trial: pd.DataFrame, t: float) -> pd.Series:
+        if any(c not in trial for c in IMAGE_POSE):
+            return pd.Series(dtype="int64")
+        rows = trial.loc[trial["t"] <= t, IMAGE_POSE].round(POSE_DECIMALS)
+        return rows.value_counts() if not rows.isna().any(axis=None) else pd.Series(dtype="int64")
+
+    mine, theirs = poses(a, t_a), poses(b, t_b)
+    return len(theirs) > 0 and bool((mine.reindex(theirs.index, fill_value=0) >= theirs).all())
+
+
+def _arm_rows(records, pairs, figure, claim, metrics, points, level, config_a, config_b, baseline,
+              learning=False) -> list[dict]:
     """Claims from ``pairs`` [(stem A, stem B)]: for each metric and (stat, t_A, t_B) of ``points``, the mean paired
-    difference A − B with its Student-t half-width."""
+    difference A − B with its Student-t half-width; a Tr(P) claim is ``by_construction`` when neither arm learns
+    (``learning``) and every A trial :func:`sees_more` than its B trial up to those times (the whole horizon t_A
+    for the normalised area)."""
     by_stem = dict(tuple(records.groupby("stem", sort=False)))
     out = []
     for metric in metrics:
@@ -198,9 +238,11 @@ def _arm_rows(records, pairs, figure, claim, metrics, points, level, config_a, c
             if len(diffs) == 0:
                 continue
             half = stats.ci_halfwidth(diffs, level) if len(diffs) > 1 else float("nan")
+            construction = metric == "trace" and not learning and all(
+                sees_more(by_stem[a], by_stem[b], t_a, t_b) for a, b in pairs)
             out.append({"figure": figure, "claim": claim, "metric": metric, "stat": stat, "t": float(t_a),
                         "mean": float(diffs.mean()), "half": float(half), "n": len(diffs), "config": config_a,
-                        "baseline": baseline, "baseline_config": config_b})
+                        "baseline": baseline, "baseline_config": config_b, "by_construction": construction})
     return out
 
 
@@ -208,49 +250,51 @@ def _points(times: Sequence[float], horizon: float, last: str) -> list[tuple[str
     return [("value", float(t), float(t)) for t in times if t <= horizon + 1e-9] + [(last, horizon, horizon)]
 
 
+def _matched(a: pd.DataFrame, b: pd.DataFrame, dimension: str) -> list[tuple[str, str]]:
+    """(stem A, stem B) of the trials of arms A and B with equal seed, trial and ``pair_<dimension>`` (every
+    setting equal but what the comparison varies)."""
+    joined = a.merge(b, on=["seed", "trial", f"pair_{dimension}"], suffixes=("_a", "_b"))
+    return list(zip(joined["stem_a"], joined["stem_b"], strict=True))
+
+
 def beyond_claims(records: pd.DataFrame, times: Sequence[float], level: float) -> list[dict]:
     """The Fleet and Learn claims of the module docstring, rows as :func:`evaluate` builds them (GROUP keys of the
-    claimed arm A)."""
+    claimed arm A). Arms are the loader's groups (every setting): a fleet group pairs with a one-UAV group whose
+    settings differ only in ``fleet.size`` and ``budget`` (``pair_fleet``), a learning group with a fixed one whose
+    settings differ only in ``prior.learn`` (``pair_learn``), trial by trial (seed, trial)."""
     arms = trial_arms(records)
     out = []
-    for key, group in arms.groupby([*load.CHOICES, "rest"], sort=True):
-        base = dict(zip([*load.CHOICES, "rest"], key, strict=True))
-
-        def matched(a: pd.DataFrame, b: pd.DataFrame) -> list[tuple[str, str]]:
-            joined = a.merge(b, on=["seed", "trial"], suffixes=("_a", "_b"))
-            return list(zip(joined["stem_a"], joined["stem_b"], strict=True))
-
-        def label(frame: pd.DataFrame) -> str:
-            return str(frame["config"].iloc[0])
-
-        fixed = group[~group["learned"]]
-        single = fixed[fixed["uavs"] == 1]
-        for (uavs, budget), fleet in fixed[fixed["uavs"] > 1].groupby(["uavs", "budget"], sort=True):
-            same = single[np.isclose(single["budget"], budget)]
-            if len(same) and (pairs := matched(fleet, same)):
-                out += [{**base, **r} for r in _arm_rows(records, pairs, FLEET, f"{uavs} UAVs < 1 UAV",
-                                                          ("trace", "rmse"), _points(times, budget, "area"), level,
-                                                          label(fleet), label(same), "1 UAV")]
-            total = single[np.isclose(single["budget"], uavs * budget)]
-            if len(total) and (pairs := matched(fleet, total)):
-                out += [{**base, **r} for r in _arm_rows(records, pairs, FLEET, f"{uavs} UAVs × B/{uavs} < 1 UAV × B",
-                                                          ("trace", "rmse"), [("end", budget, uavs * budget)], level,
-                                                          label(fleet), label(total), "1 UAV × B")]
-        for (uavs, budget), learned in group[group["learned"]].groupby(["uavs", "budget"], sort=True):
-            same = fixed[(fixed["uavs"] == uavs) & np.isclose(fixed["budget"], budget)]
-            if len(same) and (pairs := matched(learned, same)):
-                out += [{**base, **r} for r in _arm_rows(records, pairs, LEARN, "learned < fixed", ("rmse", "nll"),
-                                                          _points(times, budget, "average"), level, label(learned),
-                                                          label(same), "fixed")]
-    for row in out:
-        row.pop("rest")
+    for key, group in arms.groupby(load.CHOICES, sort=True):
+        base = dict(zip(load.CHOICES, key, strict=True))
+        single = group[group["uavs"] == 1]
+        for (config, uavs, budget, learns), fleet in group[group["uavs"] > 1].groupby(
+                ["config", "uavs", "budget", "learned"], sort=True):
+            for (other, one_budget), one in single.groupby(["config", "budget"], sort=True):
+                if np.isclose(one_budget, budget):
+                    claim, points, name = f"{uavs} UAVs < 1 UAV", _points(times, budget, "area"), "1 UAV"
+                elif np.isclose(one_budget, uavs * budget):
+                    claim, points, name = f"{uavs} UAVs × B/{uavs} < 1 UAV × B", [("end", budget, one_budget)], \
+                        "1 UAV × B"
+                else:
+                    continue
+                if pairs := _matched(fleet, one, "fleet"):
+                    out += [{**base, **r} for r in _arm_rows(records, pairs, FLEET, claim, ("trace", "rmse"), points,
+                                                              level, config, other, name, learning=learns)]
+        for config, learned in group[group["learned"]].groupby("config", sort=True):
+            for other, fixed in group[~group["learned"]].groupby("config", sort=True):
+                if pairs := _matched(learned, fixed, "learn"):
+                    budget = float(learned["budget"].iloc[0])
+                    out += [{**base, **r} for r in _arm_rows(records, pairs, LEARN, "learned < fixed",
+                                                              ("rmse", "nll"), _points(times, budget, "average"),
+                                                              level, config, other, "fixed", learning=True)]
     return out
 
 
 def evaluate(records: pd.DataFrame, times: Iterable[float] = stats.DEFAULT_TIMES,
              level: float = 0.95) -> tuple[pd.DataFrame, int]:
     """Every testable claim of the records (a `load.load_results` table) as a table of COLUMNS, and the number of
-    per-trial values left out because they are undefined (NaN).
+    per-trial values left out because they are undefined (NaN). A claim that cannot fail has verdict
+    :data:`BY_CONSTRUCTION` (and ``by_construction`` True).
 
     Rows are sorted by figure, group, claim, metric, stat and time; `lo`/`hi` are mean ∓ half.
     """
@@ -263,13 +307,15 @@ def evaluate(records: pd.DataFrame, times: Iterable[float] = stats.DEFAULT_TIMES
     rows += beyond_claims(records, times, level)
     undefined += undefined_values(values)
     table = pd.DataFrame(rows, columns=[c for c in COLUMNS if c not in ("verdict", "lo", "hi", "level")])
+    table["by_construction"] = table["by_construction"].eq(True)  # absent (paired claims): a verdict
     table["lo"], table["hi"] = table["mean"] - table["half"], table["mean"] + table["half"]
-    table["verdict"] = [verdict(m, h) for m, h in zip(table["mean"], table["half"], strict=True)]
+    table["verdict"] = [BY_CONSTRUCTION if c else verdict(m, h)
+                        for m, h, c in zip(table["mean"], table["half"], table["by_construction"], strict=True)]
     table["level"] = level
     stat_order = table["stat"].map({"value": 0, "area": 1, "change": 2, "average": 3, "end": 4})
     table = table.assign(_s=stat_order, _m=table["metric"].map({"trace": 0, "rmse": 1, "nll": 2}))
-    order = ["figure", "experiment", "scene", "field", "prior", "planner", "config", "baseline", "baseline_config",
-             "_m", "_s", "t"]
+    order = ["by_construction", "figure", "experiment", "scene", "field", "prior", "planner", "config", "baseline",
+             "baseline_config", "_m", "_s", "t"]
     table = table.sort_values(order, kind="stable").drop(columns=["_s", "_m"]).reset_index(drop=True)
     table["n"] = table["n"].astype("int64")
     return table[COLUMNS], undefined
@@ -348,8 +394,7 @@ def cells(row: pd.Series | dict) -> list[str]:
             group_label(row)]
 
 
-def lines(table: pd.DataFrame) -> list[str]:
-    """One aligned text line per claim (columns separated by two spaces)."""
+def _aligned(table: pd.DataFrame) -> list[str]:
     rows = [cells(r) for _, r in table.iterrows()]
     if not rows:
         return []
@@ -357,29 +402,54 @@ def lines(table: pd.DataFrame) -> list[str]:
     return ["  ".join([*(c.ljust(w) for c, w in zip(r[:-1], widths, strict=True)), r[-1]]).rstrip() for r in rows]
 
 
+CONSTRUCTION_HEAD = ("by construction (cannot fail, not verdicts: Tr(P) with fixed hyperparameters only falls as "
+                     "images are added):")
+
+
+def lines(table: pd.DataFrame) -> list[str]:
+    """One aligned text line per claim (columns separated by two spaces): the verdicts, then, under
+    :data:`CONSTRUCTION_HEAD`, the claims that hold by construction."""
+    apart = table["by_construction"] if "by_construction" in table else pd.Series(False, index=table.index)
+    rest = _aligned(table[apart])
+    return _aligned(table[~apart]) + ([CONSTRUCTION_HEAD, *rest] if rest else [])
+
+
 def footer(table: pd.DataFrame, undefined: int = 0) -> str:
-    """"N claims testable: a hold, b fail, c inconclusive (95 % CI, Student t with n − 1 dof)" (+ undefined)."""
+    """"N claims testable: a hold, b fail, c inconclusive (95 % CI, Student t with n − 1 dof)" (+ the claims that
+    hold by construction, not counted; + undefined)."""
     level = float(table["level"].iloc[0]) if len(table) else None
+    apart = int((table["verdict"] == BY_CONSTRUCTION).sum()) if len(table) else 0
     counts = table["verdict"].value_counts() if len(table) else pd.Series(dtype="int64")
-    text = (f"{len(table)} claims testable: {counts.get('holds', 0)} hold, {counts.get('fails', 0)} fail, "
+    text = (f"{len(table) - apart} claims testable: {counts.get('holds', 0)} hold, {counts.get('fails', 0)} fail, "
             f"{counts.get('inconclusive', 0)} inconclusive")
     if level is not None:
         text += f" ({level:.0%} CI of the mean paired per-trial difference, Student t with n − 1 dof)"
+    if apart:
+        text += f"; {apart} more hold by construction (listed apart, not verdicts)"
     if undefined:
         text += f"; {undefined} per-trial values were undefined (no record at t = 0) and left out"
     return text
 
 
-def markdown(table: pd.DataFrame, undefined: int = 0) -> str:
-    """The claims as a Markdown table (the same fields as :func:`lines`), then the count line."""
+def markdown(table: pd.DataFrame, undefined: int = 0, notes: Sequence[str] = ()) -> str:
+    """The claims as Markdown tables (the same fields as :func:`lines`): the verdicts, then the claims that hold
+    by construction; then the count line. ``notes`` (:func:`analysis.load.notes`) come first as warning lines."""
     head = ["verdict", "figure", "claim", "metric", "stat", "Δ (mean ± CI)", "n", "group"]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for _, r in table.iterrows():
-        c = cells(r)
-        c[5] = c[5].removeprefix("Δ = ")
-        c[6] = str(r["n"])
-        out.append("| " + " | ".join(x.replace("|", "\\|") for x in c) + " |")
-    return "\n".join([*out, "", footer(table, undefined)]) + "\n"
+
+    def rows(part: pd.DataFrame) -> list[str]:
+        out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for _, r in part.iterrows():
+            c = cells(r)
+            c[5] = c[5].removeprefix("Δ = ")
+            c[6] = str(r["n"])
+            out.append("| " + " | ".join(x.replace("|", "\\|") for x in c) + " |")
+        return out
+
+    apart = table["verdict"] == BY_CONSTRUCTION
+    text = [f"**warning:** {note}" for note in notes] + ([""] if notes else []) + rows(table[~apart])
+    if apart.any():
+        text += ["", CONSTRUCTION_HEAD, "", *rows(table[apart])]
+    return "\n".join([*text, "", footer(table, undefined)]) + "\n"
 
 
 def _plain(value):
@@ -450,6 +520,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (InputError, load.NoResultsError, load.MixingError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    for note in load.notes(records):
+        print(f"warning: {note}")
     for line in lines(table):
         print(line)
     print(footer(table, undefined))

@@ -347,9 +347,10 @@ def png_bytes(fig: Figure, dpi: int = 110) -> bytes:
     return buf.getvalue()
 
 
-def write_summary(summary: pd.DataFrame, out_dir: Path) -> tuple[list[Path], str]:
-    """summary.csv (tidy, SUMMARY_COLUMNS) and summary.md; returns the paths and the markdown text."""
-    text = stats.summary_markdown(summary)
+def write_summary(summary: pd.DataFrame, out_dir: Path, notes: Sequence[str] = ()) -> tuple[list[Path], str]:
+    """summary.csv (tidy, SUMMARY_COLUMNS) and summary.md (``notes`` first: :func:`analysis.load.notes`); returns
+    the paths and the markdown text."""
+    text = stats.summary_markdown(summary, notes)
     csv, md = out_dir / "summary.csv", out_dir / "summary.md"
     summary.to_csv(csv, index=False)
     md.write_text(text)
@@ -357,10 +358,11 @@ def write_summary(summary: pd.DataFrame, out_dir: Path) -> tuple[list[Path], str
 
 
 def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float) -> Path:
-    """claims.md beside summary.md: `analysis.claims.markdown` of the claims the records can test."""
+    """claims.md beside summary.md: `analysis.claims.markdown` of the claims the records can test, after the
+    records' :func:`analysis.load.notes`."""
     table, undefined = claims.evaluate(records, times, level)
     path = out_dir / "claims.md"
-    path.write_text(claims.markdown(table, undefined))
+    path.write_text(claims.markdown(table, undefined, load.notes(records)))
     return path
 
 
@@ -389,6 +391,8 @@ def run(args: argparse.Namespace) -> list[Path]:
     out = args.out or args.results_dir / "_figures"
     out.mkdir(parents=True, exist_ok=True)
     print(f"loaded {records['stem'].nunique()} trials ({len(records)} records) from {args.results_dir}")
+    for note in load.notes(records):  # the figures' log: what their curves leave out or mix
+        print(f"warning: {note}")
     failed = load.failed_trials(args.results_dir)
     if failed:
         print(f"note: {len(failed)} failed trial(s) in _failed/ are not in the figures")
@@ -400,7 +404,7 @@ def run(args: argparse.Namespace) -> list[Path]:
                 print(f"note: {note}")
             written += save(fig, out, name)
     summary = stats.summary_table(records, args.times, args.level, args.reference, args.baselines)
-    paths, text = write_summary(summary, out)
+    paths, text = write_summary(summary, out, load.notes(records))
     written += paths
     print(text)
     written.append(write_claims(records, out, args.times, args.level))

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 CHOICES = ["experiment", "scene", "field", "prior", "planner"]
@@ -37,20 +38,25 @@ CHOICES = ["experiment", "scene", "field", "prior", "planner"]
 GROUP = [*CHOICES, "config"]
 """Columns that identify a group of trials that differ only by seed/trial (one curve in a figure): the choices
 and the label of their settings (see the module docstring)."""
-NOT_SETTINGS = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records", "seed")
-"""Top-level config keys that are not settings: ipp.sweep.HASH_EXCLUDED (which trial, where, how to run it),
-plus the seed, which with the trial index identifies a trial's random draws (trials of several seeds form one
-sample; pairing matches on both)."""
-RESTATED = ("options",)
-"""Top-level config nodes whose recorded leaves restate settings of a group (ipp.sweep.OPTIONS: a trial records
-``options.greedy_time`` only when its ``planner.greedy_time`` reads it, with the same value): left out of the pair
-keys, where they would keep ipp (options.greedy_time) from pairing with coverage (options.viewpoints)."""
-PAIR_DIMENSIONS = ("planner", "prior")
-"""Paired comparisons vary one of these; column ``pair_<dimension>`` hashes a trial's settings without that
-config group's keys, so two trials may pair only when it is equal (their settings differ only there)."""
+NOT_SETTINGS_KEY = "not_settings"
+"""Metadata key of the top-level config keys that are not settings (which trial, where, how to run it, and the
+seed, which with the trial index identifies a trial's random draws): the sweep records its ``ipp.sweep.NOT_SETTINGS``
+in every trial; files written before that fall back to the installed ``ipp.sweep.NOT_SETTINGS``."""
+ARM_NODES = ("options",)
+"""Top-level config nodes whose leaves a trial records only when its own option reads them (ipp.sweep.OPTIONS: ipp
+records ``options.greedy_time``, coverage ``options.viewpoints``): pairs compare them where both trials record them."""
+PAIR_DIMENSIONS = {"planner": ("planner",), "prior": ("prior",), "fleet": ("fleet.size", "budget"),
+                   "learn": ("prior.learn",)}
+"""What a paired comparison varies → the settings it lets differ. Column ``pair_<dimension>`` hashes a trial's
+settings without those keys (:func:`_loose`): two trials may pair only when it is equal. For a config group
+(planner, prior) the hash also leaves out :data:`ARM_NODES`, and :func:`arms_agree` then compares the leaves of
+that group and of ARM_NODES that both trials record (``options.max_range``: ipp at 12 m never pairs with random at
+16 m)."""
+ARM_COLUMN = "arm_settings"
+"""Per-trial column: canonical JSON of the trial's settings under the pairing groups and :data:`ARM_NODES`."""
 
 STR_COLUMNS = ["experiment", "scene", "field", "prior", "planner", "config_hash", "code_version", "setting",
-               *(f"pair_{d}" for d in PAIR_DIMENSIONS)]
+               "numeric_env_id", *(f"pair_{d}" for d in PAIR_DIMENSIONS)]
 INT_COLUMNS = ["trial", "seed", "n_seen", "replan"]
 FLOAT_COLUMNS = ["t", "trace", "rmse", "nll", "x", "y", "z", "yaw", "observed_fraction", "path_length", "clearance",
                  "plan_s", "fallbacks"]
@@ -58,8 +64,10 @@ REQUIRED = [*CHOICES, "trial", "seed", "t", "trace", "rmse"]
 
 META_KEY = b"ipp"
 META_FIELDS = ["config_hash", "code_version", "git_sha", "status", "wall_s", "budget", "fallbacks",
-               "prior_min_eigenvalue", "prior_correction"]
+               "prior_min_eigenvalue", "prior_correction", "numeric_env_id"]
 UNKNOWN_VERSION = "unknown"  # code_version of a trial recorded before the sweep wrote one
+UNRECORDED = "unrecorded"  # numeric_env_id / a package version of a trial recorded before the sweep wrote one
+PACKAGES_KEY = "versions"  # metadata: {package: version} of the packages that change results (ipp.sweep.PACKAGES)
 
 
 class MixingError(ValueError):
@@ -133,12 +141,28 @@ def plain_dtypes(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
+def not_settings(meta: dict) -> tuple[str, ...]:
+    """The top-level config keys of a trial that are not settings: its metadata's ``not_settings`` list; for a
+    file written before the sweep recorded it, the installed ``ipp.sweep.NOT_SETTINGS`` (imported only then:
+    analysis reads records, and imports ipp for nothing else)."""
+    recorded = meta.get(NOT_SETTINGS_KEY)
+    if recorded is None:
+        from ipp.sweep import NOT_SETTINGS  # old files only; never at import time
+
+        return tuple(NOT_SETTINGS)
+    if not (isinstance(recorded, list) and all(isinstance(k, str) for k in recorded)):
+        raise ValueError(f"metadata {NOT_SETTINGS_KEY}={recorded!r}, expected a list of config keys")
+    return tuple(recorded)
+
+
 def settings(meta: dict) -> dict[str, str]:
     """A trial's settings: its recorded resolved ``config`` flattened to dotted keys → canonical JSON of the value,
-    without :data:`NOT_SETTINGS`. A trial without a recorded config falls back to ``{"config_hash": ...}``."""
+    without the keys that are not settings (:func:`not_settings`). A trial without a recorded config falls back
+    to ``{"config_hash": ...}``."""
     config = meta.get("config")
     if not isinstance(config, dict):
         return {"config_hash": json.dumps(str(meta.get("config_hash", "")))}
+    excluded = not_settings(meta)
     flat: dict[str, str] = {}
 
     def walk(node, prefix: str) -> None:
@@ -149,7 +173,7 @@ def settings(meta: dict) -> dict[str, str]:
             flat[prefix[:-1]] = json.dumps(node, sort_keys=True, default=str)
 
     for key, value in config.items():
-        if key not in NOT_SETTINGS:
+        if key not in excluded:
             walk(value, f"{key}.")
     return flat
 
@@ -158,8 +182,42 @@ def _digest(flat: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _without(flat: dict[str, str], *groups: str) -> dict[str, str]:
-    return {k: v for k, v in flat.items() if not any(k == g or k.startswith(f"{g}.") for g in groups)}
+def _under(key: str, prefixes: tuple[str, ...]) -> bool:
+    return any(key == p or key.startswith(f"{p}.") for p in prefixes)
+
+
+def _without(flat: dict[str, str], *keys: str) -> dict[str, str]:
+    """``flat`` without the keys equal to or under any of ``keys`` (dotted: "planner" drops "planner._target_")."""
+    return {k: v for k, v in flat.items() if not _under(k, keys)}
+
+
+def _is_group(dimension: str) -> bool:
+    """Whether a PAIR_DIMENSIONS entry compares options of a config group (planner, prior), not leaf settings."""
+    return PAIR_DIMENSIONS[dimension] == (dimension,)
+
+
+def _loose(dimension: str) -> tuple[str, ...]:
+    """The keys ``pair_<dimension>`` leaves out: what the comparison varies, and for a config group also
+    :data:`ARM_NODES` (compared by :func:`arms_agree` where both arms record them)."""
+    return (*PAIR_DIMENSIONS[dimension], *(ARM_NODES if _is_group(dimension) else ()))
+
+
+def _arm_settings(flat: dict[str, str]) -> str:
+    """:data:`ARM_COLUMN` of a trial: its settings under the config groups of PAIR_DIMENSIONS and ARM_NODES."""
+    loose = tuple(key for d in PAIR_DIMENSIONS if _is_group(d) for key in _loose(d))
+    return json.dumps({k: v for k, v in flat.items() if _under(k, loose)}, sort_keys=True)
+
+
+def arms_agree(a: str, b: str, dimension: str) -> bool:
+    """Whether two trials' :data:`ARM_COLUMN` values allow pairing them across ``dimension`` (their ``pair_``
+    hashes being equal): every leaf of the dimension's keys and of :data:`ARM_NODES` that both record is equal,
+    except the dimension's ``_target_`` (what differs: ipp vs random). A leaf only one records is that arm's own."""
+    if not _is_group(dimension):
+        raise ValueError(f"dimension={dimension!r}: arms_agree compares config groups "
+                         f"({', '.join(d for d in PAIR_DIMENSIONS if _is_group(d))})")
+    left, right = json.loads(a), json.loads(b)
+    return all(left[k] == right[k] for k in left.keys() & right.keys()
+               if _under(k, _loose(dimension)) and k != f"{dimension}._target_")
 
 
 def _show(value: str | None) -> str:
@@ -201,7 +259,10 @@ def _read(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
     df["fallbacks"] = float(fallbacks) if fallbacks is not None else np.nan
     df["setting"] = _digest(flat)
     for dimension in PAIR_DIMENSIONS:
-        df[f"pair_{dimension}"] = _digest(_without(flat, dimension, *RESTATED))
+        df[f"pair_{dimension}"] = _digest(_without(flat, *_loose(dimension)))
+    df[ARM_COLUMN] = _arm_settings(flat)
+    df["numeric_env_id"] = str(meta.get("numeric_env_id") or UNRECORDED)
+    df["packages"] = json.dumps(meta.get(PACKAGES_KEY) or {}, sort_keys=True)
     # A stable sort keeps the writer's order among equal times: "last record with t <= g" stays well defined.
     return plain_dtypes(df.sort_values("t", kind="stable").reset_index(drop=True)), flat
 
@@ -210,7 +271,9 @@ def read_trial(path: str | Path) -> pd.DataFrame:
     """One trial's records (R rows, one per image) sorted by t, with added per-trial columns from its metadata:
     `stem` (str), `budget` (float64 flight budget in s, NaN when absent), `code_version` (str, "unknown" when
     absent), `fallbacks` (float64 count of planner fallbacks, NaN when not recorded), `setting` (str, hash of
-    :func:`settings`) and `pair_planner` / `pair_prior` (hash of the settings without that group)."""
+    :func:`settings`), `pair_<dimension>` per PAIR_DIMENSIONS (hash of the settings without what it varies),
+    ARM_COLUMN (:func:`arms_agree`), `numeric_env_id` (str, "unrecorded" when absent) and `packages` (JSON of the
+    recorded package versions, "{}" when absent)."""
     return _read(Path(path))[0]
 
 
@@ -243,9 +306,32 @@ def label_configs(records: pd.DataFrame, flats: dict[str, dict[str, str]]) -> pd
     return records
 
 
+def _mixed(trials: pd.DataFrame) -> list[str]:
+    """What a set of trials (one row each) mixes beyond code versions: "numeric environments A (n), B (m)" and
+    "<package> x (n), y (m)" for each package recorded with several versions; [] when nothing is mixed."""
+    out = []
+    envs = trials["numeric_env_id"].value_counts().sort_index() if "numeric_env_id" in trials else pd.Series()
+    if len(envs) > 1:
+        out.append("numeric environments " + ", ".join(f"{env} ({n})" for env, n in envs.items()))
+    if "packages" in trials:
+        recorded = [json.loads(p) for p in trials["packages"]]
+        for name in sorted({k for r in recorded for k in r}):
+            versions = pd.Series([str(r.get(name, UNRECORDED)) for r in recorded]).value_counts().sort_index()
+            if len(versions) > 1:
+                out.append(f"{name} " + ", ".join(f"{v} ({n})" for v, n in versions.items()))
+    return out
+
+
+COMPARED = ["experiment", "scene", "field"]
+"""Columns fixed within every comparison of groups (the figures, the paired claims): a provenance mix across the
+groups of one such set is flagged even when each group is uniform (ipp on one machine, coverage on another)."""
+
+
 def group_warnings(records: pd.DataFrame) -> list[str]:
-    """One line per group (GROUP) whose trials come from several code versions, then one per group with a trial
-    that fell back (planner fallbacks > 0)."""
+    """One line per group (GROUP) whose trials come from several code versions; per group, then per compared set
+    of groups (:data:`COMPARED`) whose trials mix numeric environments (``numeric_env_id``) or package versions,
+    naming the differing values (trial counts in brackets); then one per group with a trial that fell back
+    (planner fallbacks > 0)."""
     trials = records.drop_duplicates("stem")
     lines = []
     for key, group in trials.groupby(GROUP, sort=True):
@@ -254,6 +340,15 @@ def group_warnings(records: pd.DataFrame) -> list[str]:
             counts = ", ".join(f"{version[:12]}: {n}" for version, n in versions.items())
             lines.append(f"{_name(key)}: {len(group)} trials from {len(versions)} code versions ({counts}); "
                          "rerunning the sweep with rerun_stale=true brings them to the current one")
+    for key, group in trials.groupby(GROUP, sort=True):
+        if mixed := _mixed(group):
+            lines.append(f"{_name(key)}: its {len(group)} trials mix {'; '.join(mixed)}: its statistics pool "
+                         "results that may differ in the last bits (and in near-tie decisions)")
+    for key, group in trials.groupby(COMPARED, sort=True):
+        uniform = all(not _mixed(g) for _, g in group.groupby(GROUP, sort=True))
+        if uniform and (mixed := _mixed(group)):
+            lines.append(f"{' · '.join(map(str, key))}: the groups compared here mix {'; '.join(mixed)}: "
+                         "their differences include the environments'")
     for key, group in trials.groupby(GROUP, sort=True):
         fell = group[group["fallbacks"] > 0]
         if len(fell):
@@ -266,25 +361,78 @@ def _warn(msg: str, kind: str = "note") -> None:
     print(f"{kind}: {msg}", file=sys.stderr)
 
 
+UNREADABLE = (OSError, ValueError, TypeError, pa.ArrowException)
+"""What reading a damaged or foreign trial file raises (truncated Parquet, bad JSON metadata, missing columns):
+that file is skipped and counted; anything else (a bug, a missing module) stops the load."""
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A trial file :func:`load_results` could not read: its path relative to the results dir, the error, and
+    the hash of its settings (``setting``) when its metadata could still be read, else None."""
+
+    file: str
+    error: str
+    setting: str | None
+
+    @property
+    def folder(self) -> str:
+        return str(Path(self.file).parent)
+
+
+def _skipped(path: Path, root: Path, err: Exception) -> Skipped:
+    try:
+        setting = _digest(settings(read_metadata(path)))
+    except UNREADABLE:  # the metadata is as unreadable as the rest: the file counts for its folder only
+        setting = None
+    return Skipped(str(path.relative_to(root)), f"{type(err).__name__}: {err}", setting)
+
+
+def skipped_lines(records: pd.DataFrame) -> list[str]:
+    """Lines for every output saying how many trial files :func:`load_results` skipped as unreadable: one per
+    folder, with the groups the files belong to where their metadata named their settings ([] when none)."""
+    skipped: list[Skipped] = records.attrs.get("skipped", [])
+    groups = records.drop_duplicates("setting").groupby("setting")[GROUP].apply(
+        lambda g: ", ".join(_name(tuple(r)) for r in g.itertuples(index=False))) if len(records) else {}
+    lines = []
+    for folder in sorted({s.folder for s in skipped}):
+        mine = [s for s in skipped if s.folder == folder]
+        where = pd.Series([groups.get(s.setting, "a configuration with no readable trial") if s.setting else
+                           "metadata unreadable" for s in mine]).value_counts().sort_index()
+        lines.append(f"skipped {len(mine)} unreadable trial file(s) in {folder}/ (not in any statistic): "
+                     + "; ".join(f"{where_}: {n}" for where_, n in where.items()))
+    return lines
+
+
+def notes(records: pd.DataFrame) -> list[str]:
+    """What every output of a load_results table shows above its numbers: :func:`skipped_lines`, then the
+    :func:`group_warnings` (mixed code versions, numeric environments, packages; fallbacks)."""
+    return [*skipped_lines(records), *records.attrs.get("warnings", [])]
+
+
 def load_results(results_dir: str | Path) -> pd.DataFrame:
     """All trials' records as one table (sum of R over trials rows): the sweep's columns, the per-trial columns of
     :func:`read_trial` and `config`, the label of the trial's settings within its choices (:func:`label_configs`).
 
-    Unreadable files are skipped with a note on stderr; :func:`group_warnings` go to stderr ("warning: ...").
+    Unreadable files are skipped with a note on stderr and listed in ``attrs["skipped"]`` (:class:`Skipped`);
+    :func:`group_warnings` go to stderr ("warning: ...") and ``attrs["warnings"]``; :func:`notes` has both as lines.
     Raises NoResultsError when nothing is readable, MixingError when a group holds a trial twice.
     """
-    frames, flats = [], {}
-    for path in trial_files(results_dir):
+    root = Path(results_dir)
+    frames, flats, skipped = [], {}, []
+    for path in trial_files(root):
         try:
             frame, flat = _read(path)
-        except Exception as err:  # one bad file must not hide the others
+        except UNREADABLE as err:  # one bad file must not hide the others; counted in every output (notes)
             _warn(f"skipping {path.name}: {err}")
+            skipped.append(_skipped(path, root, err))
             continue
         if len(frame):
             frames.append(frame)
             flats[frame["setting"].iloc[0]] = flat
     if not frames:
-        raise NoResultsError(f"no trial Parquet files with records in {results_dir}")
+        raise NoResultsError(f"no trial Parquet files with records in {results_dir}"
+                             + (f" ({len(skipped)} unreadable)" if skipped else ""))
     df = pd.concat(frames, ignore_index=True)
     dupes = df.drop_duplicates("stem")["stem"].duplicated()
     if dupes.any():
@@ -294,8 +442,10 @@ def load_results(results_dir: str | Path) -> pd.DataFrame:
         _warn(f"{df.loc[df['setting'].isin(bare), 'stem'].nunique()} trials record no config: grouped by their "
               "config_hash, never paired", "warning")
     df = label_configs(df, flats)
-    for line in group_warnings(df):
+    warnings = group_warnings(df)
+    for line in warnings:
         _warn(line, "warning")
+    df.attrs = {"skipped": skipped, "warnings": warnings}
     return df
 
 

@@ -232,7 +232,8 @@ def viewers(results_dir: Path, records: pd.DataFrame, out: Path) -> list[tuple[d
 
 STYLE = """body{font-family:sans-serif;margin:1em 2em;max-width:1400px} table{border-collapse:collapse;
 font-size:0.85em;margin:0.5em 0} th,td{border:1px solid #ccc;padding:2px 6px;text-align:left} th{background:#eee}
-h2{border-bottom:2px solid #ddd;margin-top:1.5em} pre{font-size:0.8em;background:#f6f6f6;padding:0.5em}"""
+h2{border-bottom:2px solid #ddd;margin-top:1.5em} .warning{background:#fff3cd;padding:2px 6px}
+pre{font-size:0.8em;background:#f6f6f6;padding:0.5em}"""
 
 
 def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = stats.DEFAULT_TIMES,
@@ -260,10 +261,12 @@ def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = sta
     links = "".join(f"<li>{html.escape(' · '.join(str(v) for v in g.values() if v))}: "
                     + (f'<a href="{name}">{note}</a>' if name else html.escape(note)) + "</li>"
                     for g, name, note in viewers(results_dir, records, out))
+    notes = load.notes(records)
+    warnings = "".join(f'<p class="warning"><b>warning:</b> {html.escape(note)}</p>' for note in notes)
     sections = [
-        ("Run", metadata_section(results_dir, records)),
-        ("Summary", markdown_html(stats.summary_markdown(summary))),
-        ("Claims", markdown_html(claims.markdown(table, undefined))),
+        ("Run", warnings + metadata_section(results_dir, records)),
+        ("Summary", markdown_html(stats.summary_markdown(summary, notes))),
+        ("Claims", markdown_html(claims.markdown(table, undefined, notes))),
         ("Curves", f"<p>Mean and {level:.0%} Student-t band per group; zoom and hover.</p>{curves}"),
         ("Fallbacks and minimum clearance", _table(safety_table(records))),
         ("Failed trials", failed_section(results_dir)),

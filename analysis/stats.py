@@ -4,7 +4,8 @@ All tables here are tidy pandas DataFrames. Trials are identified by GROUP + (se
 records come from `analysis.load.load_results`); curves are per GROUP, which includes `config`, the label of the
 trials' settings (`analysis.load.label_configs`): trials of different settings are never averaged together.
 Paired differences are one-to-one by (seed, trial) between groups whose settings differ only in the compared
-config group (`pair_<planner|prior>` columns); anything else raises.
+config group (`pair_<planner|prior>` columns, then :func:`analysis.load.arms_agree` on the settings both arms
+record); anything else raises.
 """
 
 from __future__ import annotations
@@ -15,22 +16,27 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from .load import CHOICES, GROUP, PAIR_DIMENSIONS
+from .load import ARM_COLUMN, CHOICES, GROUP, PAIR_DIMENSIONS, arms_agree
 
 METRICS = ("trace", "rmse")
 DEFAULT_TIMES = (30.0, 60.0, 120.0)
-PER_TRIAL = ["stem", *(f"pair_{d}" for d in PAIR_DIMENSIONS)]
+PER_TRIAL = ["stem", *(f"pair_{d}" for d in PAIR_DIMENSIONS), ARM_COLUMN]
 """Per-trial columns that `trial_keys` carries along when present (functions of the trial, so grouping by them
 changes nothing)."""
 
 
+COMPARED_GROUPS = tuple(d for d, keys in PAIR_DIMENSIONS.items() if keys == (d,))
+"""The config groups a paired comparison here varies (planner, prior)."""
+
+
 def match_columns(by: str = "planner") -> list[str]:
     """Paired comparisons of `by` (planner or prior) match trials on these: the other choices, seed, trial and
-    `pair_<by>`, the trial's settings without the `by` group's keys. Common random numbers make trial i of every
+    `pair_<by>`, the trial's settings without the `by` group's keys and the options (which
+    :func:`paired_differences` compares where both arms record them). Common random numbers make trial i of every
     planner see the same field and noise streams; the settings key keeps a budget=60 trial from pairing with a
     budget=120 one."""
-    if by not in PAIR_DIMENSIONS:
-        raise ValueError(f"by={by!r}, expected one of {', '.join(PAIR_DIMENSIONS)}")
+    if by not in COMPARED_GROUPS:
+        raise ValueError(f"by={by!r}, expected one of {', '.join(COMPARED_GROUPS)}")
     return [*(c for c in CHOICES if c != by), "seed", "trial", f"pair_{by}"]
 
 
@@ -189,11 +195,20 @@ def summarise(values: pd.DataFrame, level: float = 0.95, robust: bool = False) -
     """Mean ± CI half-width of the per-trial scalars per group.
 
     values: output of `trial_values`. Returns GROUP + metric, stat, t, n, mean, std, half; with ``robust`` also
-    iqm, boot_lo, boot_hi (:func:`iqm`, :func:`stratified_bootstrap_ci` of the mean, strata = seeds).
+    :data:`ROBUST` (:func:`iqm` with its own stratified bootstrap CI, and the mean's; strata = seeds).
     """
     by = [*GROUP, "metric", "stat", "t"]
     out = _agg(values, by, "value", level)
     return out.merge(_robust(values, by, level), on=by, how="left") if robust else out
+
+
+def _agreeing(pairs: pd.DataFrame, by: str) -> pd.DataFrame:
+    """The merged pairs whose arms agree on every setting both record (:func:`analysis.load.arms_agree`)."""
+    left, right = f"{ARM_COLUMN}_ref", f"{ARM_COLUMN}_base"
+    combos = pairs[[left, right]].drop_duplicates()
+    agree = {(a, b) for a, b in zip(combos[left], combos[right], strict=True) if arms_agree(a, b, by)}
+    keep = [(a, b) in agree for a, b in zip(pairs[left], pairs[right], strict=True)]
+    return pairs[np.asarray(keep, dtype=bool)].drop(columns=[left, right])
 
 
 def paired_differences(
@@ -205,8 +220,9 @@ def paired_differences(
     robust: bool = False,
 ) -> pd.DataFrame:
     """Per-trial differences reference − baseline (two values of `by`), matched one-to-one on `match_columns(by)`
-    (+ metric, stat, t), then mean ± CI per pair of groups; with ``robust`` also iqm, boot_lo, boot_hi of the
-    differences and p_improve, p_lo, p_hi (:func:`probability_of_improvement`, P(reference < baseline)).
+    (+ metric, stat, t) where their arms agree (:func:`analysis.load.arms_agree`), then mean ± CI per pair of
+    groups; with ``robust`` also :data:`ROBUST` of the differences and p_improve, p_lo, p_hi
+    (:func:`probability_of_improvement`, P(reference < baseline)).
 
     values: output of `trial_values`. Returns GROUP (with `by` = reference, `config` its label), baseline,
     baseline_config, metric, stat, t, n (pairs), mean, std, half; empty when no baseline has matching trials.
@@ -216,12 +232,15 @@ def paired_differences(
     match = match_columns(by)
     _require(values, [*match, "config", "metric", "stat", "t", "value"], "paired_differences")
     on = [*match, "metric", "stat", "t"]
-    side = [*on, "config", "value"]
+    arms = [ARM_COLUMN] if ARM_COLUMN in values else []  # hand-built tables without it: the pair hash alone
+    side = [*on, "config", "value", *arms]
     ref = values[values[by] == reference][side]
     frames = []
     for base in baselines:
         other = values[values[by] == base][side]
         pairs = ref.merge(other, on=on, suffixes=("_ref", "_base"))
+        if arms:
+            pairs = _agreeing(pairs, by)
         comparison = [*on, "config_ref", "config_base"]
         repeated = pairs[pairs.duplicated(comparison, keep=False)]
         if len(repeated):
@@ -234,7 +253,7 @@ def paired_differences(
             frames.append(pairs.rename(columns={"config_ref": "config", "config_base": "baseline_config"})
                           .assign(**{by: reference, "baseline": base}))
     cols = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t"]
-    extra = ["iqm", "boot_lo", "boot_hi", "p_improve", "p_lo", "p_hi"] if robust else []
+    extra = [*ROBUST, "p_improve", "p_lo", "p_hi"] if robust else []
     if not frames:
         return pd.DataFrame(columns=[*cols, "n", "mean", "std", "half", *extra])
     pairs = pd.concat(frames, ignore_index=True)
@@ -265,6 +284,12 @@ def _pooled_mean(*samples, axis=-1):
     """Mean over all strata pooled (each stratum's sum over the total count): the statistic of a stratified
     bootstrap of the mean; vectorised over leading axes as ``scipy.stats.bootstrap`` calls it."""
     return sum(np.sum(s, axis=axis) for s in samples) / sum(s.shape[axis] for s in samples)
+
+
+def _pooled_iqm(*samples, axis=-1):
+    """Interquartile mean of all strata pooled (:func:`iqm` of their concatenation): the statistic of a stratified
+    bootstrap of the IQM; vectorised over leading axes like :func:`_pooled_mean`."""
+    return sps.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
 
 
 def stratified_bootstrap_ci(x: Sequence[float], strata: Sequence | None = None, level: float = 0.95,
@@ -311,14 +336,22 @@ def improvement_scores(reference: Sequence[float], rival: Sequence[float]) -> np
     return np.where(reference < rival, 1.0, np.where(reference == rival, 0.5, 0.0))
 
 
+ROBUST = ["iqm", "iqm_lo", "iqm_hi", "boot_lo", "boot_hi"]
+"""Columns of :func:`_robust`: each statistic with its own stratified bootstrap CI (the IQM's, the mean's)."""
+
+
 def _robust(df: pd.DataFrame, by: list[str], level: float) -> pd.DataFrame:
-    """IQM and stratified bootstrap CI (boot_lo, boot_hi) of `value` per `by` (strata: :data:`STRATUM`)."""
+    """Per `by` (strata: :data:`STRATUM`): the IQM of `value` with the stratified bootstrap CI of the IQM
+    (iqm_lo, iqm_hi), and the stratified bootstrap CI of the mean (boot_lo, boot_hi)."""
     rows = []
     for key, g in df.groupby(by, sort=True):
+        x = g["value"].to_numpy()
         strata = g[STRATUM].to_numpy() if STRATUM in g else None
-        lo, hi = stratified_bootstrap_ci(g["value"].to_numpy(), strata, level)
-        rows.append({**dict(zip(by, key, strict=True)), "iqm": iqm(g["value"]), "boot_lo": lo, "boot_hi": hi})
-    return pd.DataFrame(rows, columns=[*by, "iqm", "boot_lo", "boot_hi"])
+        iqm_lo, iqm_hi = stratified_bootstrap_ci(x, strata, level, statistic=_pooled_iqm)
+        lo, hi = stratified_bootstrap_ci(x, strata, level)
+        rows.append({**dict(zip(by, key, strict=True)), "iqm": iqm(x), "iqm_lo": iqm_lo, "iqm_hi": iqm_hi,
+                     "boot_lo": lo, "boot_hi": hi})
+    return pd.DataFrame(rows, columns=[*by, *ROBUST])
 
 
 def probability_of_improvement(pairs: pd.DataFrame, by: list[str], level: float) -> pd.DataFrame:
@@ -348,7 +381,7 @@ def fallback_counts(records: pd.DataFrame) -> pd.DataFrame:
 
 
 SUMMARY_COLUMNS = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t", "n", "mean", "half", "std", "level",
-                   "fallbacks", "fallback_trials", "iqm", "boot_lo", "boot_hi", "p_improve", "p_lo", "p_hi"]
+                   "fallbacks", "fallback_trials", *ROBUST, "p_improve", "p_lo", "p_hi"]
 
 
 def summary_table(
@@ -364,7 +397,8 @@ def summary_table(
 
     Returns SUMMARY_COLUMNS; `half` is the CI half-width at `level` (NaN for n < 2); `fallbacks` and
     `fallback_trials` (`fallback_counts`, on the group rows only; NaN on paired rows and where not recorded);
-    `iqm`, `boot_lo`, `boot_hi` (interquartile mean, stratified bootstrap CI of the mean at `level`) on every row;
+    `iqm`, `iqm_lo`, `iqm_hi` (interquartile mean and the stratified bootstrap CI of the IQM at `level`) and
+    `boot_lo`, `boot_hi` (the stratified bootstrap CI of the mean) on every row;
     `p_improve`, `p_lo`, `p_hi` (probability that the reference is lower than the baseline, per paired trial, and
     its bootstrap CI) on the paired rows.
     """
@@ -400,12 +434,12 @@ def _fallback_cell(total: float, trials: float) -> str:
 
 
 def _robust_cell(row: pd.Series) -> str:
-    """IQM [bootstrap lo, hi] (+ P(better) on paired rows), or "–"."""
+    """IQM [the IQM's bootstrap lo, hi] (+ P(better) on paired rows), or "–"."""
     if not np.isfinite(row.get("iqm", np.nan)):
         return "–"
     text = f"{row['iqm']:.4g}"
-    if np.isfinite(row["boot_lo"]):
-        text += f" [{row['boot_lo']:.4g}, {row['boot_hi']:.4g}]"
+    if np.isfinite(row["iqm_lo"]):
+        text += f" [{row['iqm_lo']:.4g}, {row['iqm_hi']:.4g}]"
     if np.isfinite(row.get("p_improve", np.nan)):
         text += f" P={row['p_improve']:.2f}" + (f" [{row['p_lo']:.2f}, {row['p_hi']:.2f}]"
                                                  if np.isfinite(row["p_lo"]) else "")
@@ -442,12 +476,14 @@ def _markdown(df: pd.DataFrame, index: list[str], diff: bool, robust: bool = Fal
     return "\n".join(lines)
 
 
-def summary_markdown(summary: pd.DataFrame) -> str:
+def summary_markdown(summary: pd.DataFrame, notes: Sequence[str] = ()) -> str:
     """The summary as markdown, per (experiment, scene) (their times differ with the budget): a table of mean ± CI
-    per group, then one of the paired differences (if any)."""
+    per group, then one of the paired differences (if any). ``notes`` (:func:`analysis.load.notes`: skipped
+    files, mixed provenance) come first, one "**warning:**" line each."""
     level = summary["level"].iloc[0] if len(summary) else 0.95
-    text = [f"Mean ± {level:.0%} CI half-width (Student t, n − 1 dof); area = time-average over [0, T] / value at "
-            "t = 0. Paired rows: per-trial planner − baseline (< 0: planner lower)."]
+    text = [f"**warning:** {note}" for note in notes] + ([""] if notes else [])
+    text += [f"Mean ± {level:.0%} CI half-width (Student t, n − 1 dof); area = time-average over [0, T] / value "
+             "at t = 0. Paired rows: per-trial planner − baseline (< 0: planner lower)."]
     is_diff = summary["baseline"].fillna("") != ""
     robust = "iqm" in summary and summary["iqm"].notna().any()
     for (experiment, scene), part in summary.groupby(["experiment", "scene"], sort=True):
@@ -458,8 +494,9 @@ def summary_markdown(summary: pd.DataFrame) -> str:
             index = ["field", "prior", "planner", "config", "baseline", "baseline_config"]
             text += ["", _markdown(part[diff], index, diff=True)]
         if robust:
-            text += ["", f"Robust: interquartile mean [stratified bootstrap {level:.0%} CI of the mean (BCa, "
-                     f"{BOOTSTRAP_RESAMPLES} resamples within each seed, seed {BOOTSTRAP_SEED})]; paired rows: "
+            text += ["", f"Robust: interquartile mean [stratified bootstrap {level:.0%} CI of the IQM (BCa, "
+                     f"{BOOTSTRAP_RESAMPLES} resamples within each seed, seed {BOOTSTRAP_SEED}); the mean's own "
+                     "bootstrap CI is in summary.csv (boot_lo, boot_hi)]; paired rows: "
                      "IQM of the differences and P = probability of improvement P(planner < baseline) per paired "
                      "trial [percentile bootstrap CI].", "",
                      _markdown(part[~diff], ["field", "prior", "planner", "config"], False, robust=True)]

@@ -131,7 +131,7 @@ def build_results(root: Path) -> Path:
     aux.mkdir(parents=True)
     for exp, scene, planner, prior, trial, budget in trial_list():
         stem = stem_of(exp, scene, planner, prior, trial)
-        meta = {"config": {"planner": {"name": planner}, "budget": budget}, "config_hash": f"h{planner}{prior}",
+        meta = {"config": {"planner": {"_target_": planner}, "budget": budget}, "config_hash": f"h{planner}{prior}",
                 "git_sha": "abc", "versions": {"numpy": np.__version__}, "prior_min_eigenvalue": 1e-6,
                 "prior_correction": 0.0, "status": "ok", "wall_s": 12.5, "budget": budget}
         write_parquet(root / f"{stem}.parquet", trial_records(exp, scene, planner, prior, trial, budget), meta)
@@ -374,9 +374,16 @@ def test_cli_bad_dir_exit_2(tmp_path, kind):
 
 
 def test_analysis_never_imports_ipp():
-    for path in (REPO / "analysis").glob("*.py"):
-        text = path.read_text()
-        assert "import ipp" not in text and "from ipp" not in text, path.name
+    """analysis reads records: importing it loads no ipp module. Its one import of ipp is load.not_settings'
+    fallback for files written before the sweep recorded which keys are not settings."""
+    modules = [p.stem for p in (REPO / "analysis").glob("*.py") if p.stem != "__init__"]
+    code = ("import sys; " + "; ".join(f"import analysis.{m}" for m in modules)
+            + "; print(sorted(m for m in sys.modules if m.split('.')[0] == 'ipp'))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr
+    found = [(p.name, line.strip()) for p in (REPO / "analysis").glob("*.py") for line in p.read_text().splitlines()
+             if "import ipp" in line or "from ipp" in line]
+    assert found == [("load.py", "from ipp.sweep import NOT_SETTINGS  # old files only; never at import time")]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -506,11 +513,18 @@ def test_setting_labels_name_the_settings_that_differ():
 def test_settings_leave_out_what_is_not_a_setting():
     import ipp.sweep
 
-    assert set(load.NOT_SETTINGS) == {*ipp.sweep.HASH_EXCLUDED, "seed"}
-    flat = load.settings(sweep_meta("ipp", 3, 60.0, sigma=1.5))
+    old = sweep_meta("ipp", 3, 60.0, sigma=1.5)  # written before the records said which keys are not settings
+    assert load.not_settings(old) == tuple(ipp.sweep.NOT_SETTINGS)  # the one source: the sweep's constant
+    flat = load.settings(old)
     assert flat == {"experiment_name": '"paper"', "budget": "60.0", "planner._target_": '"ipp.planners.ipp"',
                     "planner.sigma": "1.5", "prior._target_": '"ipp.priors.mgp"', "prior.dof": "1.0",
                     "library.band": "[3.0, 5.0]"}
+    # A file that records the list is read by it, not by the installed constant: here "library" is not a setting
+    # and "n_jobs" is (a recorded list from another version of the sweep).
+    new = {**old, "not_settings": ["trial", "trials", "results_dir", "cache_dir", "rerun_stale", "seed", "library"]}
+    assert load.settings(new) == {**{k: v for k, v in flat.items() if k != "library.band"}, "n_jobs": "2"}
+    with pytest.raises(ValueError, match="not_settings='seed', expected a list of config keys"):
+        load.settings({**old, "not_settings": "seed"})
 
 
 def test_two_budgets_in_one_folder_are_two_groups_paired_one_to_one(tmp_path):

@@ -118,9 +118,12 @@ def test_win_loss_tie_verdicts(table):
         fig6 = pick(table, "Fig.6", "mgp < identity", "rmse", "value", t)
         assert fig6["verdict"] == "holds" and fig6["mean"] == pytest.approx(-0.03) and fig6["half"] < 1e-12
         assert pick(table, "Fig.6", "mgp < spd", "rmse", "value", t)["verdict"] == "inconclusive"
-    # Fig. 8: Tr(P) falls by 60 for every planner; random's RMSE rises by 0.12.
+    # Fig. 8: Tr(P) falls by 60 for every planner — by construction (fixed hyperparameters: fusion only subtracts
+    # variance), so not a verdict; random's RMSE rises by 0.12 (RMSE can rise: a verdict).
     falls = table[(table["figure"] == "Fig.8") & (table["metric"] == "trace")]
-    assert len(falls) == 5 and (falls["verdict"] == "holds").all() and np.allclose(falls["mean"], -60.0)
+    assert len(falls) == 5 and np.allclose(falls["mean"], -60.0)
+    assert (falls["verdict"] == claims.BY_CONSTRUCTION).all() and falls["by_construction"].all()
+    assert not table.loc[table["figure"] != "Fig.8", "by_construction"].any()
     assert (falls["t"] == BUDGET).all()
     rises = pick(table, "Fig.8", "random falls", "rmse", "change")
     assert rises["verdict"] == "fails" and rises["mean"] == pytest.approx(0.12)
@@ -136,7 +139,7 @@ def test_claims_count_and_no_claim_without_both_arms(table):
     assert (table["figure"] == "Fig.8").sum() == 10
     assert set(table.loc[table["figure"] == "Fig.4", "prior"]) == {"mgp"}  # identity/spd have no coverage arm
     assert set(table.loc[table["figure"] == "Fig.6", "planner"]) == {"ipp"}
-    assert set(table["verdict"]) <= set(claims.VERDICTS)
+    assert set(table["verdict"]) <= {*claims.VERDICTS, claims.BY_CONSTRUCTION}
 
 
 def test_half_width_equals_hand_computation(table):
@@ -189,13 +192,18 @@ def test_cli_lines_json_and_exit_0(results, tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     claim_lines = [x for x in lines if x.split(" ", 1)[0] in claims.VERDICTS]
-    assert len(claim_lines) == 34
+    assert len(claim_lines) == 29  # 34 claims, of which Fig. 8's 5 "Tr(P) falls" are listed apart
+    apart = lines.index(claims.CONSTRUCTION_HEAD)
+    assert lines[apart + 1:apart + 6] and all(x.startswith("by construction  Fig.8") and "Tr(P)" in x
+                                              for x in lines[apart + 1:apart + 6])
+    assert all(lines.index(x) < apart for x in claim_lines)
     win = next(x for x in claim_lines if "ipp < coverage" in x and "Tr(P)" in x and "@30 s" in x)
     half = t_half(NOISE - 10)
     assert win.split()[:2] == ["holds", "Fig.4"]
     assert f"Δ = {NOISE.mean() - 10:.2f} ± {half:.2f}" in win and "(n=5)" in win
     assert win.endswith("[planners cylinder heat mgp]")
-    assert "34 claims testable:" in proc.stdout and "Student t" in proc.stdout
+    assert "29 claims testable:" in proc.stdout and "Student t" in proc.stdout
+    assert "; 5 more hold by construction (listed apart, not verdicts)" in proc.stdout
     data = json.loads(out.read_text())
     assert isinstance(data, list) and len(data) == 34
     first = next(d for d in data if d["claim"] == "ipp < coverage" and d["metric"] == "trace" and d["t"] == 30)
@@ -223,7 +231,8 @@ def test_inconclusive_without_ci_for_a_single_trial(tmp_path):
     for planner in ("ipp", "coverage"):
         write_parquet(root / f"{planner}.parquet", records(planner, "mgp", 0), meta(planner, "mgp", 0))
     table = claims.evaluate(load.load_results(root))[0]
-    assert (table["verdict"] == "inconclusive").all() and (table["n"] == 1).all()
+    verdicts = table[~table["by_construction"]]
+    assert (verdicts["verdict"] == "inconclusive").all() and (table["n"] == 1).all()
     assert "(no CI)" in claims.lines(table)[0]
 
 
@@ -232,7 +241,9 @@ def test_figures_write_claims_md(results, tmp_path):
     assert figures.main([str(results), "--out", str(out), "--no-3d"]) == 0
     text = (out / "claims.md").read_text()
     rows = [x for x in text.splitlines() if x.startswith("| ") and x.split(" | ")[0][2:] in claims.VERDICTS]
-    assert len(rows) == 34
+    assert len(rows) == 29
+    apart = text.split(claims.CONSTRUCTION_HEAD)[1]
+    assert apart.count("| by construction | Fig.8 |") == 5 and "| holds |" not in apart
     expected = claims.markdown(claims.evaluate(load.load_results(results))[0])
     assert text == expected
     assert "| holds | Fig.4 | ipp < coverage | Tr(P) | @30 s |" in text
