@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 OVERRIDES = ("planner=ipp,coverage,random", "trials=1", "budget=120", "seed=0", "experiment_name=golden",
-             "n_jobs=1", "hydra/launcher=local")
+             "n_jobs=1")
 """The sweep of the digest: the three planners on the default scene (the full 2224-facet tank), one trial each."""
 RTOL = 1e-6
 """Relative tolerance of the comparison with the digest: far above round-off that leaves decisions alone
