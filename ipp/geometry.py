@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from ipp import checks
+from ipp import checks, ties
 from ipp.cache import cached, code_key, content_hash
 from ipp.scenes import Scene
 
@@ -168,7 +168,7 @@ def check_waypoints(esdf: ESDF, waypoints, radius: float = UAV_RADIUS) -> None:
     positions = w[:, :3]
     outside = ~((positions >= esdf.box[0]) & (positions <= esdf.box[1])).all(axis=1)
     distance = esdf.mesh_distance(positions) if len(positions) else np.zeros(0)
-    bad = np.flatnonzero(outside | (distance < radius))
+    bad = np.flatnonzero(outside | ~ties.at_least(distance, radius))
     if len(bad) == 0:
         return
     i = int(bad[0])
@@ -222,7 +222,9 @@ def _surface_samples(scene: Scene, spacing: float) -> np.ndarray:
 def _near_surface(samples: np.ndarray, origin: np.ndarray, shape, resolution: float) -> np.ndarray:
     """(nx, ny, nz) bool: corners of the voxels holding surface samples (S, 3), grown by one node (26
     neighbours) so that sampling gaps in a voxel the surface crosses are covered."""
-    voxels = np.floor((samples - origin) / resolution).astype(np.int64)
+    # A sample on a voxel face (the tank's flat bottom and top on grid planes) goes to the upper voxel whatever
+    # the last bits of its coordinates (ties.LENGTH_ATOL).
+    voxels = np.floor((samples - origin + ties.LENGTH_ATOL) / resolution).astype(np.int64)
     inside = ((voxels >= 0) & (voxels <= np.array(shape) - 2)).all(axis=1)
     voxels = np.unique(voxels[inside], axis=0)
     marked = np.zeros(shape, dtype=bool)
@@ -271,7 +273,7 @@ def _mesh_sdf(scene: Scene, origin: np.ndarray, shape, resolution: float) -> np.
     # Two seed sets: the whole exact band, and its nodes within half a voxel diagonal of the surface (the
     # band's jagged outer edge can lure a far node to a laterally offset seed; the thin layer cannot).
     points, distance = _propagate(nodes, shape, near, closest)
-    thin = near_distance <= resolution * math.sqrt(3) / 2
+    thin = ties.at_most(near_distance, resolution * math.sqrt(3) / 2)
     thin_nodes = np.zeros_like(near)
     thin_nodes[np.flatnonzero(near)[thin]] = True
     thin_points, thin_distance = _propagate(nodes, shape, thin_nodes, closest[thin])
@@ -335,10 +337,12 @@ def line_of_sight_many(esdf: ESDF, a, ends, radius: float = UAV_RADIUS, step: fl
     if len(ends) == 0:
         return np.zeros(0, dtype=bool)
     lowest = _segment_minima(esdf, a, ends, step)
-    clear = lowest >= radius + math.sqrt(3) * step / 2
-    marginal = np.flatnonzero(~clear & (lowest >= radius))
+    # Thresholds up to ties.LENGTH_ATOL: a clearance a few ulps off an exact threshold decides the same everywhere.
+    clear = ties.at_least(lowest, radius + math.sqrt(3) * step / 2)
+    marginal = np.flatnonzero(~clear & ties.at_least(lowest, radius))
     if len(marginal) and step > FINE_STEP:
-        clear[marginal] = _segment_minima(esdf, a, ends[marginal], FINE_STEP) >= departure_clearance(radius)
+        clear[marginal] = ties.at_least(_segment_minima(esdf, a, ends[marginal], FINE_STEP),
+                                        departure_clearance(radius))
     return clear
 
 
