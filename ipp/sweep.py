@@ -6,7 +6,12 @@ is skipped, so rerunning a sweep resumes it; a trial that raises is recorded in 
 goes on, exiting non-zero at the end with a summary.
 
 Each trial records the code that ran it (:func:`code_version`, a hash of the ``ipp`` package's ``.py``
-files, and the git commit when there is one). The configuration hash leaves the code out on purpose (an
+files, and the git commit when there is one), the numeric environment that computed it (``numeric_env``,
+``numeric_env_id``: :func:`ipp.records.numeric_env`), the package versions (:data:`PACKAGES`) and which config
+keys are not settings (``not_settings``: :data:`NOT_SETTINGS`). Input files a setting names (``scene.path``,
+``field.path``) count by their contents: their SHA-256 is part of the recorded configuration
+(:data:`INPUT_DIGESTS`), so editing the file reruns the trials. A trial's file name is made of plain names only
+(:data:`STEM_PARTS`); anything else is bad input. The configuration hash leaves the code out on purpose (an
 edit that changes no result must not rerun a whole sweep), so a resumed sweep keeps complete trials of
 another code version by default and says how many in its summary; ``rerun_stale=true`` reruns them.
 Planner fallbacks (``MissionResult.fallbacks``) are recorded per trial, printed with the trial, counted in

@@ -130,7 +130,8 @@ def test_smoke_sweep_writes_one_tidy_parquet_file_per_trial(smoke):
     assert table.t.max() <= 20.0 and (table.clearance >= 0.6).all()
     meta = read_metadata(files[0])
     for key in ("config", "config_hash", "code_version", "git_sha", "versions", "prior_min_eigenvalue",
-                "prior_correction", "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error", "fallbacks"):
+                "prior_correction", "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error", "fallbacks",
+                "numeric_env", "numeric_env_id", "not_settings"):  # the last three: tests/test_provenance.py
         assert key in meta
     assert len(meta["code_version"]) == 64 and isinstance(meta["fallbacks"], int)
     assert len({read_metadata(f)["code_version"] for f in files}) == 1  # one sweep, one code version
