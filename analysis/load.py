@@ -324,7 +324,8 @@ def _mixed(trials: pd.DataFrame) -> list[str]:
 
 COMPARED = ["experiment", "scene", "field"]
 """Columns fixed within every comparison of groups (the figures, the paired claims): a provenance mix across the
-groups of one such set is flagged even when each group is uniform (ipp on one machine, coverage on another)."""
+groups of one such set is flagged too, since it is there even when each group is uniform (ipp on one machine,
+coverage on another)."""
 
 
 def group_warnings(records: pd.DataFrame) -> list[str]:
@@ -345,8 +346,7 @@ def group_warnings(records: pd.DataFrame) -> list[str]:
             lines.append(f"{_name(key)}: its {len(group)} trials mix {'; '.join(mixed)}: its statistics pool "
                          "results that may differ in the last bits (and in near-tie decisions)")
     for key, group in trials.groupby(COMPARED, sort=True):
-        uniform = all(not _mixed(g) for _, g in group.groupby(GROUP, sort=True))
-        if uniform and (mixed := _mixed(group)):
+        if mixed := _mixed(group):
             lines.append(f"{' · '.join(map(str, key))}: the groups compared here mix {'; '.join(mixed)}: "
                          "their differences include the environments'")
     for key, group in trials.groupby(GROUP, sort=True):
