@@ -116,3 +116,65 @@ def test_summary_rows_carry_the_robust_statistics():
     lo, hi = at.loc[("ipp", ""), ["boot_lo", "boot_hi"]]
     assert lo < np.mean(ipp) < hi
     assert "P=0.62" in stats.summary_markdown(summary)
+
+
+def naive_stratified_iqm_percentile(x, strata, level, n, rng):
+    """Independent reference, a plain loop: n times, draw each stratum's values with replacement (as many as it
+    has), pool them, sort, drop the lowest and highest floor(N/4) and average the rest; the percentile interval
+    of those n interquartile means."""
+    groups = [list(x[strata == s]) for s in pd.unique(strata)]
+    iqms = []
+    for _ in range(n):
+        pooled = []
+        for g in groups:
+            pooled += [g[int(rng.integers(0, len(g)))] for _ in range(len(g))]
+        pooled.sort()
+        cut = len(pooled) // 4
+        middle = pooled[cut:len(pooled) - cut]
+        iqms.append(sum(middle) / len(middle))
+    return np.quantile(iqms, [(1 - level) / 2, (1 + level) / 2])
+
+
+SKEWED = np.array([1.0, 1.2, 1.3, 1.5, 1.6, 9.0, 2.0, 2.1, 2.2, 2.6, 2.9, 14.0])  # one outlier per seed
+SKEWED_STRATA = np.repeat([0, 1], 6)
+
+
+def test_iqm_bootstrap_agrees_with_a_naive_loop():
+    """The IQM's stratified bootstrap (the statistic the summary uses, percentile method) against the plain loop,
+    each with 20000 resamples from its own seeded generator: agreement within Monte Carlo error (the 2.5 % / 97.5 %
+    quantiles of these IQMs have a standard error of about 0.01 here; tolerance 0.05)."""
+    lo, hi = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, level=0.95, method="percentile",
+                                           n_resamples=20000, statistic=stats._pooled_iqm)
+    ref = naive_stratified_iqm_percentile(SKEWED, SKEWED_STRATA, 0.95, 20000, np.random.default_rng(5))
+    assert lo == pytest.approx(ref[0], abs=0.05) and hi == pytest.approx(ref[1], abs=0.05)
+    # the mean's interval is another one: the outliers pull it far above the IQM's
+    mean_lo, mean_hi = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, level=0.95, method="percentile",
+                                                     n_resamples=20000)
+    assert mean_hi > hi + 1.0
+
+
+def test_pooled_iqm_is_the_iqm_of_the_strata_together():
+    a, b = SKEWED[:6], SKEWED[6:]
+    assert stats._pooled_iqm(a, b) == pytest.approx(stats.iqm(SKEWED), abs=1e-15)
+    batch = np.stack([SKEWED[::-1], SKEWED])  # vectorised over a leading axis, as scipy.stats.bootstrap calls it
+    assert np.allclose(stats._pooled_iqm(batch[:, :6], batch[:, 6:]), [stats.iqm(SKEWED)] * 2, rtol=0, atol=1e-15)
+
+
+def test_the_summary_prints_the_iqm_with_its_own_interval():
+    """Each statistic its own interval (the summary printed the IQM with the mean's bootstrap CI): the robust cell
+    is IQM [the IQM's stratified BCa CI], both numbers as stats computes them from the values, and the CSV keeps
+    the mean's CI apart."""
+    rows = [dict(experiment="e", scene="s", field="f", prior="p", planner="ipp", config="", seed=int(s), trial=k,
+                 stem=f"ipp{k}", pair_planner="h", pair_prior="h", t=t, trace=y, rmse=y, budget=10.0)
+            for k, (v, s) in enumerate(zip(SKEWED, SKEWED_STRATA, strict=True)) for t, y in ((0.0, 20.0), (10.0, v))]
+    summary = stats.summary_table(pd.DataFrame(rows), times=[10.0], metrics=["trace"])
+    row = summary[(summary["stat"] == "value") & (summary["t"] == 10.0)].iloc[0]
+    iqm_ci = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, 0.95, statistic=stats._pooled_iqm)
+    mean_ci = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, 0.95)
+    assert row["iqm"] == pytest.approx(stats.iqm(SKEWED), abs=1e-15)
+    assert (row["iqm_lo"], row["iqm_hi"]) == iqm_ci and (row["boot_lo"], row["boot_hi"]) == mean_ci
+    assert iqm_ci[0] <= row["iqm"] <= iqm_ci[1] and mean_ci[1] > iqm_ci[1]  # not the mean's interval
+    text = stats.summary_markdown(summary)
+    assert f"{row['iqm']:.4g} [{iqm_ci[0]:.4g}, {iqm_ci[1]:.4g}]" in text
+    assert f"[{mean_ci[0]:.4g}, " not in text.split("Robust:")[1]
+    assert "CI of the IQM" in text
