@@ -141,12 +141,13 @@ SKEWED_STRATA = np.repeat([0, 1], 6)
 
 def test_iqm_bootstrap_agrees_with_a_naive_loop():
     """The IQM's stratified bootstrap (the statistic the summary uses, percentile method) against the plain loop,
-    each with 20000 resamples from its own seeded generator: agreement within Monte Carlo error (the 2.5 % / 97.5 %
-    quantiles of these IQMs have a standard error of about 0.01 here; tolerance 0.05)."""
+    each with 20000 resamples from its own seeded generator: agreement within Monte Carlo error (over 8 seeds the
+    loop's 2.5 % / 97.5 % quantiles (1.71, 4.51) have standard errors 0.006 / 0.014; tolerance 0.07, about 3.5
+    standard errors of a difference of two such estimates)."""
     lo, hi = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, level=0.95, method="percentile",
                                            n_resamples=20000, statistic=stats._pooled_iqm)
     ref = naive_stratified_iqm_percentile(SKEWED, SKEWED_STRATA, 0.95, 20000, np.random.default_rng(5))
-    assert lo == pytest.approx(ref[0], abs=0.05) and hi == pytest.approx(ref[1], abs=0.05)
+    assert lo == pytest.approx(ref[0], abs=0.07) and hi == pytest.approx(ref[1], abs=0.07)
     # the mean's interval is another one: the outliers pull it far above the IQM's
     mean_lo, mean_hi = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, level=0.95, method="percentile",
                                                      n_resamples=20000)
