@@ -13,11 +13,12 @@ Like pyarrow's dataset reader, files and folders whose names start with "_" or "
 
 No silent mixing: trials are grouped by their config-group choices (:data:`CHOICES`) *and* their settings, the
 resolved configuration recorded in each trial's metadata (``config``) without the trial's identity (seed,
-trial) and where things were written (:data:`NOT_SETTINGS`). Trials of equal choices but different settings
-(a sweep rerun into the same folder with ``budget=60``) are separate groups, labelled in column ``config`` by
-the settings that differ (``budget=60`` / ``budget=120``; "" when a group's choices have a single setting).
-:func:`load_results` stops with :class:`MixingError` when one group holds the same (seed, trial) twice, and
-warns (stderr, one line per group) when a group mixes code versions or any of its trials fell back.
+trial) and where things were written (its ``not_settings``), and the code version that ran it
+(:func:`trial_settings`). Trials of equal choices but different settings (a sweep rerun into the same folder with
+``budget=60``) are separate groups, labelled in column ``config`` by the settings that differ (``budget=60`` /
+``budget=120``; "" when a group's choices have a single setting). :func:`load_results` stops with
+:class:`MixingError` when one group holds the same (seed, trial) twice, and warns (:func:`notes`) about skipped
+files, several code versions, mixed numeric environments or packages, and fallbacks.
 """
 
 from __future__ import annotations
@@ -178,6 +179,18 @@ def settings(meta: dict) -> dict[str, str]:
     return flat
 
 
+CODE_KEY = "code_version"
+"""The pseudo-setting of :func:`trial_settings`: the first 12 hex digits of the code that ran the trial."""
+
+
+def trial_settings(meta: dict) -> dict[str, str]:
+    """What groups and pairs a trial: its :func:`settings` and :data:`CODE_KEY`, so that trials of two code versions
+    are never pooled into one curve, row or claim, nor paired across versions (their groups are labelled
+    ``code_version=...``)."""
+    version = str(meta.get("code_version") or UNKNOWN_VERSION)
+    return {**settings(meta), CODE_KEY: json.dumps(version[:12])}
+
+
 def _digest(flat: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -251,7 +264,7 @@ def _read(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
     if missing:
         raise ValueError(f"{path.name}: missing columns {missing}")
     meta = read_metadata(path)
-    flat = settings(meta)
+    flat = trial_settings(meta)
     budget, fallbacks = meta.get("budget"), meta.get("fallbacks")
     df["stem"] = path.stem
     df["budget"] = float(budget) if budget is not None else np.nan
@@ -329,18 +342,20 @@ coverage on another)."""
 
 
 def group_warnings(records: pd.DataFrame) -> list[str]:
-    """One line per group (GROUP) whose trials come from several code versions; per group, then per compared set
+    """One line per set of choices (CHOICES) whose trials come from several code versions (:func:`trial_settings`
+    keeps them in separate groups); per group, then per compared set
     of groups (:data:`COMPARED`) whose trials mix numeric environments (``numeric_env_id``) or package versions,
     naming the differing values (trial counts in brackets); then one per group with a trial that fell back
     (planner fallbacks > 0)."""
     trials = records.drop_duplicates("stem")
     lines = []
-    for key, group in trials.groupby(GROUP, sort=True):
+    for key, group in trials.groupby(CHOICES, sort=True):
         versions = group["code_version"].value_counts().sort_index()
         if len(versions) > 1:
             counts = ", ".join(f"{version[:12]}: {n}" for version, n in versions.items())
-            lines.append(f"{_name(key)}: {len(group)} trials from {len(versions)} code versions ({counts}); "
-                         "rerunning the sweep with rerun_stale=true brings them to the current one")
+            lines.append(f"{_name((*key, ''))}: {len(group)} trials from {len(versions)} code versions ({counts}), "
+                         "kept apart (groups labelled code_version=...); rerunning the sweep with rerun_stale=true "
+                         "brings them to the current one")
     for key, group in trials.groupby(GROUP, sort=True):
         if mixed := _mixed(group):
             lines.append(f"{_name(key)}: its {len(group)} trials mix {'; '.join(mixed)}: its statistics pool "
@@ -382,7 +397,7 @@ class Skipped:
 
 def _skipped(path: Path, root: Path, err: Exception) -> Skipped:
     try:
-        setting = _digest(settings(read_metadata(path)))
+        setting = _digest(trial_settings(read_metadata(path)))
     except UNREADABLE:  # the metadata is as unreadable as the rest: the file counts for its folder only
         setting = None
     return Skipped(str(path.relative_to(root)), f"{type(err).__name__}: {err}", setting)
@@ -437,7 +452,7 @@ def load_results(results_dir: str | Path) -> pd.DataFrame:
     dupes = df.drop_duplicates("stem")["stem"].duplicated()
     if dupes.any():
         _warn("several trial files share a stem; aux lookup by stem is ambiguous")
-    bare = [h for h, flat in flats.items() if list(flat) == ["config_hash"]]
+    bare = [h for h, flat in flats.items() if set(flat) == {"config_hash", CODE_KEY}]
     if bare:
         _warn(f"{df.loc[df['setting'].isin(bare), 'stem'].nunique()} trials record no config: grouped by their "
               "config_hash, never paired", "warning")

@@ -612,10 +612,17 @@ def test_paired_differences_refuse_many_to_many():
 def test_a_group_mixing_code_versions_is_flagged_once(tmp_path, capsys):
     root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET],
                         code=lambda planner, k: "new" if planner == "coverage" or k < 2 else "old")
-    load.load_results(root)
+    records = load.load_results(root)
     lines = capsys.readouterr().err.strip().splitlines()
-    assert lines == ["warning: paper · tank · heat · mgp · ipp: 4 trials from 2 code versions (new: 2, old: 2); "
-                     "rerunning the sweep with rerun_stale=true brings them to the current one"]
+    assert lines == ["warning: paper · tank · heat · mgp · ipp: 4 trials from 2 code versions (new: 2, old: 2), kept "
+                     "apart (groups labelled code_version=...); rerunning the sweep with rerun_stale=true brings them "
+                     "to the current one"]
+    # Never pooled: one group per code version, and ipp pairs only with coverage of its own version (new).
+    trials = records.drop_duplicates("stem")
+    assert trials.groupby(["planner", "config"]).size().to_dict() == {
+        ("coverage", ""): 4, ("ipp", "code_version=new"): 2, ("ipp", "code_version=old"): 2}
+    diffs = stats.paired_differences(stats.trial_values(records, [30.0]))
+    assert set(diffs["config"]) == {"code_version=new"} and (diffs["n"] == 2).all()
 
 
 def test_fallbacks_are_flagged_and_summarised(tmp_path, capsys):
