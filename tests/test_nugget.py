@@ -170,3 +170,44 @@ def test_low_rank_priors_have_the_configured_priors_marginals(small_tank):
     params = {"variance": priors.VARIANCE, "lengthscale": priors.LENGTHSCALE, "mean": priors.MEAN}
     nystrom = build_prior(MapSettings(kind="lowrank", rank=30), small_tank, None, "ipp.priors.mgp", params)
     _close(LowRankMap.from_prior(nystrom).variance, np.full(small_tank.n_facets, priors.VARIANCE), rel=1e-10)
+
+
+def coverage_flight(facets: int, kind: str, cache) -> tuple[float, float]:
+    """Final (Tr(P) over mapped facets, NLL) of the tank's 120 s coverage flight under prior=lbmatern (its
+    configured settings) on ``map=kind``; coverage's path does not depend on the map, so both see the same
+    images (the same noise stream)."""
+    from ipp.fields import heat
+    from ipp.mission import run_mission
+    from ipp.planners import CoveragePlanner, World
+    from ipp.scenes import cylinder_tank
+
+    scene = cylinder_tank(facets=facets)
+    world = World.build(scene, cache=cache)
+    params = {"variance": priors.VARIANCE, "lengthscale": priors.LENGTHSCALE, "nu": 1.5, "eigenpairs": 500,
+              "mean": priors.MEAN}
+    settings = MapSettings(kind=kind, planning="full")  # the flight is the planner's, not the map's
+
+    def dense():
+        return priors.lbmatern(scene, **params, cache=cache)
+
+    prior = build_prior(settings, scene, dense, "ipp.priors.lbmatern", params, cache)
+    result = run_mission(world, CoveragePlanner(), prior, heat(scene, 0), 120.0, np.random.default_rng(1),
+                         np.random.default_rng(2))
+    return result.records[-1]["trace"], result.records[-1]["nll"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured on dfa8071: Tr(P) dense/lowrank 58.63/60.77 (2224 facets, +3.6 %) "
+                   "and 171.8/198.1 (7956, +15 %), NLL -0.908/-0.820 and -1.331/-0.947: an independent nugget cannot "
+                   "hold what the basis drops (correlated over metres) once facets are finer than that; see the "
+                   "report of issue 24 item 12")
+@pytest.mark.parametrize("facets", [2190, 8000])
+def test_low_rank_coverage_flight_keeps_the_dense_maps_trace_and_nll(facets, tmp_path):
+    """Issue 24 item 12's acceptance: the low-rank final Tr(P) within 10 % of the dense map's, its NLL no worse
+    than the dense one's by more than 0.05, on the same flight."""
+    dense_trace, dense_nll = coverage_flight(facets, "dense", tmp_path)
+    low_trace, low_nll = coverage_flight(facets, "lowrank", tmp_path)
+    print(f"F={facets}: dense Tr(P) {dense_trace:.3f} NLL {dense_nll:.4f}; lowrank Tr(P) {low_trace:.3f} "
+          f"NLL {low_nll:.4f}")
+    assert abs(low_trace - dense_trace) <= 0.10 * dense_trace
+    assert low_nll <= dense_nll + 0.05
