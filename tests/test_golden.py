@@ -8,7 +8,10 @@ Regenerate the digest (one command; a commit that changes it must say why)::
 
     python -m ipp.golden --write tests/golden/tank.json
 
-Slow: two cold sweeps of three trials on the full tank (geodesics, prior, library and missions each time).
+Slow: two cold sweeps of three trials on the full tank (geodesics, prior, library and missions each time); on
+commit 204a83e, 2 cores shared with other work (load ~12), 900 s (own dispatch) + 453 s (baseline), ipp's
+CMA-ES trial most of it. Both reproduced the digest: identical image times, poses and notes, values within
+3e-12 relative.
 """
 
 from __future__ import annotations
