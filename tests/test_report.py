@@ -59,3 +59,16 @@ def test_report_of_a_missing_folder_is_one_line(tmp_path, capsys):
     assert report.main([str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("error: results directory not found") and not (tmp_path / "o").exists()
+
+
+def test_real_records_carry_their_provenance_to_the_analysis(built):
+    """The tiny sweep's real files: the loader reads not_settings from the records, and every trial's numeric
+    environment and package versions reach the records table (one environment: no warning)."""
+    results, _, page = built
+    records = load.load_results(results)
+    meta = load.load_metadata(results)
+    assert all(load.not_settings(m) == tuple(m["not_settings"]) and "seed" in m["not_settings"] for m in meta["meta"])
+    env = meta["numeric_env_id"].iloc[0]
+    assert env != load.UNRECORDED and (records["numeric_env_id"] == env).all()
+    assert set(records["packages"]) == {json.dumps(meta["meta"].iloc[0]["versions"], sort_keys=True)}
+    assert records.attrs["warnings"] == [] and records.attrs["skipped"] == [] and "warning:" not in page
