@@ -383,3 +383,24 @@ def test_ablation_cli(tmp_path):
     assert proc.returncode == 2
     (line,) = proc.stderr.strip().splitlines()
     assert line.startswith("error:") and ablation.MANIFEST in line
+
+
+def test_ablation_refuses_two_configurations_of_one_arm(tmp_path):
+    """Two configurations per arm in one folder (the authors' base again at budget=60): the ablation's rows never
+    pool them; it stops with one line naming the two settings."""
+    root = ablation_results(tmp_path / "r")
+    for planner in ("ipp", "coverage"):
+        for k in range(TRIALS):
+            m = meta(planner, "mgp", k, budget=60.0, extra={"sensor": {"noise_sim": "authors"},
+                                                            "trajectory": {"derivative": 2}})
+            if planner == "ipp":
+                m["config"]["planner"]["greedy_time"] = "authors"
+            df = records(planner, "mgp", k)
+            write_parquet(root / f"A60-{planner}-t{k}.parquet", df[df["t"] <= 60.0], m)
+    recs = load.load_results(root)
+    with pytest.raises(ablation.InputError, match="authors: its trials hold 3 settings beyond the switches") as err:
+        ablation.table(recs, load.load_metadata(root), ablation.read_manifest(root))
+    # ipp and coverage at 120 s and at 60 s, random (120 s only, so its label names no budget): never 120 with 60
+    assert "'budget=60, planner.greedy_time=authors, sensor.noise_sim=authors, trajectory.derivative=2' vs " \
+        "'budget=60, sensor.noise_sim=authors, trajectory.derivative=2'" in str(err.value)
+    assert str(err.value).count("budget=60") == 2
