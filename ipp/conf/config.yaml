@@ -56,7 +56,8 @@ fleet:                     # issue 16: N UAVs sharing one map (ipp.fleet); size 
   start: nearest           # nearest: side by side near UAV 0's start, `spacing` apart | spread: farthest-point
   spacing: 4.0             # m between start poses (start=nearest)
   starts: null             # [[x, y, z, yaw], ...] one per UAV: overrides the rule (e.g. per scene)
-  retries: 2               # replans of a plan that breaks the separation before hovering one camera period instead
+  retries: 2               # replans of a plan that breaks the separation (a repeated plan ends them); then the UAV
+                           # waits only as long as the conflict lasts (ipp.fleet.WAIT_STEP steps), else hovers
 
 options:                   # a setting of ONE option of a group, here so that one override (or the protocol) reaches
                            # it in a sweep over every option: that option's yaml takes it by interpolation; a trial
