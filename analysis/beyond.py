@@ -55,10 +55,12 @@ def _group_row(key: tuple) -> dict:
 
 def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
     """One row per group (:data:`analysis.load.GROUP`, every setting): UAVs, budget per UAV and in total, Tr(P) and
-    RMSE at TIMES and at the end (mean ± Student-t 95 % half-width), replan wall times, closest approach and
-    fallbacks."""
+    RMSE at TIMES and at the end (mean ± Student-t 95 % half-width), replan wall times, closest approach,
+    fallbacks (of flown plans) and rejected plans (candidates the separation check refused: never flown; "—" when a
+    trial's records predate the count)."""
     arms = claims.trial_arms(records)
     separation = {row.stem: row.meta.get("min_separation") for row in meta.itertuples()}
+    rejected = {row.stem: row.meta.get("rejected_plans") for row in meta.itertuples()}  # absent before issue 24
     rows = []
     for key, trials in arms.groupby(load.GROUP, sort=True):
         group = records[records["stem"].isin(trials["stem"])]
@@ -75,7 +77,9 @@ def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
         closest = [separation.get(s) for s in trials["stem"]]
         closest = [c for c in closest if c is not None]
         row["closest approach (m)"] = f"{min(closest):.2f}" if closest else "—"
-        row["fallbacks"] = int(group.drop_duplicates("stem")["fallbacks"].fillna(0).sum())
+        row["fallbacks"] = int(group.drop_duplicates("stem")["fallbacks"].fillna(0).sum())  # flown plans only
+        counts = [rejected.get(s) for s in trials["stem"]]
+        row["rejected plans"] = sum(counts) if all(c is not None for c in counts) else "—"  # never flown, not fallbacks
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -200,9 +200,13 @@ def test_fleet_and_learn_claims_pair_the_right_arms():
     rows = []
 
     def trial(stem, config, budget, uavs, learned, trial, trace_end, rmse_end):
+        # the loader's pair keys (analysis.load.PAIR_DIMENSIONS): the settings without fleet.size and budget, and
+        # without prior.learn: "one" pairs with "two" (fleet) and with "learn" (learning), "two" never with "learn"
+        pair_fleet, pair_learn = ("learns" if learned else "fixed"), (f"{uavs} × {budget:g}")
         for t, trace, rmse in ((0.0, 200.0, 0.5), (budget, trace_end, rmse_end)):
             for uav in range(uavs):
                 rows.append({"experiment": "e", "scene": "s", "field": "f", "prior": "mgp", "planner": "ipp",
+                             "pair_fleet": pair_fleet, "pair_learn": pair_learn,
                              "config": config, "seed": 0, "trial": trial, "stem": f"{stem}{trial}", "budget": budget,
                              "t": t, "trace": trace, "rmse": rmse, "nll": rmse * 2, "uav": uav, "replan": 1,
                              "variance_hat": 1.0 if learned else np.nan})
@@ -228,7 +232,8 @@ def test_fleet_table_and_figure_from_hand_made_records(tmp_path):
     """analysis.beyond on hand-made records of 2 planners × (1 UAV with 120 s, 2 UAVs with 60 s) × 3 trials. The
     replan time counts each (trial, UAV, replan) once although records repeat it on every image (per row the median
     would be 1.0 s, per replan it is 5.0 s); the closest approach is the smallest over the trials' metadata; the
-    fallbacks are per trial, not per row; Tr(P) at the end is the mean ± Student-t half-width. The figure has one
+    fallbacks are per trial, not per row; rejected plans are summed over the trials' metadata ("—" where
+    a trial does not record them); Tr(P) at the end is the mean ± Student-t half-width. The figure has one
     column per planner, the B/N arm dashed in the colour of its number of UAVs."""
     from scipy import stats as st
 
@@ -243,10 +248,12 @@ def test_fleet_table_and_figure_from_hand_made_records(tmp_path):
         images += [(20.0, uavs - 1, 1 + (uavs == 1), 5.0), (budget, uavs - 1, 2 + (uavs == 1), 6.0)]
         for t, uav, replan, plan_s in images:
             rows.append({"experiment": "e", "scene": "s", "field": "f", "prior": "mgp", "planner": planner,
+                         "pair_fleet": "p", "pair_learn": config,  # the loader's pair keys (analysis.load)
                          "config": config, "seed": 0, "trial": i, "stem": stem, "budget": budget, "t": t,
                          "trace": 200.0 if t < budget else 100.0 + i, "rmse": 0.5 if t < budget else 0.1,
                          "uav": uav, "replan": replan, "plan_s": plan_s, "fallbacks": 2.0})
-        meta.append({"stem": stem, "meta": {"min_separation": (3.0, 2.5, 4.0)[i]} if uavs > 1 else {}})
+        meta.append({"stem": stem, "meta": {"min_separation": (3.0, 2.5, 4.0)[i], "rejected_plans": i}
+                     if uavs > 1 else {}})  # the one-UAV trials record no count: the column says "—"
     records, meta = pd.DataFrame(rows), pd.DataFrame(meta)
     table = beyond.fleet_table(records, meta).set_index(["planner", "UAVs"])
     half = st.t.ppf(0.975, 2) * 1.0 / np.sqrt(3)
@@ -259,6 +266,7 @@ def test_fleet_table_and_figure_from_hand_made_records(tmp_path):
         assert one["replan s (median / max)"] == "5.00 / 6.00"
         assert two["closest approach (m)"] == "2.50" and one["closest approach (m)"] == "—"
         assert one["fallbacks"] == 6 and two["fallbacks"] == 6
+        assert two["rejected plans"] == 0 + 1 + 2 and one["rejected plans"] == "—"  # summed per trial; unknown: —
     figure = beyond._fleet_curves(records, tmp_path / "fleet.png", "fleet")
     assert (tmp_path / "fleet.png").stat().st_size > 0
     assert len(figure.axes) == 4 and [axis.get_title() for axis in figure.axes[:2]] == ["coverage", "ipp"]
