@@ -1,0 +1,129 @@
+"""Do two result folders of the same sweep, made under two numeric environments, agree? (issue 24, item 1)
+
+``python -m analysis.dispatch A_DIR B_DIR [--times 30 60 120]`` pairs the trials of A and B by (prior, planner,
+trial) and prints, per (prior, planner):
+
+- how many trials made **identical decisions**: the same image times, poses within 1e-9 and the same planner notes;
+- the largest relative difference of any recorded float column over those trials (wall-time columns excluded);
+- at each time, the paired mean difference A − B of Tr(P) and RMSE with its 95 % Student-t half-width, and whether
+  0 is inside it (the statistical agreement for planners whose decisions can differ, e.g. CMA-ES on the airliner).
+
+Trials are paired by seed as the sweep made them (common random numbers), so the paired interval is the right one.
+Exit 2 with one line when a folder holds no trials, or when a folder mixes code versions or numeric environments
+(the comparison would then not be of two environments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis import load, stats
+
+WALL_COLUMNS = ("plan_s", "learn_s")
+"""Recorded columns that are wall times: they differ between any two runs."""
+POSE_ATOL = 1e-9  # m / rad: poses that agree to this are the same decision (the tie rules' own scale, ipp.ties)
+FLOAT_FLOOR = 1e-300
+
+
+def trials(folder: Path) -> tuple[dict[tuple, tuple[pd.DataFrame, dict]], str, str]:
+    """``{(prior, planner, trial): (records, metadata)}`` of a folder, with its one code version and numeric
+    environment id (ValueError naming the folder if it has no trials or mixes either)."""
+    found = {}
+    for path in load.trial_files(folder):
+        records, meta = load.read_trial(path), load.read_metadata(path)
+        found[(str(records.prior.iloc[0]), str(records.planner.iloc[0]), int(records.trial.iloc[0]))] = (records, meta)
+    if not found:
+        raise ValueError(f"{folder}: no trial files, expected a sweep's results folder")
+    for key in ("code_version", "numeric_env_id"):
+        values = {str(meta.get(key)) for _, meta in found.values()}
+        if len(values) != 1:
+            raise ValueError(f"{folder}: trials of {len(values)} values of {key} ({', '.join(sorted(values))}), "
+                             "expected one")
+    _, meta = next(iter(found.values()))
+    return found, str(meta.get("code_version")), str(meta.get("numeric_env_id"))
+
+
+def same_decisions(a: pd.DataFrame, b: pd.DataFrame, meta_a: dict, meta_b: dict) -> bool:
+    """Image times equal, poses within :data:`POSE_ATOL`, planner notes equal."""
+    poses = ["x", "y", "z", "yaw"]
+    return (len(a) == len(b) and np.array_equal(a.t.to_numpy(), b.t.to_numpy())
+            and np.allclose(a[poses].to_numpy(), b[poses].to_numpy(), rtol=0, atol=POSE_ATOL)
+            and meta_a.get("planner_notes") == meta_b.get("planner_notes"))
+
+
+def largest_relative_difference(a: pd.DataFrame, b: pd.DataFrame) -> float:
+    """max |a − b| / |b| over the float columns both record (NaN where both are NaN is equal), wall times excluded."""
+    worst = 0.0
+    for column in a.columns:
+        if column in WALL_COLUMNS or column not in b or a[column].dtype.kind != "f":
+            continue
+        x, y = a[column].to_numpy(), b[column].to_numpy()
+        both = np.isfinite(x) & np.isfinite(y)
+        if not np.array_equal(np.isnan(x), np.isnan(y)):
+            return float("inf")
+        if both.any():
+            worst = max(worst, float(np.max(np.abs(x[both] - y[both]) / np.maximum(np.abs(y[both]), FLOAT_FLOOR))))
+    return worst
+
+
+def value(records: pd.DataFrame, metric: str, t: float) -> float:
+    """``metric`` at time ``t`` (zero-order hold: the last image at or before t), as every figure reads it."""
+    return float(stats.zoh(records.t.to_numpy(), records[metric].to_numpy(), [t])[0])
+
+
+def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -> tuple[pd.DataFrame, dict]:
+    """One row per (prior, planner, metric, t): n paired trials, identical decisions, the largest relative difference
+    over the identical trials, the mean paired difference A − B and its Student-t half-width; plus the two
+    folders' provenance ``{"A": (code_version, numeric_env_id), "B": ...}``."""
+    a, code_a, env_a = trials(a_dir)
+    b, code_b, env_b = trials(b_dir)
+    rows = []
+    for group in sorted({key[:2] for key in a}):
+        keys = sorted(key for key in a if key[:2] == group and key in b)
+        same = [same_decisions(a[k][0], b[k][0], a[k][1], b[k][1]) for k in keys]
+        identical = [k for k, s in zip(keys, same, strict=True) if s]
+        worst = max((largest_relative_difference(a[k][0], b[k][0]) for k in identical), default=np.nan)
+        for metric in ("trace", "rmse"):
+            for t in times:
+                d = np.array([value(a[k][0], metric, t) - value(b[k][0], metric, t) for k in keys])
+                half = stats.ci_halfwidth(d, level) if len(d) > 1 else np.nan
+                rows.append({"prior": group[0], "planner": group[1], "metric": metric, "t": t, "n": len(keys),
+                             "identical": int(sum(same)), "max_rel_diff": worst, "mean": float(d.mean()),
+                             "half": half, "zero_inside": bool(abs(d.mean()) <= half) if half > 0
+                             else bool(np.all(d == 0))})
+    return pd.DataFrame(rows), {"A": (code_a, env_a), "B": (code_b, env_b)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m analysis.dispatch", description=__doc__.splitlines()[0])
+    parser.add_argument("a", type=Path)
+    parser.add_argument("b", type=Path)
+    parser.add_argument("--times", type=float, nargs="+", default=[30.0, 60.0, 120.0])
+    args = parser.parse_args(argv)
+    try:
+        table, provenance = compare(args.a, args.b, args.times)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for side, (code, env) in provenance.items():
+        print(f"{side}: code_version {code[:12]}, numeric environment {env}")
+    if provenance["A"][0] != provenance["B"][0]:
+        print("warning: the two folders ran different code versions: this is not a comparison of environments")
+    for (prior, planner), group in table.groupby(["prior", "planner"], sort=True):
+        first = group.iloc[0]
+        print(f"{prior} / {planner}: identical decisions in {first.identical} of {first.n} trials; largest relative "
+              f"difference over those {first.max_rel_diff:.1e}")
+        for row in group.itertuples():
+            inside = "inside" if row.zero_inside else "OUTSIDE"
+            print(f"    {row.metric} @{row.t:g} s: A − B = {row.mean:+.4g} ± {row.half:.3g} "
+                  f"({inside} the 95 % CI of 0)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
