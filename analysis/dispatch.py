@@ -4,9 +4,11 @@
 trial) and prints, per (prior, planner):
 
 - how many trials made **identical decisions**: the same image times, poses within 1e-9 and the same planner notes;
-- the largest relative difference of any recorded float column over those trials (wall-time columns excluded);
+- the largest difference of any recorded float column over those trials relative to that column's magnitude
+  (wall-time columns excluded);
 - at each time, the paired mean difference A − B of Tr(P) and RMSE with its 95 % Student-t half-width, and whether
-  0 is inside it (the statistical agreement for planners whose decisions can differ, e.g. CMA-ES on the airliner).
+  0 is inside it (a difference below 1e-9 of the value is round-off and counts as 0): the statistical agreement
+  for planners whose decisions can differ, e.g. CMA-ES on the airliner.
 
 Trials are paired by seed as the sweep made them (common random numbers), so the paired interval is the right one.
 Exit 2 with one line when a folder holds no trials, or when a folder mixes code versions or numeric environments
@@ -28,6 +30,9 @@ WALL_COLUMNS = ("plan_s", "learn_s")
 """Recorded columns that are wall times: they differ between any two runs."""
 POSE_ATOL = 1e-9  # m / rad: poses that agree to this are the same decision (the tie rules' own scale, ipp.ties)
 FLOAT_FLOOR = 1e-300
+ROUND_OFF = 1e-9
+"""A mean difference within this fraction of the mean value is round-off: it counts as 0 (inside any interval,
+also the zero-width one of a planner whose path does not depend on the field)."""
 
 
 def trials(folder: Path) -> tuple[dict[tuple, tuple[pd.DataFrame, dict]], str, str]:
@@ -57,7 +62,9 @@ def same_decisions(a: pd.DataFrame, b: pd.DataFrame, meta_a: dict, meta_b: dict)
 
 
 def largest_relative_difference(a: pd.DataFrame, b: pd.DataFrame) -> float:
-    """max |a − b| / |b| over the float columns both record (NaN where both are NaN is equal), wall times excluded."""
+    """max |a − b| / scale over the float columns both record, wall times excluded, with scale = the largest |b| of
+    that column in the trial: relative to the column's magnitude, so a coordinate that passes near 0 (x = −4e-9 m
+    on a 10 m tank) does not turn a 1e-15 m round-off into a large ratio. NaN where both are NaN is equal."""
     worst = 0.0
     for column in a.columns:
         if column in WALL_COLUMNS or column not in b or a[column].dtype.kind != "f":
@@ -67,7 +74,8 @@ def largest_relative_difference(a: pd.DataFrame, b: pd.DataFrame) -> float:
         if not np.array_equal(np.isnan(x), np.isnan(y)):
             return float("inf")
         if both.any():
-            worst = max(worst, float(np.max(np.abs(x[both] - y[both]) / np.maximum(np.abs(y[both]), FLOAT_FLOOR))))
+            scale = max(float(np.max(np.abs(y[both]))), FLOAT_FLOOR)
+            worst = max(worst, float(np.max(np.abs(x[both] - y[both]))) / scale)
     return worst
 
 
@@ -92,10 +100,11 @@ def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -
             for t in times:
                 d = np.array([value(a[k][0], metric, t) - value(b[k][0], metric, t) for k in keys])
                 half = stats.ci_halfwidth(d, level) if len(d) > 1 else np.nan
+                level_a = np.mean([abs(value(a[k][0], metric, t)) for k in keys])
+                inside = abs(d.mean()) <= max(half if half > 0 else 0.0, ROUND_OFF * level_a)
                 rows.append({"prior": group[0], "planner": group[1], "metric": metric, "t": t, "n": len(keys),
                              "identical": int(sum(same)), "max_rel_diff": worst, "mean": float(d.mean()),
-                             "half": half, "zero_inside": bool(abs(d.mean()) <= half) if half > 0
-                             else bool(np.all(d == 0))})
+                             "half": half, "zero_inside": bool(inside)})
     return pd.DataFrame(rows), {"A": (code_a, env_a), "B": (code_b, env_b)}
 
 
