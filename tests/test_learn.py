@@ -142,11 +142,12 @@ def test_learn_table_reads_the_last_estimate_and_each_replan_once():
                                                  (25.0, 1, 0.3, 9.0, 1.0), (40.0, 2, 0.2, 1.7 + 0.1 * i, 4.0),
                                                  (120.0, 3, 0.1, 1.7 + 0.1 * i, 5.0)):
             rows.append({"experiment": "e", "scene": "s", "field": "gp", "prior": "mgp", "planner": "ipp",
+                         "pair_fleet": config, "pair_learn": "l=1.8",  # the loader's pair keys (analysis.load)
                          "config": config, "seed": 0, "trial": i, "stem": f"{learned}-{i}", "budget": 120.0,
                          "t": t, "trace": 1.0, "rmse": rmse + 0.01 * i, "nll": 1.0, "uav": 0, "replan": replan,
                          "plan_s": 2.0, "variance_hat": 2.0 if learned else np.nan,
                          "lengthscale_hat": l_hat if learned else np.nan, "learn_s": learn_s if learned else np.nan})
-    table = beyond.learn_table(pd.DataFrame(rows)).set_index("prior")
+    table = beyond.learn_table(pd.DataFrame(rows)).set_index("learns")
     half = st.t.ppf(0.975, 2) * 0.1 / np.sqrt(3)
     assert table.loc["learned", "l at end (m)"] == f"1.80 ± {half:.2f}"
     assert table.loc["learned", "σ² at end"] == "2.00 ± 0.00"
