@@ -239,6 +239,11 @@ def matern_euclidean(scene: Scene, variance: float = VARIANCE, lengthscale: floa
     return Prior("matern_euclidean", _constant_mean(scene, mean), cov, min_eig, 0.0)
 
 
+LANCZOS_START_SEED = 20210309
+"""Seed of the fixed Lanczos start vector of :func:`laplace_beltrami` (a scene precomputation: the same for every
+trial, so not drawn from a trial's streams)."""
+
+
 def laplace_beltrami(scene: Scene, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``count`` smallest Laplace–Beltrami eigenpairs, eigenfunctions evaluated at facet centres.
 
@@ -252,7 +257,11 @@ def laplace_beltrami(scene: Scene, count: int) -> tuple[np.ndarray, np.ndarray]:
     # Lanczos vectors instead of ARPACK's 2 count: the orthogonalisation (∝ n · ncv²) dominates at hundreds of
     # eigenpairs, and 1.5 took 0.75× the time of 2 for 704 pairs of a 20k-facet airliner (same eigenpairs to 1e-9).
     lanczos = min(len(scene.vertices), max(int(1.5 * count) + 1, 20))
-    eigenvalues, vectors = spla.eigsh(stiffness, k=count, M=mass, sigma=-1e-3, which="LM", ncv=lanczos)
+    # ARPACK's own start vector comes from a seed it keeps between calls (the eigenpairs then depend on what this
+    # process computed before: a member of a degenerate cluster was missed in one run of the same test); a fixed
+    # start vector makes them a function of the mesh alone. It is not an eigenvector (unlike the constants).
+    start = np.random.default_rng(LANCZOS_START_SEED).standard_normal(len(scene.vertices))
+    eigenvalues, vectors = spla.eigsh(stiffness, k=count, M=mass, sigma=-1e-3, which="LM", ncv=lanczos, v0=start)
     order = np.argsort(eigenvalues)
     return np.maximum(eigenvalues[order], 0.0), vectors[:, order][scene.faces].mean(axis=1)
 

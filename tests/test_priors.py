@@ -114,6 +114,25 @@ def test_lbmatern_is_psd_with_the_requested_mean_variance_and_decaying_correlati
     assert abs(correlation[far].mean()) < 0.1
 
 
+def test_laplace_beltrami_eigenpairs_do_not_depend_on_what_arpack_computed_before():
+    """ARPACK keeps its random start vector's seed between calls: without a fixed start vector the eigenfunctions
+    of a degenerate cluster (the sphere's λ = 2, 6, 12) came out rotated differently after another eigsh call in the
+    same process (and one run missed a member of the λ = 12 cluster). With it they are bit-identical."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    import trimesh
+
+    from ipp.priors import laplace_beltrami
+    from ipp.scenes import _scene
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    scene = _scene("sphere", sphere, np.ones(len(sphere.faces), bool), [[-2] * 3, [2] * 3])
+    first = laplace_beltrami(scene, 9)
+    spla.eigsh(sp.diags(np.arange(1.0, 200.0)), k=3)  # advances ARPACK's saved seed
+    second = laplace_beltrami(scene, 9)
+    assert np.array_equal(first[0], second[0]) and np.array_equal(first[1], second[1])
+
+
 def test_laplace_beltrami_eigenvalues_of_a_sphere():
     """Closed form: on the unit sphere λ = l(l + 1) with multiplicity 2l + 1."""
     import trimesh
