@@ -94,9 +94,16 @@ def test_quick_objective_compares_the_same_candidates_on_every_side(capsys):
     for key in ("fast_s", "reference_s", "fuse_reference_s", "greedy_s", "replan_s", "with_views_s"):
         assert 0 < result[key] < 60, key
     assert set(result["trial_s"]) == {"ipp", "coverage", "random"}
-    # the median of per-round ratios and the ratio of medians differ only by the rounds' spread
-    assert 1 / 3 < result["speedup"] / (result["reference_s"] / result["fast_s"]) < 3
-    assert 1 / 3 < result["speedup_vs_fuse"] / (result["fuse_reference_s"] / result["fast_s"]) < 3
+    # each speed-up is the median of per-round ratios (rounds interleave the sides, so a slow spell of the machine
+    # hits all of them) and the per-candidate times are the rounds' medians over the candidates: checked on the
+    # recorded rounds, not on the machine's timing (a ratio-of-medians bound failed under load: 65.7 vs 6.2)
+    rounds = {name: np.asarray(value) for name, value in result["round_s"].items()}
+    assert all(len(value) == 2 for value in rounds.values())
+    assert result["speedup"] == float(np.median(rounds["eq4"] / rounds["fast"]))
+    assert result["speedup_vs_fuse"] == float(np.median(rounds["fuse"] / rounds["fast"]))
+    assert result["fast_s"] == float(np.median(rounds["fast"])) / 6
+    assert result["reference_s"] == float(np.median(rounds["eq4"])) / 6
+    assert result["fuse_reference_s"] == float(np.median(rounds["fuse"])) / 6
 
 
 def test_interleaved_times_call_every_side_once_per_round():

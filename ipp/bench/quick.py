@@ -139,7 +139,8 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
             "speedup": float(np.median(times["eq4"] / times["fast"])),
             "speedup_vs_fuse": float(np.median(times["fuse"] / times["fast"])),
             "speedup_with_setup": eq4_s / (fast_s + setup_s / 450), "with_views_s": with_views_s,
-            "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s}
+            "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s,
+            "round_s": {name: [float(x) for x in times[name]] for name in ("fast", "eq4", "fuse")}}  # all candidates
 
 
 def report(results: dict) -> None:
