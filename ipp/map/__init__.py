@@ -11,6 +11,7 @@ uses only this interface, so a backend is a config switch:
 - ``information_gain()`` → a callable ``gain(facets, noise_var) -> float``, Tr_m(P⁻) − Tr_m(P⁺) of a batch
   of readings on the map as it is now (what :class:`ipp.planners.base.Objective` scores, Eq. 5);
 - ``health()`` → the dict a trial records about its final map (``covariance_ok`` and diagnostics).
+- ``fingerprint()`` → a cheap exact digest of the state that defines the distribution (:mod:`ipp.guard`).
 
 Backends: :class:`ipp.map.dense.GaussianMap` (``map=dense``, the paper's: an F×F covariance, up to
 :data:`ipp.map.dense.MAX_FACETS` facets) and :class:`ipp.map.lowrank.LowRankMap` (``map=lowrank``:
@@ -59,6 +60,7 @@ class SurfaceMap(Protocol):
     def nll(self, truth: np.ndarray) -> float: ...
     def information_gain(self) -> Callable[[np.ndarray, np.ndarray], float]: ...
     def health(self) -> dict: ...
+    def fingerprint(self) -> tuple: ...  # ipp.guard: compared before and after a planner's plan()
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ the flops of general products, and the matrices stay exactly symmetric.
 from __future__ import annotations
 
 import math
+import zlib
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -164,11 +165,21 @@ class GaussianMap:
         """:func:`covariance_health` of the covariance: what a trial records about its final map."""
         return covariance_health(self.cov)
 
+    def fingerprint(self) -> tuple:
+        """:func:`fingerprint` of the mean and the covariance (ipp.guard: a planner must not change them)."""
+        return fingerprint(self.mean, self.cov)
+
 
 PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_TOLERANCE × trace
 MAX_FACETS = 20_000
 """Most facets the dense backend takes: its F×F covariance is 3.2 GB at 20k facets, and the planner keeps two
 (P and P W P); ``map=lowrank`` has no such limit."""
+
+
+def fingerprint(*arrays: np.ndarray) -> tuple:
+    """(shape, dtype, CRC-32 of the bytes) of each array: cheap and exact, a map's state before and after a planner
+    read it compare equal only if no byte changed (ipp.guard; ~30 ms for a 2190 × 2190 float64 covariance)."""
+    return tuple((a.shape, a.dtype.str, zlib.crc32(np.ascontiguousarray(a))) for a in arrays)
 
 
 def check_dense_size(n_facets: int) -> None:

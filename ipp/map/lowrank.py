@@ -55,7 +55,7 @@ import scipy.linalg as sla
 from scipy.linalg.blas import dsyrk, dtrmm
 from scipy.linalg.lapack import dpotrf, dpotri
 
-from ipp.map.dense import check_readings, merge_repeats
+from ipp.map.dense import check_readings, fingerprint, merge_repeats
 
 RANK_CAP = 4000
 """Largest rank the rule proposes (Φ is F × K float64: 3.2 GB at 100k facets and K = 4000)."""
@@ -387,6 +387,11 @@ class LowRankMap:
 
             return ProxyGain(self, *self.proxy)
         return LowRankGain(self)
+
+    def fingerprint(self) -> tuple:
+        """:func:`ipp.map.dense.fingerprint` of every array that defines the distribution (ipp.guard)."""
+        return fingerprint(self.mean, self.root, self.smooth, self.precision, self.weighted, self.residual,
+                           self.basis)
 
     def health(self) -> dict:
         """What a trial records about the final map (the keys of :func:`ipp.map.dense.covariance_health`).
