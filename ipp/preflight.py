@@ -32,6 +32,8 @@ from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
 from ipp import checks
 from ipp.cache import cache_dir
+from ipp.config import component, trial_stem
+from ipp.trial import _call, mission_settings, trial_streams
 
 EXIT_BAD_INPUT = 2  # bad input found before any job ran; nothing was written
 
@@ -258,7 +260,6 @@ def _check_prior(cfg: DictConfig) -> None:
     """The prior's target and settings: it is called on a stand-in scene, which stops it as soon as it
     would start computing, so the settings it validates up front (variance, lengthscale, trace) are checked
     without the cost. Anything it checks later is checked when a trial builds it."""
-    from ipp.sweep import component  # here: ipp.sweep imports this module
 
     build = instantiate(component(cfg, "prior"), _partial_=True)  # without the sweep's own keys (prior.learn*)
     streams = {key: None for key in ("seed", "rng") if key in cfg.prior}
@@ -296,14 +297,12 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
     try:
         step("settings", lambda: _check_settings(cfg))  # first: its messages say more (budget in s, ...)
         _check_kinds(cfg)
-        from ipp.sweep import trial_stem  # here: ipp.sweep imports this module
 
         step("settings", lambda: trial_stem(cfg, "0" * 64))  # every part one plain file name (issue 24 item 13)
         step("sensor", lambda: instantiate(cfg.sensor))
         step("trajectory", lambda: _check_trajectory(cfg))
         step("planner", lambda: instantiate(cfg.planner))
         step("map", lambda: instantiate(cfg.map))  # ipp.map.MapSettings checks kind, rank, planning
-        from ipp.sweep import mission_settings  # here: ipp.sweep imports this module
 
         step("mission", lambda: mission_settings(cfg))  # mission.clock, mission.yaw, metrics.trace
         for name, folder in (("results_dir", cfg.results_dir), ("cache_dir", cache_dir(cfg.cache_dir))):
@@ -311,7 +310,6 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
                 built[("folder", name, str(folder))] = step(name, lambda n=name, f=folder: _check_writable(n, f))
         scene_key = OmegaConf.to_yaml(cfg.scene) + f"margin: {cfg.sensor.max_range}"  # the box grows by the range
         if ("scene", scene_key) not in built:
-            from ipp.sweep import component  # here: ipp.sweep imports this module
 
             built[("scene", scene_key)] = step("scene", lambda: instantiate(component(cfg, "scene"),
                                                                             margin=cfg.sensor.max_range))
@@ -329,7 +327,6 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         step("fleet", lambda: check_fleet(cfg))
         field_key = ("field", scene_key, OmegaConf.to_yaml(cfg.field))
         if field_key not in built:
-            from ipp.sweep import _call, component, trial_streams  # here: ipp.sweep imports this module
 
             stream = trial_streams(cfg.seed, 0)["field"]
             built[field_key] = step("field", lambda: _call(component(cfg, "field"), stream, scene=scene))

@@ -36,9 +36,9 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
-from threadpoolctl import threadpool_info
 
 from ipp.cache import fsync_folder, kill_point
+from ipp.provenance import numeric_env, numeric_env_id, numeric_provenance  # noqa: F401 (their old home)
 
 META_KEY = b"ipp"
 DIGEST_KEY = b"ipp_sha256"
@@ -51,42 +51,6 @@ COLUMNS = ("experiment", "scene", "field", "prior", "map", "planner", "trial", "
 :mod:`ipp.fleet` for ``uav``, ``variance_hat``, ``lengthscale_hat``, ``learn_s``)."""
 FLEET_DEFAULTS = {"uav": 0, "variance_hat": float("nan"), "lengthscale_hat": float("nan"), "learn_s": float("nan")}
 """The fleet and learning columns of a mission flown by :func:`ipp.mission.run_mission` (one UAV, nothing learned)."""
-
-
-def numeric_env() -> dict:
-    """What decides the last bits of this process's arithmetic, JSON-able: numpy's SIMD dispatch (``numpy_simd``:
-    the build's ``baseline`` and the dispatch targets ``found`` on this CPU at run time, after
-    ``NPY_DISABLE_CPU_FEATURES``, from the public ``numpy.show_config(mode="dicts")``), that variable and
-    ``OPENBLAS_CORETYPE`` as set (or ""), and every BLAS library loaded (``threadpoolctl.threadpool_info()``:
-    implementation, version, kernel architecture, threads, file name), sorted by file name."""
-    import scipy.linalg  # noqa: F401 (loads scipy's BLAS too: the list is the same whatever the caller imported)
-
-    simd = np.show_config(mode="dicts")["SIMD Extensions"]
-    blas = [{"internal_api": info.get("internal_api"), "version": info.get("version"),
-             "architecture": info.get("architecture"), "num_threads": info.get("num_threads"),
-             "filepath": os.path.basename(info.get("filepath") or "")}
-            for info in threadpool_info() if info.get("user_api") == "blas"]
-    return {"numpy_simd": {"baseline": list(simd["baseline"]), "found": list(simd.get("found", []))},
-            "npy_disable_cpu_features": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""),
-            "blas": sorted(blas, key=lambda library: library["filepath"]),
-            "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE", "")}
-
-
-def numeric_env_id(env: dict) -> str:
-    """A short stable name of a :func:`numeric_env`: equal names, same numeric environment. The SIMD targets
-    (baseline and found, ``+``-joined), each BLAS (implementation, version, kernel) and the thread counts:
-    ``X86_V2+X86_V3+X86_V4+AVX512_ICL|openblas 0.3.30 SkylakeX, openblas 0.3.31.188.0 SkylakeX|1 thread``."""
-    simd = "+".join([*env["numpy_simd"]["baseline"], *env["numpy_simd"]["found"]])
-    blas = ", ".join(f"{b['internal_api']} {b['version']} {b['architecture']}" for b in env["blas"]) or "no BLAS"
-    threads = sorted({b["num_threads"] for b in env["blas"]}, key=str)
-    return f"{simd}|{blas}|{'/'.join(map(str, threads)) or '?'} thread{'s' if threads != [1] else ''}"
-
-
-def numeric_provenance() -> dict:
-    """The metadata keys ``numeric_env`` and ``numeric_env_id`` of this process, as it is now (call it where the
-    trial computed: the thread count is the one in force)."""
-    env = numeric_env()
-    return {"numeric_env": env, "numeric_env_id": numeric_env_id(env)}
 
 
 def _host() -> str:

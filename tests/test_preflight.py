@@ -168,7 +168,7 @@ def test_every_accepted_setting_runs_a_trial(case, workspace, monkeypatch):
 
 def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
     """``case`` is rejected by pre-flight in one line naming the key, or accepted and (``run``) a trial runs."""
-    from ipp import sweep
+    from ipp import provenance, sweep
 
     option, key, value = case
     cfg = _with_override(workspace["composed"][option], f"{key}={value}")
@@ -186,7 +186,7 @@ def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
     if not run:
         return
     # accepted: a trial with it must run
-    monkeypatch.setattr(sweep, "_git_sha", lambda: "test")  # no git process per case
+    monkeypatch.setattr(provenance, "git_sha", lambda: "test")  # no git process per case
     with open_dict(cfg):
         cfg.results_dir = str(results)
         del cfg["hydra"]  # as a job sees it

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from _tiny_sweep import tiny_sweep
 
-from ipp import cache, sweep
+from ipp import cache, progress
+from ipp.trial import Outcome
 
 
 class Terminal(io.StringIO):
@@ -32,28 +33,28 @@ def progress_state(tmp_path, lines, total=10, workers=2, started=None):
 def test_eta_leaves_out_the_one_off_precomputations(tmp_path):
     # trial 1 spent 60 of its 70 s computing caches; trials 2 and 3 took 10 and 14 s; one was already complete
     state = progress_state(tmp_path, ["ok 0 70.0 60.0", "ok 0 10.0 0.0", "skipped 0", "ok 1 14.0 0.0"])
-    line = sweep._progress_line(state)
+    line = progress._progress_line(state)
     # median warm time 10 s (10, 10, 14) × 6 trials left / 2 at a time = 30 s (the old rule: 100 s / 4 × 6 = 2.5 min)
     assert line.startswith("[ipp] 4/10 trials done, 0 failed, 1 fallbacks in 1 trials, elapsed 1m40s, ETA 30s")
-    assert sweep._eta({"total": 10}, tmp_path / "none.log", 0) == "ETA after the first trial"
+    assert progress._eta({"total": 10}, tmp_path / "none.log", 0) == "ETA after the first trial"
     # lines written before timings were recorded still count as outcomes
-    assert sweep._outcomes(tmp_path / "progress.log")[2] == sweep.Outcome("skipped", 0)
+    assert progress._outcomes(tmp_path / "progress.log")[2] == Outcome("skipped", 0)
 
 
 def test_progress_line_is_redrawn_in_place_on_a_terminal(tmp_path, monkeypatch):
     state = progress_state(tmp_path, [])
-    monkeypatch.setenv(sweep.PROGRESS_ENV, str(state))
+    monkeypatch.setenv(progress.PROGRESS_ENV, str(state))
     terminal = Terminal()
     monkeypatch.setattr("sys.stdout", terminal)
-    sweep._report_progress(sweep.Outcome("ok", 0), 12.0, 2.0)
-    sweep._report_progress(sweep.Outcome("failed", 0), 8.0, 0.0)
+    progress.report_progress(Outcome("ok", 0), 12.0, 2.0)
+    progress.report_progress(Outcome("failed", 0), 8.0, 0.0)
     text = terminal.getvalue()
     assert "\n" not in text and text.count("\r\033[K[ipp] ") == 2 and "2/10 trials done, 1 failed" in text
     # after the first: warm 10 s × 9 left / 2 = 45 s; after the second: median(10, 8) = 9 s × 8 / 2 = 36 s
     assert "ETA 45s" in text and text.endswith("ETA 36s")
     piped = io.StringIO()
     monkeypatch.setattr("sys.stdout", piped)
-    sweep._report_progress(sweep.Outcome("ok", 0), 5.0, 0.0)
+    progress.report_progress(Outcome("ok", 0), 5.0, 0.0)
     assert piped.getvalue().endswith("\n") and "\r" not in piped.getvalue()
     assert (tmp_path / "progress.log").read_text().splitlines() == ["ok 0 12.000 2.000", "failed 0 8.000 0.000",
                                                                     "ok 0 5.000 0.000"]

@@ -321,6 +321,7 @@ def test_fallbacks_are_recorded_printed_and_counted(tmp_path, monkeypatch, capsy
     from omegaconf import OmegaConf
 
     import ipp.mission
+    from ipp import progress
     from ipp import sweep as sweep_module
 
     real = ipp.mission.run_mission
@@ -346,14 +347,14 @@ def test_fallbacks_are_recorded_printed_and_counted(tmp_path, monkeypatch, capsy
     (state.parent / "progress.log").write_text("")
     monkeypatch.setenv(sweep_module.PROGRESS_ENV, str(state))
     for outcome in (sweep_module.Outcome("ok", 2), sweep_module.Outcome("stale", 0), sweep_module.Outcome("ok", 1)):
-        sweep_module._report_progress(outcome)
+        progress.report_progress(outcome)
     lines = capsys.readouterr().out.splitlines()
     assert [line.split(", elapsed")[0] for line in lines] == [
         "[ipp] 1/3 trials done, 0 failed, 2 fallbacks in 1 trials",
         "[ipp] 2/3 trials done, 0 failed, 2 fallbacks in 1 trials",
         "[ipp] 3/3 trials done, 0 failed, 3 fallbacks in 2 trials"]
     config = OmegaConf.create({"results_dir": str(tmp_path), "hydra": {"sweep": {"dir": str(state.parent)}}})
-    sweep_module.SweepProgress().on_multirun_end(config)
+    progress.SweepProgress().on_multirun_end(config)
     summary = capsys.readouterr().out
     assert "3 trials: 2 ran, 1 already complete, 0 failed, 3 fallbacks in 2 trials" in summary
     assert "1 complete trials are from another code version" in summary

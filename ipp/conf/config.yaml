@@ -90,4 +90,4 @@ hydra:
     dir: ${results_dir}/_hydra/run_${now:%Y-%m-%d_%H-%M-%S}
   callbacks:
     progress:
-      _target_: ipp.sweep.SweepProgress
+      _target_: ipp.progress.SweepProgress

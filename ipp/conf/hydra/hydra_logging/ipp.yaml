@@ -11,7 +11,7 @@ handlers:
     stream: ext://sys.stdout
     level: WARNING
   file:
-    class: ipp.sweep.SweepLog   # a FileHandler that makes the sweep folder on its first record
+    class: ipp.progress.SweepLog   # a FileHandler that makes the sweep folder on its first record
     formatter: simple
     filename: ${hydra.sweep.dir}/hydra.log
 root:
