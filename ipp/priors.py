@@ -26,7 +26,6 @@ import scipy.spatial.distance as ssd
 
 from ipp.cache import cached, code_key, content_hash
 from ipp.geodesic import facet_distances, geodesic_key, resolve_method
-from ipp.map.dense import MAX_FACETS, check_dense_size  # noqa: F401 (MAX_FACETS: the limit, re-exported)
 from ipp.scenes import Scene
 
 # The one definition of each default; conf/prior/*.yaml carries the same decimals (tests/test_defaults.py).
@@ -36,6 +35,11 @@ MEAN = 0.5  # constant prior mean of a field normalised to [0, 1]
 MGP_VERSION = code_key(__name__)  # the code computing this module's entries (ipp.cache.code_key): in their keys
 SPD_METHODS = ("wishart", "authors")  # how spd draws its matrix
 EUCLIDEAN_VERSION = code_key(__name__)  # part of the key of matern_euclidean's min-eigenvalue entry, likewise
+MAX_FACETS = 20_000
+"""Most facets of an F×F covariance, a dense prior's or the dense map's (``map=dense``, :mod:`ipp.map.dense`,
+which re-exports it): 3.2 GB at 20k facets, and the dense map's planner keeps two (P and P W P);
+``map=lowrank`` forms nothing F×F and has no such limit. Its home is here, upstream of the maps built from
+a prior, so that this module needs nothing of ``ipp.map``."""
 PSD_RTOL = 1e-10
 """An eigenvalue of a kernel that is PSD in theory may be negative by round-off up to about this times the
 largest; below that :func:`matern_euclidean` raises instead of using a matrix that is not PSD."""
@@ -82,6 +86,13 @@ def nearest_psd(matrix: np.ndarray) -> tuple[np.ndarray, float, float]:
     repaired = (vectors * np.maximum(eigenvalues, 0.0)) @ vectors.T
     repaired = 0.5 * (repaired + repaired.T)
     return repaired, float(eigenvalues[0]), float(np.sqrt(np.sum(eigenvalues[negative] ** 2)))
+
+
+def check_dense_size(n_facets: int) -> None:
+    """Raise a one-line ValueError if ``n_facets`` is more than the dense backend takes (:data:`MAX_FACETS`)."""
+    if n_facets > MAX_FACETS:
+        raise ValueError(f"map=dense: {n_facets} facets, expected at most {MAX_FACETS} (the covariance is dense "
+                         "F×F); use map=lowrank")
 
 
 def _check_hyper(name: str, variance: float, lengthscale: float, scene: Scene | None = None) -> None:
@@ -315,7 +326,7 @@ class LowRankPrior:
     correction: float
     info: dict
     proxy: tuple[np.ndarray, np.ndarray] | None = None  # map.planning=proxy: patch labels (F,), rows (P, K)
-    residual: np.ndarray | None = None  # (F,) k(i, i) − (Φ C Φᵀ)_ii, set by ipp.map.lowrank.prior
+    residual: np.ndarray | None = None  # (F,) k(i, i) − (Φ C Φᵀ)_ii, set by ipp.map.lowrank_prior.prior
 
     @property
     def trace(self) -> float:

@@ -2,7 +2,7 @@
 
 The greedy search (Alg. 1) picks viewpoints from a predefined library; the authors' library for the tank
 is a ring lattice: 8 azimuths at radius 10 m (4 m from the 6 m wall) × heights 4…24 m step 4, 48 poses
-(:func:`tank_lattice`), yaw facing the axis. A scene that has such rings keeps them in ``Scene.info``
+(:func:`ipp.scenes.tank_lattice`), yaw facing the axis. A scene that has such rings keeps them in ``Scene.info``
 (``"lattice"``: the greedy's library, ``"coverage_lattice"``: the coverage sweep's ring; the tank has both,
 a file scene those configured as ``scene.lattice`` / ``scene.coverage_lattice``), and
 :func:`lattice_library` turns one into a :class:`Library`. A ring is tank-specific, so the default library
@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 from ipp import checks, ties
 from ipp.cache import cached, code_key, content_hash
 from ipp.geometry import ESDF, UAV_RADIUS
-from ipp.scenes import Scene
+from ipp.scenes import Scene, tank_lattice
 from ipp.sensors import Camera, Views
 
 SPACING = 4.0  # m between library viewpoints (the authors' lattice: 4 m in height, 7.9 m around)
@@ -135,21 +135,6 @@ def build_yaw_table(scene: Scene, camera: Camera, esdf: ESDF, spacing: float = Y
 # ----------------------------------------------------------------------------------------------------
 # Candidate positions
 # ----------------------------------------------------------------------------------------------------
-
-def tank_lattice(radius: float = 10.0, n_azimuths: int = 8, heights=(4.0, 8.0, 12.0, 16.0, 20.0, 24.0),
-                 center=(0.0, 0.0)) -> np.ndarray:
-    """(n_azimuths · len(heights), 3) the authors' tank library positions: a ring of ``n_azimuths`` at
-    horizontal ``radius`` about ``center`` (azimuths 2π k / n, so 225° holds the paper's start
-    (−7.07, −7.07, 4)) at each height; height-major order."""
-    radius = checks.positive("tank_lattice: radius", radius, "m")
-    n_azimuths = checks.count("tank_lattice: n_azimuths", n_azimuths)
-    heights = np.asarray(heights, dtype=np.float64).ravel()
-    if len(heights) == 0 or not np.isfinite(heights).all():
-        raise ValueError(f"tank_lattice: heights={heights.tolist()!r}, expected finite heights in m")
-    azimuth = 2 * math.pi * np.arange(n_azimuths) / n_azimuths
-    ring = np.column_stack([center[0] + radius * np.cos(azimuth), center[1] + radius * np.sin(azimuth)])
-    return np.column_stack([np.tile(ring, (len(heights), 1)), np.repeat(heights, n_azimuths)])
-
 
 def _band(band) -> tuple[float, float]:
     try:

@@ -15,7 +15,7 @@ from ipp import priors
 from ipp.map import MapSettings, build_prior, from_prior
 from ipp.map.dense import GaussianMap, InformationGain, check_dense_size
 from ipp.map.lowrank import LowRankMap, rank_rule
-from ipp.map.proxy import ProxyGain, patch_labels, patch_rows
+from ipp.map.proxy import patch_labels, patch_rows
 
 TIGHT = 1e-10  # relative: both backends are exact algebra; what is left is round-off of O(F K) sums
 
@@ -140,7 +140,7 @@ def test_the_proxy_with_one_facet_per_patch_is_the_full_gain():
     low = LowRankMap(mean, basis, coef, mapped)
     facets, noise = rng.integers(0, 150, 60), rng.uniform(0.01, 0.3, 60)
     identity = np.arange(150)
-    proxy = ProxyGain(low, identity, basis)
+    proxy = LowRankMap(mean, basis, coef, mapped, proxy=(identity, basis)).information_gain()
     assert proxy(facets, noise) == pytest.approx(low.information_gain()(facets, noise), rel=1e-12)
 
 

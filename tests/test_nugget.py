@@ -12,8 +12,7 @@ import pytest
 
 from ipp import priors
 from ipp.map import MapSettings, build_prior
-from ipp.map.lowrank import LowRankMap
-from ipp.map.proxy import ProxyGain
+from ipp.map.lowrank import LowRankGain, LowRankMap
 
 TIGHT = 1e-9  # relative: exact algebra both ways; what is left is round-off of O(F K) sums over many updates
 
@@ -103,7 +102,7 @@ def test_nugget_gain_equals_the_dense_trace_reduction(readings):
     _, after = sequential_kalman(ref_mean, ref_cov, facets, np.zeros(readings), noise)
     brute = np.trace(ref_cov[np.ix_(mapped, mapped)]) - np.trace(after[np.ix_(mapped, mapped)])
     assert low.information_gain()(facets, noise) == pytest.approx(brute, rel=TIGHT)
-    identity = ProxyGain(low, np.arange(120), basis)  # one facet per patch: the full gain
+    identity = LowRankGain(low, rows=basis, labels=np.arange(120))  # the proxy with one facet per patch: the full gain
     assert identity(facets, noise) == pytest.approx(brute, rel=TIGHT)
     twin = low.copy()
     twin.fuse_covariance(facets, noise)

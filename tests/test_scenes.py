@@ -219,11 +219,12 @@ def test_tank_rejects_facet_counts_out_of_range(facets):
 
 
 def test_tank_facet_count_without_building_equals_the_built_mesh():
-    """cylinder_tank scans edge lengths by counting faces (_tank_face_count) instead of building 41 meshes."""
-    from ipp.scenes import _tank_face_count, _tank_mesh
+    """cylinder_tank scans edge lengths by counting faces (ipp._tank.tank_face_count) instead of building 41
+    meshes."""
+    from ipp._tank import tank_face_count, tank_mesh
 
     for edge in np.geomspace(0.3, 4.0, 12):
-        assert len(_tank_mesh(6.0, 20.0, 1.2, edge).faces) == _tank_face_count(6.0, 20.0, edge)
+        assert len(tank_mesh(6.0, 20.0, 1.2, edge).faces) == tank_face_count(6.0, 20.0, edge)
 
 
 def test_from_file_rejects_bad_scale(tmp_path):

@@ -209,10 +209,10 @@ def ratio(repeats: int, budget: float) -> dict:
 
 
 def variance(facets: int, rank: int = 704, rounds: int = 5) -> dict:
-    """Row norms of Φ R (F, K) with R lower triangular: ``Φ @ R`` (general) vs the map's ``_row_norms`` (trmm),
+    """Row norms of Φ R (F, K) with R lower triangular: ``Φ @ R`` (general) vs the map's ``row_norms`` (trmm),
     on one BLAS thread, equal results checked."""
     from ipp.bench import interleaved_times, one_blas_thread
-    from ipp.map.lowrank import ROW_BLOCK, _row_norms
+    from ipp.map.square_root import ROW_BLOCK, row_norms
 
     rng = np.random.default_rng(0)
     basis, root = rng.standard_normal((facets, rank)), np.tril(rng.standard_normal((rank, rank)))
@@ -222,8 +222,8 @@ def variance(facets: int, rank: int = 704, rounds: int = 5) -> dict:
                                (basis[s:s + ROW_BLOCK] @ root for s in range(0, facets, ROW_BLOCK))])
 
     with one_blas_thread():
-        difference = float(np.max(np.abs(general() - _row_norms(basis, root)) / general()))
-        times = interleaved_times({"general": general, "triangular": lambda: _row_norms(basis, root)}, rounds)
+        difference = float(np.max(np.abs(general() - row_norms(basis, root)) / general()))
+        times = interleaved_times({"general": general, "triangular": lambda: row_norms(basis, root)}, rounds)
     row = {name: float(np.median(t)) for name, t in times.items()} | {"max_relative_difference": difference}
     row["general_over_triangular"] = float(np.median(times["general"] / times["triangular"]))
     print(f"variance: F = {facets}, K = {rank}: general {row['general']:.2f} s, triangular {row['triangular']:.2f} s "

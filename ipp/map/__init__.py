@@ -38,7 +38,7 @@ PLANNING = ("full", "proxy")
 """``map.planning``: the objective scores candidates on every facet (``full``, the paper's) or on a coarse
 patch proxy of the mesh (``proxy``, low-rank only: :mod:`ipp.map.proxy`)."""
 RANK_TOLERANCE = 1e-3
-"""``map.tolerance``: the rank rule's spectral cut, S(λ_cut) / S(0) (:func:`ipp.map.lowrank.rank_rule`)."""
+"""``map.tolerance``: the rank rule's spectral cut, S(λ_cut) / S(0) (:func:`ipp.map.lowrank_prior.rank_rule`)."""
 PATCHES = 2000
 """``map.patches``: facets clustered into at most this many patches for ``map.planning=proxy``."""
 
@@ -68,7 +68,7 @@ class MapSettings:
     """The ``map`` config group (``conf/map/{dense,lowrank}.yaml``), validated.
 
     ``kind`` (:data:`BACKENDS`); low-rank only: ``rank`` K basis functions (None: the rule of
-    :func:`ipp.map.lowrank.rank_rule` from the scene's area and the prior's length scale; K >= F is exact),
+    :func:`ipp.map.lowrank_prior.rank_rule` from the scene's area and the prior's length scale; K >= F is exact),
     ``tolerance`` the rule's spectral cut, ``planning`` (:data:`PLANNING`; None: ``full`` for the dense map,
     ``proxy`` for the low-rank one, whose reason is large meshes) and ``patches`` (the proxy's size).
     """
@@ -103,15 +103,15 @@ def build_prior(settings: MapSettings, scene, dense: Callable[[], object], targe
     ``dense()`` builds the configured prior as an F×F :class:`ipp.priors.Prior` (what ``map=dense`` uses,
     refused above :data:`MAX_FACETS` before anything is computed); ``target`` is the prior's ``_target_``
     and ``params`` its settings, from which ``map=lowrank`` builds a :class:`ipp.priors.LowRankPrior`
-    without forming F×F (:func:`ipp.map.lowrank.prior`)."""
+    without forming F×F (:func:`ipp.map.lowrank_prior.prior`)."""
     if settings.kind == "dense":
         from ipp.map.dense import check_dense_size
 
         check_dense_size(scene.n_facets)
         return dense()
-    from ipp.map import lowrank
+    from ipp.map import lowrank_prior
 
-    return lowrank.prior(settings, scene, dense, target, params, cache)
+    return lowrank_prior.prior(settings, scene, dense, target, params, cache)
 
 
 def from_prior(prior, mapped: np.ndarray | None = None) -> SurfaceMap:

@@ -13,15 +13,14 @@ from __future__ import annotations
 
 import math
 import zlib
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
 from scipy.linalg.blas import dsyr2k, dsyrk
 from scipy.linalg.lapack import dpftrf, dpftri
 
-if TYPE_CHECKING:
-    from ipp.priors import Prior
+# the dense limit's home is ipp.priors (a dense prior is the first F×F matrix a trial forms); re-exported here
+from ipp.priors import MAX_FACETS, Prior, check_dense_size  # noqa: F401
 
 
 class GaussianMap:
@@ -171,22 +170,12 @@ class GaussianMap:
 
 
 PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_TOLERANCE × trace
-MAX_FACETS = 20_000
-"""Most facets the dense backend takes: its F×F covariance is 3.2 GB at 20k facets, and the planner keeps two
-(P and P W P); ``map=lowrank`` has no such limit."""
 
 
 def fingerprint(*arrays: np.ndarray) -> tuple:
     """(shape, dtype, CRC-32 of the bytes) of each array: cheap and exact, a map's state before and after a planner
     read it compare equal only if no byte changed (ipp.guard; ~30 ms for a 2190 × 2190 float64 covariance)."""
     return tuple((a.shape, a.dtype.str, zlib.crc32(np.ascontiguousarray(a))) for a in arrays)
-
-
-def check_dense_size(n_facets: int) -> None:
-    """Raise a one-line ValueError if ``n_facets`` is more than the dense backend takes (:data:`MAX_FACETS`)."""
-    if n_facets > MAX_FACETS:
-        raise ValueError(f"map=dense: {n_facets} facets, expected at most {MAX_FACETS} (the covariance is dense "
-                         "F×F); use map=lowrank")
 
 
 def covariance_health(cov: np.ndarray) -> dict:

@@ -26,12 +26,13 @@ objective (O(F K²)), so a candidate only gathers their rows.
 
 The nugget (issue 24 item 12; the predictive-process correction of Finley et al. 2009, FITC in the GP
 literature). K basis functions hold d_i = (Φ C0 Φᵀ)_ii of the prior variance k(i, i); without more, Tr(P)
-collapses once the few smooth coefficients are pinned down. The field is modelled as f = μ0 + Φ a + ε with
-ε_i ~ N(0, r_i) independent, r_i = k(i, i) − d_i (:func:`prior`: the configured prior's diagonal), so the prior's
-marginals are exact, and ε_i — one value per facet, read by every reading of facet i — falls only when facet i
-is read. The exact posterior needs, per facet, only the summed precision p_i = Σ 1/σ² and s_i = Σ (y − μ0_i)/σ²
-of its readings: eliminating ε (a Schur complement of the joint precision of (a, ε)) leaves a Gaussian
-regression of a on readings of facet i with precision e(p_i) = p_i / (1 + r_i p_i), and, with u_i = 1/(1 + r_i p_i),
+collapses once the few smooth coefficients are pinned down. The field is modelled as f = μ0 + Φ a + ε with ε_i ~
+N(0, r_i) independent, r_i = k(i, i) − d_i (:func:`ipp.map.lowrank_prior.prior`: the configured prior's
+diagonal), so the prior's marginals are exact, and ε_i — one value per facet, read by every reading of facet i —
+falls only when facet i is read. The exact posterior needs, per facet, only the summed precision p_i = Σ 1/σ²
+and s_i = Σ (y − μ0_i)/σ² of its readings: eliminating ε (a Schur complement of the joint precision of (a, ε))
+leaves a Gaussian regression of a on readings of facet i with precision e(p_i) = p_i / (1 + r_i p_i), and, with
+u_i = 1/(1 + r_i p_i),
 
     E[f_i] = μ_s,i + r_i u_i (s_i − p_i (μ_s,i − μ0_i)),   Var f_i = u_i² (Φ C Φᵀ)_ii + r_i u_i,
 
@@ -46,138 +47,25 @@ r = 0 is the plain map: u = 1, δ = Δp, z the precision-weighted mean of a face
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
 import math
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.linalg.blas import dsyrk, dtrmm
 from scipy.linalg.lapack import dpotrf, dpotri
 
 from ipp.map.dense import check_readings, fingerprint, merge_repeats
 
-RANK_CAP = 4000
-"""Largest rank the rule proposes (Φ is F × K float64: 3.2 GB at 100k facets and K = 4000)."""
-
-
-def rank_rule(area: float, lengthscale: float, nu: float = 1.5, tolerance: float = 1e-3) -> int:
-    """K for ``map.rank=null``: the number of Laplace–Beltrami eigenpairs below the cut where the Matérn-ν
-    spectral density on a surface, S(λ) ∝ (2ν/l² + λ)^(−ν−1), has dropped to ``tolerance`` of S(0):
-
-        λ_cut = (2ν / l²) (tolerance^(−1/(ν+1)) − 1),   K = ⌈A λ_cut / 4π⌉ + 1   (Weyl: N(λ) ≈ A λ / 4π)
-
-    for a mesh of area A (m²); +1 for the constant eigenfunction. The tail beyond λ_cut holds about
-    tolerance^(ν/(ν+1)) of the trace (1.6 % for ν = 3/2 and 1e-3); each prior reports what its basis captured.
-    """
-    for label, value in (("area", area), ("lengthscale", lengthscale), ("nu", nu)):
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"rank_rule: {label}={value!r}, expected a positive number")
-    if not 0 < tolerance < 1:
-        raise ValueError(f"map.tolerance={tolerance!r}, expected a number in (0, 1)")
-    cut = 2 * nu / lengthscale**2 * (tolerance ** (-1.0 / (nu + 1.0)) - 1.0)
-    return int(min(RANK_CAP, math.ceil(area * cut / (4 * math.pi)) + 1))
-
-
-def prior(settings, scene, dense, target: str, params: dict, cache=None):
-    """The :class:`ipp.priors.LowRankPrior` of the configured prior (``target``, settings ``params``) for
-    ``map=lowrank`` with ``settings`` (:class:`ipp.map.MapSettings`).
-
-    K = ``settings.rank``, or :func:`rank_rule` of the scene's area and the prior's length scale (and ν);
-    K >= F (>= V − 2 for lbmatern's eigenpairs) is exact. ``prior=lbmatern``: its Laplace–Beltrami basis
-    (:func:`ipp.priors.lbmatern_lowrank`, the ``eigenpairs`` setting replaced by K); ``prior=mgp``: Nyström on K
-    landmarks (:func:`ipp.priors.mgp_nystrom`), or, when K >= F, the dense mGP prior's eigenvectors; any other
-    prior: ``dense()`` (within the dense size limit) and its K leading eigenvectors
-    (:func:`ipp.priors.truncated`).
-
-    Each carries its nugget (module docstring) r = k(i, i) − diag(Φ C Φᵀ) for k the configured prior:
-    lbmatern's E = ``eigenpairs`` (K eigenpairs if more) normalised as :func:`ipp.priors.lbmatern`, its basis
-    the first K of them (so E eigenpairs are computed when K < E), r their tail; mgp's σ² (Nyström's
-    shortfall, the classical FITC); any other the dense prior's diagonal."""
-    from ipp import priors
-
-    name = target.rsplit(".", 1)[-1]
-    settings_of = {key: value for key, value in params.items() if key != "_target_"}
-    lengthscale = float(settings_of.get("lengthscale", priors.LENGTHSCALE))
-    nu = float(settings_of.get("nu", 1.5))
-    rule = settings.rank is None
-    rank = rank_rule(float(scene.areas.sum()), lengthscale, nu, settings.tolerance) if rule else int(settings.rank)
-    if name == "lbmatern":
-        eigenpairs = int(settings_of.pop("eigenpairs", inspect.signature(priors.lbmatern).parameters[
-            "eigenpairs"].default))
-        made = _lbmatern_split(priors.lbmatern_lowrank(scene, max(rank, eigenpairs), cache=cache, **settings_of),
-                               rank)
-    elif name == "mgp" and rank < scene.n_facets:
-        made = priors.mgp_nystrom(scene, rank, cache=cache, **settings_of)
-        variance = float(settings_of.get("variance", priors.VARIANCE))
-        made = _with_residual(made, np.full(scene.n_facets, variance))  # the kernel's diagonal is σ²
-    else:
-        check_truncated_size(name, scene.n_facets)
-        if scene.n_facets > priors.MAX_FACETS:  # prior=mgp with map.rank >= F: that is the dense mGP prior
-            raise ValueError(f"map=lowrank prior={name} map.rank={rank}: a rank >= F ({scene.n_facets} facets) is "
-                             f"the dense prior, expected at most {priors.MAX_FACETS} facets; use map.rank=null")
-        full = dense()
-        made = _with_residual(priors.truncated(full, rank), np.diagonal(full.cov))
-    made.info.update({"rank_rule": rule, "requested_rank": rank, "tolerance": float(settings.tolerance),
-                      "planning": settings.planning})
-    if settings.planning == "proxy":
-        from ipp.map.proxy import patch_labels, patch_rows
-
-        labels = patch_labels(scene.centers, scene.normals, scene.areas, settings.patches)
-        made = dataclasses.replace(made, proxy=(labels, patch_rows(labels, scene.areas, made.basis)))
-        made.info["patches"] = int(labels.max()) + 1
-    return made
-
-
-RESIDUAL_RTOL = 1e-10
-"""A nugget r_i below this fraction of k(i, i) is round-off of an exact basis (rank >= F), set to 0."""
-
-
-def _basis_variance(made) -> np.ndarray:
-    """(F,) diag(Φ C Φᵀ) of a :class:`ipp.priors.LowRankPrior`."""
-    return _row_norms(made.basis, _square_root(made.coef))
-
-
-def _with_residual(made, diagonal: np.ndarray, part: np.ndarray | None = None):
-    """``made`` with its nugget r = ``diagonal`` − diag(Φ C Φᵀ) (``part``: r itself, computed without the
-    cancellation), round-off (:data:`RESIDUAL_RTOL`) and clipped negatives set to 0, and ``info["residual"]``
-    the nugget's share of the prior's trace."""
-    residual = diagonal - _basis_variance(made) if part is None else np.array(part, dtype=np.float64)
-    residual = np.where(residual > RESIDUAL_RTOL * np.abs(diagonal), residual, 0.0)
-    made.info["residual"] = float(residual.sum() / diagonal.sum())
-    return dataclasses.replace(made, residual=residual if residual.any() else None)
-
-
-def _lbmatern_split(full, rank: int):
-    """The lbmatern prior of ``full``'s E eigenpairs (the configured ``eigenpairs``, or K if larger) in its
-    first ``rank`` = K: Φ_K, C_K as in ``full`` (not rescaled), and the nugget r_i = Σ_{k>K} C_kk Φ_ik², so
-    the marginals are exactly the configured prior's (:func:`ipp.priors.lbmatern`'s diagonal)."""
-    if rank >= full.basis.shape[1]:
-        return _with_residual(full, _basis_variance(full))
-    weights = np.diagonal(full.coef)
-    head, tail = full.basis[:, :rank], full.basis[:, rank:]
-    part = np.einsum("ij,ij,j->i", tail, tail, weights[rank:])
-    made = dataclasses.replace(full, basis=np.ascontiguousarray(head), coef=np.diag(weights[:rank]),
-                               info=dict(full.info))
-    kept = float(weights[:rank] @ np.einsum("ij,ij->j", head, head))
-    # captured: of the infinite-rank Matérn's trace, the basis holds its share of the E eigenpairs' part
-    made.info.update({"rank": rank, "eigenpairs": full.basis.shape[1],
-                      "captured": full.info["captured"] * kept / (kept + float(part.sum()))})
-    return _with_residual(made, _basis_variance(made) + part, part)
-
-
-BASIS_PRIORS = ("lbmatern", "mgp")
-"""Priors ``map=lowrank`` builds in a basis without forming F×F; any other is truncated from its dense matrix."""
-
-
-def check_truncated_size(name: str, n_facets: int) -> None:
-    """Raise a one-line ValueError if prior ``name`` (not one of :data:`BASIS_PRIORS`) would need an F×F matrix
-    bigger than the dense limit."""
-    from ipp.map.dense import MAX_FACETS
-
-    if name not in BASIS_PRIORS and n_facets > MAX_FACETS:
-        raise ValueError(f"map=lowrank prior={name}: {n_facets} facets, expected at most {MAX_FACETS} (this prior "
-                         f"exists only as an F×F matrix, truncated to the basis); use prior=lbmatern or prior=mgp")
+# the prior of a low-rank map has its own module; these names stay importable from here, their home until 612941d
+from ipp.map.lowrank_prior import BASIS_PRIORS, RANK_CAP, check_truncated_size, rank_rule  # noqa: F401
+from ipp.map.square_root import (
+    gram,
+    gram_sandwich,
+    lower_triangular,
+    row_norms,
+    square_root,
+    times_root,
+    trace_of,
+)
 
 
 class LowRankMap:
@@ -218,7 +106,7 @@ class LowRankMap:
         if np.any(self.residual < 0):
             raise ValueError(f"LowRankMap: residual has a negative entry ({self.residual.min()!r}), expected "
                              f"variances >= 0")
-        self.root = _square_root(coef)
+        self.root = square_root(coef)
         self.mapped = np.ones(n, dtype=bool) if mapped is None else np.array(mapped, dtype=bool).ravel()
         if self.mapped.shape != (n,):
             raise ValueError(f"LowRankMap: mapped has {self.mapped.size} entries, expected one per facet ({n})")
@@ -228,7 +116,7 @@ class LowRankMap:
         self.precision = np.zeros(n)  # p_i = Σ 1/σ² over facet i's readings
         self.weighted = np.zeros(n)  # s_i = Σ (y − μ0_i)/σ² over facet i's readings
         # Gram matrices G_w = Φᵀ diag(u²) Φ over the mapped facets, and over all once asked (u = 1 at the prior)
-        self._grams = [_gram(self.basis[self.mapped]), None]
+        self._grams = [gram(self.basis[self.mapped]), None]
         self._variance: np.ndarray | None = None
         self.proxy = proxy
 
@@ -307,8 +195,8 @@ class LowRankMap:
         """a's information-form update (module docstring) by readings ``pseudo`` (None: covariance only) of
         ``facets`` with precisions ``effective``; the basis part of the mean follows."""
         weight = np.sqrt(effective)
-        whitened = _times_root(self.basis[facets], self.root) * weight[:, None]  # B (m, K)
-        information = _gram(whitened)  # Bᵀ B
+        whitened = times_root(self.basis[facets], self.root) * weight[:, None]  # B (m, K)
+        information = gram(whitened)  # Bᵀ B
         information.flat[:: self.rank + 1] += 1.0  # M = I + BᵀB, eigenvalues >= 1
         factor = sla.cholesky(information, lower=True, check_finite=False)  # U
         root = sla.solve_triangular(factor, self.root.T, lower=True, check_finite=False).T  # R U⁻ᵀ
@@ -316,7 +204,7 @@ class LowRankMap:
             residual = whitened.T @ ((pseudo - self.smooth[facets]) * weight)  # Bᵀ δ^(1/2) (z − μ_V)
             coefficients = root @ sla.solve_triangular(factor, residual, lower=True, check_finite=False)
             self.smooth += self.basis @ coefficients  # Φ R⁺ R⁺ᵀ Φ_Vᵀ δ (z − μ_V)
-        self.root = _lower_triangular(root)  # after the mean: its formula needs R U⁻ᵀ itself
+        self.root = lower_triangular(root)  # after the mean: its formula needs R U⁻ᵀ itself
 
     def _reweight(self, facets: np.ndarray, change: np.ndarray) -> None:
         """G_w += Φ_Vᵀ diag(Δ(u²)) Φ_V on the Gram matrices formed (the mapped one: mapped rows only)."""
@@ -344,7 +232,7 @@ class LowRankMap:
         """(F,) marginal variances u² diag(Φ C Φᵀ) + r u: row norms of Φ R, O(F K²), kept until the next
         fusion."""
         if self._variance is None:
-            self._variance = _row_norms(self.basis, self.root)
+            self._variance = row_norms(self.basis, self.root)
             if self.nugget:
                 shrink = self.shrink
                 self._variance = shrink**2 * self._variance + self.residual * shrink
@@ -352,13 +240,13 @@ class LowRankMap:
 
     def trace(self) -> float:
         """Tr(P) over the mapped facets = Tr(Rᵀ G_w R) + Σ_mapped r u (Eq. 5's quantity)."""
-        return _trace(self.root, self._grams[0]) + self._nugget_trace(self.mapped)
+        return trace_of(self.root, self._grams[0]) + self._nugget_trace(self.mapped)
 
     def trace_all(self) -> float:
         """Tr(P) over every facet (``metrics.trace=all``)."""
         if self._grams[1] is None:
-            self._grams[1] = _gram(self.basis * self.shrink[:, None]) if self.nugget else _gram(self.basis)
-        return _trace(self.root, self._grams[1]) + self._nugget_trace(None)
+            self._grams[1] = gram(self.basis * self.shrink[:, None]) if self.nugget else gram(self.basis)
+        return trace_of(self.root, self._grams[1]) + self._nugget_trace(None)
 
     def _nugget_trace(self, mask: np.ndarray | None) -> float:
         if not self.nugget:
@@ -381,11 +269,11 @@ class LowRankMap:
         return float(np.mean(0.5 * np.log(2 * np.pi * variance) + 0.5 * error**2 / variance))
 
     def information_gain(self):
-        """:class:`LowRankGain` at full resolution, or :class:`ipp.map.proxy.ProxyGain` on the patch proxy."""
+        """:class:`LowRankGain` at full resolution, or on the patch proxy's rows (``map.planning=proxy``,
+        :mod:`ipp.map.proxy`): a reading of facet i is then one of its patch ``labels[i]``."""
         if self.proxy is not None:
-            from ipp.map.proxy import ProxyGain
-
-            return ProxyGain(self, *self.proxy)
+            labels, rows = self.proxy
+            return LowRankGain(self, rows=rows, labels=labels)
         return LowRankGain(self)
 
     def fingerprint(self) -> tuple:
@@ -412,8 +300,8 @@ class LowRankGain:
         ``rows[labels[i]]`` (default the map's own Φ; a planning proxy passes its patch rows and labels,
         :mod:`ipp.map.proxy`). The nugget's terms are exact per facet either way."""
         basis = gmap.basis if rows is None else rows
-        self.whitened = _times_root(basis, gmap.root)  # Φ R
-        self.reduction = _gram_sandwich(gmap.root, gmap._grams[0])  # H = Rᵀ G_w R
+        self.whitened = times_root(basis, gmap.root)  # Φ R
+        self.reduction = gram_sandwich(gmap.root, gmap._grams[0])  # H = Rᵀ G_w R
         self.projected = self.whitened @ self.reduction  # Φ R H
         self.total = float(np.trace(self.reduction))
         self.rank = gmap.rank
@@ -461,7 +349,7 @@ class LowRankGain:
         whitened = plain * weight[:, None]  # B (|V|, K)
         reweight = shrink is not None and bool(np.any(shrink > 0))
         if size >= self.rank:  # K-space: Tr(H) − Tr(M⁻¹ H), M = I + BᵀB
-            information = _gram(whitened, lower=True)
+            information = gram(whitened, lower=True)
             information.flat[:: self.rank + 1] += 1.0
             factor, info = dpotrf(information, lower=1, overwrite_a=1)
             if info == 0:
@@ -478,7 +366,7 @@ class LowRankGain:
                 gain += float(shrink @ np.einsum("ij,ij->i", plain @ symmetric, plain))
             return gain
         # reading space: Tr((I + B Bᵀ)⁻¹ B H Bᵀ)
-        inner = _gram(whitened.T)  # B Bᵀ (|V|, |V|)
+        inner = gram(whitened.T)  # B Bᵀ (|V|, |V|)
         inner.flat[:: size + 1] += 1.0
         projected = self.projected[rows] * weight[:, None]  # B H
         factor = sla.cho_factor(inner, lower=True, check_finite=False)
@@ -487,64 +375,3 @@ class LowRankGain:
             solved = sla.cho_solve(factor, whitened, check_finite=False)
             gain += float(shrink @ (np.einsum("ij,ij->i", solved, plain) / weight))
         return gain
-
-
-def _gram(rows: np.ndarray, lower: bool = False) -> np.ndarray:
-    """(K, K) ``rowsᵀ rows`` for ``rows`` (n, K), by BLAS syrk on one triangle, mirrored; ``lower=True``: only
-    the lower triangle is valid (for LAPACK routines that read no more)."""
-    rows = np.asarray(rows, dtype=np.float64)
-    if rows.shape[0] == 0:
-        return np.zeros((rows.shape[1], rows.shape[1]))
-    if lower:
-        return dsyrk(1.0, rows, trans=1, lower=1)  # Fortran order, lower triangle
-    upper = dsyrk(1.0, rows, trans=1, lower=0)  # Fortran rowsᵀ rows, upper triangle
-    return np.triu(upper) + np.triu(upper, 1).T
-
-
-def _square_root(coef: np.ndarray) -> np.ndarray:
-    """Lower-triangular R (K, K) with R Rᵀ = ``coef``: its Cholesky factor when positive definite, else from an
-    eigendecomposition with negative round-off clipped (a rank-deficient C, e.g. an exact-rank prior)."""
-    symmetric = 0.5 * (coef + coef.T)
-    if np.count_nonzero(symmetric - np.diag(np.diagonal(symmetric))) == 0:
-        return np.diag(np.sqrt(np.maximum(np.diagonal(symmetric), 0.0)))  # diagonal C: its square root exactly
-    try:
-        return sla.cholesky(symmetric, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
-        eigenvalues, vectors = sla.eigh(symmetric, check_finite=False)
-        return _lower_triangular(vectors * np.sqrt(np.maximum(eigenvalues, 0.0)))
-
-
-def _lower_triangular(root: np.ndarray) -> np.ndarray:
-    """Lower-triangular L (K, K) with L Lᵀ = ``root`` ``root``ᵀ: Lᵀ is the R of a QR of ``root``ᵀ (orthogonal
-    factors cancel), stable where a Cholesky of the product would square the condition number."""
-    return np.ascontiguousarray(sla.qr(root.T, mode="r", check_finite=False)[0].T)
-
-
-def _times_root(rows: np.ndarray, root: np.ndarray) -> np.ndarray:
-    """``rows`` (n, K) @ ``root`` (K, K, lower triangular), C-ordered: BLAS trmm as Rᵀ rowsᵀ on the transposed
-    (Fortran) view, no copy of ``rows``."""
-    rows = np.ascontiguousarray(rows, dtype=np.float64)
-    return dtrmm(1.0, root, rows.T, side=0, lower=1, trans_a=1).T
-
-
-def _trace(root: np.ndarray, gram: np.ndarray) -> float:
-    """Tr(R Rᵀ G) = Σ (G R) ∘ R."""
-    return float(np.sum((gram @ root) * root))
-
-
-def _gram_sandwich(root: np.ndarray, gram: np.ndarray) -> np.ndarray:
-    """Rᵀ G R (K, K), exactly symmetric."""
-    sandwich = root.T @ (gram @ root)
-    return 0.5 * (sandwich + sandwich.T)
-
-
-ROW_BLOCK = 8192  # rows of Φ per block of the variance: a (block, K) temporary instead of (F, K)
-
-
-def _row_norms(basis: np.ndarray, root: np.ndarray) -> np.ndarray:
-    """(F,) Σ_k (Φ R)_ik², block by block."""
-    out = np.empty(len(basis))
-    for start in range(0, len(basis), ROW_BLOCK):
-        block = _times_root(basis[start:start + ROW_BLOCK], root)
-        out[start:start + ROW_BLOCK] = np.einsum("ij,ij->i", block, block)
-    return out

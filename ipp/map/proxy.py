@@ -14,6 +14,11 @@ basis holds (K eigenfunctions on an area A: about √(4π A / K)). The mapped tr
 (Tr(C G), G = Φ_mᵀ Φ_m) stays exact; only the information of the readings is approximated. The map itself
 (fusion, metrics) always works at full resolution: the proxy changes which trajectory is flown, never what
 is recorded. Its loss against full-resolution planning is measured (README "The low-rank map").
+
+The gain on the proxy is :class:`ipp.map.lowrank.LowRankGain` given the patch rows and labels (a reading of
+facet i is one of its patch; its merge adds the precisions per patch, and the nugget's share of a reading stays
+per facet): :meth:`ipp.map.lowrank.LowRankMap.information_gain` makes it when the map carries a proxy. This
+module makes only the patches, so it needs nothing of the map.
 """
 
 from __future__ import annotations
@@ -45,17 +50,3 @@ def patch_rows(labels: np.ndarray, areas: np.ndarray, basis: np.ndarray) -> np.n
     average = sp.csr_array((weights, (labels, np.arange(len(labels)))), shape=(count, len(labels)))
     return np.asarray(average @ basis)
 
-
-class ProxyGain:
-    """Eq. 5 on the patch proxy: a reading of facet i is a reading of its patch ``labels[i]``, scored by
-    :class:`ipp.map.lowrank.LowRankGain` on the patch rows (whose merge adds the precisions per patch); the
-    nugget's share of a reading (its effective precision and its own variance reduction) stays per facet."""
-
-    def __init__(self, gmap, labels: np.ndarray, rows: np.ndarray):
-        from ipp.map.lowrank import LowRankGain
-
-        self.labels = labels
-        self.gain = LowRankGain(gmap, rows=rows, labels=labels)
-
-    def __call__(self, facets, noise_var) -> float:
-        return self.gain(facets, noise_var)
