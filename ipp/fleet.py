@@ -1,8 +1,9 @@
-"""A fleet sharing one map, and the mission loop with in-flight learning (issue 16).
-
-:func:`run_fleet` generalises :func:`ipp.mission.run_mission` to N UAVs (``fleet.size``) and to hyperparameters
-learned in flight (``prior.learn``, :mod:`ipp.learn`); with one UAV and no learning it gives exactly
-``run_mission``'s records (tests/test_fleet.py), and the sweep then calls ``run_mission`` itself.
+"""The fleet policy (issues 16 and 25): N UAVs (``fleet.size``) sharing one map, flown by the one mission loop
+:func:`ipp.mission.run_mission`, which :class:`FleetPolicy` plugs into (starts, one planner per UAV, the map each
+plans on, what each flies); one UAV is the same loop with :class:`ipp.mission.Solo`. :func:`fly` is the sweep's
+mission: ``Solo`` for one UAV without learning (the paper's), else ``FleetPolicy`` with ``cfg.fleet`` and the
+learner of ``cfg.prior.learn*`` (:mod:`ipp.learn`); with one UAV the two give the same records
+(tests/test_fleet.py).
 
 - **Starts** (``fleet.start``): UAV 0 takes off where a single UAV would (:func:`ipp.mission.default_start`, or
   ``fleet.starts``); ``nearest``: each next UAV at the library pose nearest UAV 0's start that is at least
@@ -36,38 +37,34 @@ learned in flight (``prior.learn``, :mod:`ipp.learn`); with one UAV and no learn
   plans flown only (the planner's, the collision repair's) plus one ``fleet:`` line per replan that did not fly its
   first plan at once (flew a retry, waited, or hovered). A plan the separation check rejected and that is never
   flown is counted apart: one line each in ``rejected_plan_notes`` (with the notes it carried) and their number in
-  ``rejected_plans`` (trial metadata, :attr:`FleetResult.meta`). A UAV whose planner returns a plan of at most
+  ``rejected_plans`` (trial metadata, :meth:`FleetPolicy.meta`). A UAV whose planner returns a plan of at most
   :data:`ipp.mission.MIN_PROGRESS` s ends its flight early with budget left: a counted note
   (:func:`ipp.mission.early_end`), as the single UAV's mission.
 - **Coverage** splits its viewpoint set (⌊N·B·f⌋ for ``budgeted``: the fleet's images) by a balanced partition of
-  the tour: the tour from UAV 0's start cut into N consecutive pieces, each assigned to a UAV, minimising the
-  longest (approach from that UAV's start to the nearer end of its piece + the piece's length); each UAV then
-  tours its own piece as coverage does. **Random** and **ipp** fly one planner copy per UAV.
+  the tour (:func:`ipp.planners.coverage.coverage_shares`): the tour from UAV 0's start cut into N consecutive
+  pieces, each assigned to a UAV, minimising the longest (approach from that UAV's start to the nearer end of its
+  piece + the piece's length); each UAV then tours its own piece as coverage does. **Random** and **ipp** fly one
+  planner copy per UAV.
 - **Learning**: before every replan the learner may re-estimate σ_f² and l (its schedule) from every reading
   fused so far; the map is then rebuilt from the new prior with every reading re-fused (:func:`ipp.learn.refit_map`).
 
-Records: :func:`ipp.mission.run_mission`'s, plus ``uav`` (which UAV took the image), ``variance_hat`` and
-``lengthscale_hat`` (the hyperparameters of the map the image was fused into; NaN without learning) and ``learn_s``
-(wall time of the re-estimate and re-fusion before the replan that planned this trajectory; NaN without
-learning). ``replan`` counts each UAV's own replans; ``plan_s`` excludes the learning.
+Records: :func:`ipp.mission.run_mission`'s (``uav``, ``variance_hat``, ``lengthscale_hat``, ``learn_s`` included);
+``replan`` counts each UAV's own replans. Trial metadata: :meth:`FleetPolicy.meta`.
 """
 
 from __future__ import annotations
 
 import copy
-import functools
 import itertools
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from ipp.frames import Frames
-from ipp.map import from_prior
-from ipp.mission import MIN_PROGRESS, PATH_STEP, TRACES, MissionResult, _arc_lengths, default_start, early_end
+from ipp import mission
+from ipp.mission import MIN_PROGRESS, Shot, default_start
 from ipp.planners.base import Planner, World
-from ipp.planners.coverage import CoveragePlanner, sight_graph, spiral_order, tour_order
+from ipp.planners.coverage import CoveragePlanner, coverage_shares
 from ipp.trajectory import Trajectory
 
 START_RULES = ("nearest", "spread")
@@ -141,69 +138,6 @@ def start_poses(world: World, settings: FleetSettings, first: np.ndarray | None 
     return starts
 
 
-@dataclass
-class CoverageShare(CoveragePlanner):
-    """One UAV's coverage: its ``share`` (K, 4) of the fleet's viewpoints, toured as :class:`CoveragePlanner`
-    tours its whole set (the spiral about ``centre`` for a ring, else a tour)."""
-
-    share: np.ndarray | None = None
-    centre: np.ndarray | None = None
-
-    def choose(self, world: World, budget: float) -> tuple[np.ndarray, np.ndarray]:
-        return self.share, self.centre
-
-
-def balanced_partition(legs: np.ndarray, approach: np.ndarray) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """Cut a tour of K viewpoints into N = ``len(approach)`` consecutive non-empty pieces and assign them to UAVs,
-    minimising the longest ``approach[u][piece] + length(piece)``, by exhaustive search (K ≤ a few hundred, N ≤ 3
-    in practice: C(K−1, N−1)·N! candidates).
-
-    ``legs`` (K−1,) lengths between consecutive viewpoints; ``approach`` (N, K) the path length from each UAV's
-    start to each viewpoint (a piece is entered at its nearer end). Returns (cut indices, UAV of each piece)."""
-    n, k = approach.shape
-    if k < n:
-        raise ValueError(f"coverage fleet: {k} viewpoints for {n} UAVs, expected at least one each")
-    cumulative = np.concatenate([[0.0], np.cumsum(legs)])
-    best, answer = math.inf, ((), tuple(range(n)))
-    for cuts in itertools.combinations(range(1, k), n - 1):
-        bounds = (0, *cuts, k)
-        pieces = [(bounds[i], bounds[i + 1]) for i in range(n)]
-        for owners in itertools.permutations(range(n)):
-            cost = max(min(approach[u, a], approach[u, b - 1]) + cumulative[b - 1] - cumulative[a]
-                       for (a, b), u in zip(pieces, owners, strict=True))
-            if cost < best - 1e-12:
-                best, answer = cost, (cuts, owners)
-    return answer
-
-
-def coverage_shares(world: World, planner: CoveragePlanner, starts: np.ndarray, budget: float) -> list[CoverageShare]:
-    """One :class:`CoverageShare` per start: ``planner``'s viewpoint set for the fleet (its choice for a budget of
-    N·B, so ``budgeted`` takes ⌊N·B·f⌋ viewpoints), ordered as ``planner`` orders it from UAV 0's start, split by
-    :func:`balanced_partition` on collision-free path lengths."""
-    n = len(starts)
-    candidates, centre = planner.choose(world, budget * n)
-    unobservable = planner.unobservable
-    nodes = np.vstack([starts, candidates, world.library.poses])  # detours through the library
-    lengths, _ = sight_graph(world, nodes)
-    views = np.arange(n, n + len(candidates))
-    order = ("spiral" if planner.viewpoints == "ring" else "tour") if planner.order == "auto" else planner.order
-    if order == "spiral":
-        sequence = views[spiral_order(candidates[:, :3], centre, starts[0], planner.band)]
-    else:
-        local = np.concatenate([[0], views])
-        sequence = local[tour_order(lengths[np.ix_(local, local)])]
-    legs = lengths[sequence[:-1], sequence[1:]]
-    cuts, owners = balanced_partition(legs, lengths[np.ix_(np.arange(n), sequence)])
-    pieces = np.split(sequence, cuts)
-    shares: list[CoverageShare] = [None] * n  # type: ignore[list-item]
-    for piece, owner in zip(pieces, owners, strict=True):
-        share = CoverageShare(viewpoints=planner.viewpoints, order=planner.order, band=planner.band,
-                              share=nodes[piece], centre=centre)
-        share.unobservable = unobservable
-        shares[owner] = share
-    return shares
-
-
 def fleet_planners(world: World, planner: Planner, starts: np.ndarray, budget: float) -> list[Planner]:
     """One planner per UAV: coverage's balanced shares (:func:`coverage_shares`), else copies of ``planner``."""
     if len(starts) > 1 and isinstance(planner, CoveragePlanner):
@@ -269,176 +203,54 @@ def closest_approach(mine: _Commitment, others: list[_Commitment], start: float,
     return worst, raw
 
 
-@dataclass
-class FleetResult(MissionResult):
-    """:class:`MissionResult` (``path``: UAV 0's; ``planner_notes``: the flown fallbacks) plus every UAV's flown
-    ``paths`` ((K, 5) each), the ``starts`` (N, 4), the closest approach ``min_separation`` (m, inf for one UAV),
-    the learner's ``learned`` history and the ``rejected`` plans (notes, never flown; module docstring)."""
+class FleetPolicy:
+    """The fleet policy of ``settings`` for :func:`ipp.mission.run_mission` (module docstring; one object per
+    mission): :func:`start_poses`, :func:`fleet_planners`, sequential allocation (:func:`_planning_map`), the
+    separation check with its retries, waits and hovers (:func:`_separated`) against every other UAV's commitment,
+    and the closest approach over the mission (:func:`_audit`). ``rejected`` holds one line per plan the separation
+    check rejected and that was never flown."""
 
-    paths: list[np.ndarray] = field(default_factory=list)
-    starts: np.ndarray | None = None
-    min_separation: float = math.inf
-    learned: list = field(default_factory=list)
-    rejected: list[str] = field(default_factory=list)  # one line per plan the separation check rejected, never flown
+    def __init__(self, settings: FleetSettings | None = None):
+        self.settings = FleetSettings() if settings is None else settings
+        self.commitments: list[_Commitment] = []  # each UAV's current (last flown) commitment
+        self.history: list[tuple[int, _Commitment]] = []  # every flown (UAV, commitment), for the closest approach
+        self.stuck: list[bool] = []  # whether a UAV's last replan ended in a hover (no plan kept the separation)
+        self.rejected: list[str] = []
+        self.first: np.ndarray | None = None
 
-    @property
-    def meta(self) -> dict:
-        """What the trial metadata records about the fleet and the learning."""
-        fits = [{"variance": f.variance, "lengthscale": f.lengthscale, "log_likelihood": f.log_likelihood,
-                 "n_facets": f.n_facets, "visited": f.visited} for f in self.learned]
-        return {"fleet_starts": None if self.starts is None else self.starts.tolist(),
-                "min_separation": self.min_separation if math.isfinite(self.min_separation) else None,
-                "learned": fits, "rejected_plans": len(self.rejected), "rejected_plan_notes": list(self.rejected)}
+    def starts(self, world: World, first: np.ndarray | None) -> np.ndarray:
+        self.first = start_poses(world, self.settings, first)
+        self.commitments = [_Commitment(hover(world, pose, MIN_PROGRESS), 0.0, 0.0) for pose in self.first]
+        self.stuck = [False] * len(self.first)
+        return self.first
 
+    def planners(self, world: World, planner: Planner, starts: np.ndarray, budget: float) -> list[Planner]:
+        return fleet_planners(world, planner, starts, budget)
 
-@dataclass
-class _Image:
-    t: float
-    uav: int
-    pose: np.ndarray
-    path: float
-    clearance: float
-    plan_s: float
-    learn_s: float
-    replan: int
+    def planning_map(self, world: World, gmap, others: list[Shot]):
+        return _planning_map(world, gmap, others)
 
-
-def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: float,
-              noise_rng: np.random.Generator, planner_rng: np.random.Generator,
-              settings: FleetSettings | None = None, start: np.ndarray | None = None, trace: str = "mapped",
-              learner=None) -> FleetResult:
-    """Fly N UAVs on one map (module docstring); ``learner`` an :class:`ipp.learn.Learner` or None."""
-    settings = FleetSettings() if settings is None else settings
-    if not budget > 0:
-        raise ValueError(f"budget={budget!r}, expected a positive flight time in s")
-    if trace not in TRACES:
-        raise ValueError(f"metrics.trace={trace!r}, expected one of {', '.join(TRACES)}")
-    camera, scene, imaging = world.camera, world.scene, world.imaging
-    starts = start_poses(world, settings, start)
-    n = len(starts)
-    planners = fleet_planners(world, planner, starts, budget)
-    gmap = from_prior(prior, scene.mapped)
-    records: list[dict] = []
-    snapshots: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
-    paths: list[list[np.ndarray]] = [[] for _ in range(n)]
-    notes: list[str] = []  # the flown fallbacks
-    rejected: list[str] = []  # plans the separation check rejected, never flown
-    observed = np.zeros(scene.n_facets, dtype=bool)
-    n_mapped = int(np.count_nonzero(scene.mapped))
-    frames = Frames()
-    readings: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # every fused reading, for re-fusion
-    pending: list[_Image] = []  # committed, not yet fused images of every UAV
-    hat = (math.nan, math.nan) if learner is None else (learner.variance, learner.lengthscale)
-    nan = math.nan if learner is None else 0.0
-
-    def image(shot: _Image) -> None:
-        reading = camera.measure(scene, truth, shot.pose, noise_rng)
-        gmap.fuse(reading.facets, reading.values, reading.variances)
-        readings.append((reading.facets, reading.values, reading.variances))
-        observed[reading.facets] = True
-        frames.add(shot.t, reading.facets, gmap)
-        at = shot.pose
-        records.append({"t": shot.t, "x": at[0], "y": at[1], "z": at[2], "yaw": at[3], "n_seen": len(reading),
-                        "observed_fraction": np.count_nonzero(observed & scene.mapped) / max(n_mapped, 1),
-                        "trace": gmap.trace() if trace == "mapped" else gmap.trace_all(),
-                        "rmse": gmap.rmse(truth), "nll": gmap.nll(truth),
-                        "path_length": shot.path, "clearance": shot.clearance, "plan_s": shot.plan_s,
-                        "replan": shot.replan, "uav": shot.uav, "variance_hat": hat[0], "lengthscale_hat": hat[1],
-                        "learn_s": shot.learn_s})
-        if not snapshots or shot.t <= budget / 2 + 1e-9:
-            snapshots["middle" if snapshots else "start"] = (shot.t, gmap.mean.copy(), gmap.variance)
-
-    def fuse_until(now: float) -> None:
-        """Fuse the pending images taken by ``now``, in time order (ties: lower UAV index)."""
-        due = sorted((s for s in pending if s.t <= now + 1e-9), key=lambda s: (s.t, s.uav))
-        for shot in due:
-            pending.remove(shot)
-            image(shot)
-
-    poses = [np.asarray(s, dtype=float) for s in starts]
-    commitments = [_Commitment(hover(world, pose, MIN_PROGRESS), 0.0, 0.0) for pose in poses]  # at the start
-    ready = [0.0] * n  # when each UAV replans (its trajectory ends)
-    active = [True] * n
-    flown = [0.0] * n
-    replans = [0] * n
-    stuck = [False] * n  # whether a UAV's last replan ended in a hover (no plan kept the separation)
-    for k, pose in enumerate(poses):
-        pending.append(_Image(0.0, k, imaging.oriented(pose, world.yaws)[0], 0.0, float(world.esdf(pose[:3])[0]),
-                              0.0, nan, 0))
-    audit: list[tuple[int, _Commitment]] = []  # every flown (UAV, commitment), for the closest approach
-    while True:
-        candidates = [k for k in range(n) if active[k] and budget - ready[k] > MIN_PROGRESS]
-        if not candidates:
-            break
-        k = min(candidates, key=lambda j: (ready[j], j))
-        now = ready[k]
-        fuse_until(now)
-        replans[k] += 1
-        tag = f"replan {replans[k]}" if n == 1 else f"uav {k} replan {replans[k]}"  # run_mission's notes for one UAV
-        learn_s = nan
-        if learner is not None:
-            started = time.perf_counter()
-            data = [np.concatenate(part) for part in zip(*readings, strict=True)]
-            rebuilt = learner.maybe_refit(*data)
-            if rebuilt is not None:
-                from ipp.learn import refit_map
-
-                gmap = refit_map(rebuilt, scene.mapped, *data)
-                hat = (learner.variance, learner.lengthscale)
-            learn_s = time.perf_counter() - started
-        started = time.perf_counter()
-        planning = _planning_map(world, gmap, [s for s in pending if s.uav != k])
-        others = [commitments[j] for j in range(n) if j != k]
-        propose = functools.partial(_propose, world, planners[k], planning, poses[k], now, budget, planner_rng, tag)
+    def commit(self, world: World, k: int, propose, pose: np.ndarray, now: float, budget: float, tag: str,
+               next_replan: float) -> tuple[Trajectory, list[str]]:
+        others = [c for j, c in enumerate(self.commitments) if j != k]
         # after a hover, a UAV still in the way hovers a whole camera period (two UAVs each standing in the other's
         # way would otherwise take turns in WAIT_STEPs until the budget ends)
-        next_replan = math.inf if stuck[k] else min([ready[j] for j in candidates if j != k] + [math.inf])
-        trajectory, flown_notes, rejected_notes, stuck[k] = _separated(world, propose, poses[k], others, now,
-                                                                       budget, settings, tag, next_replan)
-        notes.extend(flown_notes)
-        rejected.extend(rejected_notes)
-        plan_s = time.perf_counter() - started
-        until = min(trajectory.duration, budget - now)
-        if until <= MIN_PROGRESS:  # budget is left (the candidates' test): a counted note, not a silent end
-            notes.append(f"{tag}: {early_end(trajectory.duration, budget - now)}")
-            active[k] = False
-            continue
-        times, shots = imaging.images(trajectory, camera.frequency, imaging.first_image(now, camera.period),
-                                      world.yaws)
-        keep = times <= until + 1e-9
-        times, shots = times[keep], shots[keep]
-        *lengths, flown_here = _arc_lengths(trajectory, np.append(times, until), until)
-        clearance = world.clearance(trajectory, until)
-        for t, at, length in zip(times, shots, lengths, strict=True):
-            pending.append(_Image(now + t, k, at, flown[k] + length, clearance, plan_s, learn_s, replans[k]))
-        sampled = trajectory.sample(np.arange(0.0, until, PATH_STEP))
-        paths[k].append(np.column_stack([now + sampled.time, sampled.position, sampled.yaw]))
-        commitments[k] = _Commitment(trajectory, now, until)
-        audit.append((k, commitments[k]))
-        end = trajectory.sample(until)
-        poses[k] = np.append(end.position, end.yaw)
-        flown[k] += flown_here
-        ready[k] = now + until
-    fuse_until(math.inf)
-    for k in range(n):
-        paths[k].append(np.array([[ready[k], *poses[k]]]))
-    snapshots.setdefault("middle", snapshots["start"])
-    snapshots["end"] = (records[-1]["t"], gmap.mean.copy(), gmap.variance)
-    flown_paths = [np.vstack(p) for p in paths]
-    result = FleetResult(records, snapshots, flown_paths[0], gmap, notes, len(notes), frames, paths=flown_paths,
-                         starts=starts, min_separation=_audit(audit, starts, budget),
-                         learned=[] if learner is None else list(learner.history), rejected=rejected)
-    return result
+        trajectory, flown, rejected, self.stuck[k] = _separated(world, propose, pose, others, now, budget,
+                                                                self.settings, tag,
+                                                                math.inf if self.stuck[k] else next_replan)
+        self.rejected.extend(rejected)
+        return trajectory, flown
 
+    def flown(self, k: int, trajectory: Trajectory, t0: float, until: float) -> None:
+        self.commitments[k] = _Commitment(trajectory, t0, until)
+        self.history.append((k, self.commitments[k]))
 
-def _propose(world: World, planner: Planner, planning, pose: np.ndarray, now: float, budget: float,
-             rng: np.random.Generator, tag: str) -> tuple[Trajectory, list[str]]:
-    """``planner``'s next plan from ``pose`` at ``now`` on the ``planning`` map, made safe (the mission's flight
-    check), and its notes (flown fallbacks if it is flown, else carried by its rejection line)."""
-    candidate = planner.plan(world, planning, pose, now, budget - now, rng)
-    own = [f"{tag}: {note}" for note in getattr(planner, "notes", ())]
-    candidate, note = world.ensure_safe(candidate)
-    return candidate, own + ([f"{tag}: mission: {note}"] if note else [])
+    def meta(self, budget: float) -> dict:
+        """``fleet_starts``, ``min_separation`` (m, None for one UAV), ``learned`` (filled by the mission when it
+        learns), ``rejected_plans`` and ``rejected_plan_notes``."""
+        closest = _audit(self.history, self.first, budget)
+        return {"fleet_starts": self.first.tolist(), "min_separation": closest if math.isfinite(closest) else None,
+                "learned": [], "rejected_plans": len(self.rejected), "rejected_plan_notes": list(self.rejected)}
 
 
 def _separated(world: World, propose, pose: np.ndarray, others: list[_Commitment], now: float, budget: float,
@@ -504,7 +316,7 @@ def _rejections(tried: list[tuple[Trajectory, list[str], float]], which, separat
     return lines
 
 
-def _planning_map(world: World, gmap, committed: list[_Image]):
+def _planning_map(world: World, gmap, committed: list[Shot]):
     """The map a UAV plans on: ``gmap`` itself, or a copy with the others' ``committed`` images fused as
     covariance-only updates (their facets and noise from the camera model; no values needed)."""
     if not committed:
@@ -574,14 +386,19 @@ def check(cfg) -> None:
 
 
 def fly(cfg, world: World, planner: Planner, prior, truth: np.ndarray, streams: dict, trace: str = "mapped"):
-    """The sweep's mission: :func:`ipp.mission.run_mission` for one UAV without learning (the paper's), else
-    :func:`run_fleet` with ``cfg.fleet`` and ``cfg.prior.learn*``."""
-    from ipp.mission import run_mission
-
+    """The sweep's mission: :func:`ipp.mission.run_mission` with :class:`ipp.mission.Solo` for one UAV without
+    learning (the paper's), else with :class:`FleetPolicy` of ``cfg.fleet`` and the learner of ``cfg.prior.learn*``."""
     settings = fleet_settings(cfg.fleet)
     learner = learner_for(cfg, world.scene)
-    budget = float(cfg.budget)
-    if settings.size == 1 and learner is None:
-        return run_mission(world, planner, prior, truth, budget, streams["noise"], streams["planner"], trace=trace)
-    return run_fleet(world, planner, prior, truth, budget, streams["noise"], streams["planner"], settings=settings,
-                     trace=trace, learner=learner)
+    policy = None if settings.size == 1 and learner is None else FleetPolicy(settings)
+    return mission.run_mission(world, planner, prior, truth, float(cfg.budget), streams["noise"], streams["planner"],
+                               trace=trace, policy=policy, learner=learner)
+
+
+def run_fleet(world: World, planner: Planner, prior, truth: np.ndarray, budget: float,
+              noise_rng: np.random.Generator, planner_rng: np.random.Generator,
+              settings: FleetSettings | None = None, start: np.ndarray | None = None, trace: str = "mapped",
+              learner=None) -> mission.MissionResult:
+    """:func:`ipp.mission.run_mission` with :class:`FleetPolicy` of ``settings`` (kept for older callers)."""
+    return mission.run_mission(world, planner, prior, truth, budget, noise_rng, planner_rng, start=start, trace=trace,
+                               policy=FleetPolicy(settings), learner=learner)

@@ -1,5 +1,6 @@
 """Zero flown collisions (issue 12): the flight check, its repair and replacement, the mission's refusal to
-fly a colliding plan, and real multi-trial sweeps of every planner on the tank and the airliner."""
+fly a colliding plan (the protocol guard, ipp.guard), and real multi-trial sweeps of every planner on the tank and
+the airliner."""
 
 import math
 import os
@@ -14,6 +15,7 @@ import trimesh
 
 from ipp.fields import heat
 from ipp.geometry import line_of_sight
+from ipp.guard import ProtocolError
 from ipp.mission import run_mission
 from ipp.planners import PLANNERS, World
 from ipp.planners import base as planners_base
@@ -122,17 +124,22 @@ class Scripted:
         return world.trajectory(np.vstack([start, route[1:]]))
 
 
-def test_mission_checks_every_plan_itself_repairing_and_counting_or_refusing(world, colliding_route):
+def test_mission_refuses_a_colliding_plan_in_one_line_naming_the_planner(world, colliding_route):
+    """A third-party planner's colliding plan is never flown: the protocol guard's flight check (ipp.guard) fails
+    the mission with one line naming the planner, the replan and the clearance. (Before issue 25 the mission
+    repaired such a plan and flew it, a counted fallback; a planner makes its plans safe itself, e.g. with
+    World.safe_trajectory, as the built-ins do.)"""
     prior, truth = mgp(world.scene), heat(world.scene, 0)
     rngs = [np.random.default_rng(s) for s in (1, 2)]
-    result = run_mission(world, Scripted(world, colliding_route), prior, truth, 15.0, *rngs,
-                         start=colliding_route[0])
-    assert result.fallbacks == len(result.planner_notes) >= 1
-    assert result.planner_notes[0].startswith("replan 1: mission: trajectory re")
-    assert min(record["clearance"] for record in result.records) >= world.radius
-    through = np.array([[10.0, 0.0, 8.0, 0.0], [-10.0, 0.0, 8.0, 0.0]])
-    with pytest.raises(CollisionError, match="refusing to fly it"):
-        run_mission(world, Scripted(world, through), prior, truth, 15.0, *rngs, start=through[0])
+    through = np.array([[10.0, 0.0, 8.0, 0.0], [-10.0, 0.0, 8.0, 0.0]])  # straight through the tank
+    for route in (colliding_route, through):
+        clearance = world.clearance(world.trajectory(route))
+        with pytest.raises(ProtocolError) as caught:
+            run_mission(world, Scripted(world, route), prior, truth, 15.0, *rngs, start=route[0])
+        assert str(caught.value) == (
+            f"planner 'scripted' broke the planner protocol at replan 1 (t = 0.00 s): its trajectory collides: "
+            f"clearance {clearance:.2f} m < the UAV radius 0.60 m at the flight check (World.is_safe; "
+            "World.safe_trajectory makes a plan safe); its plan was not flown")
 
 
 class Recording:

@@ -1,4 +1,5 @@
-"""A fleet sharing one map (ipp.fleet): one UAV is run_mission bit for bit; the shared map is every UAV's images
+"""A fleet sharing one map (ipp.fleet.FleetPolicy in the one mission loop): with one UAV it flies as ipp.mission.Solo
+bit for bit; the shared map is every UAV's images
 fused in time order; sequential allocation plans on the others' committed images; the separation is never broken
 over a real multi-trial sweep; coverage's balanced partition of the tour."""
 
@@ -19,17 +20,15 @@ from ipp.fleet import (
     FleetSettings,
     _Commitment,
     _planning_map,
-    balanced_partition,
     closest_approach,
-    coverage_shares,
     hover,
     run_fleet,
     start_poses,
 )
 from ipp.map import from_prior
-from ipp.mission import run_mission
+from ipp.mission import Shot, run_mission
 from ipp.planners import World
-from ipp.planners.coverage import CoveragePlanner
+from ipp.planners.coverage import CoveragePlanner, balanced_partition, coverage_shares
 from ipp.planners.informative import InformativePlanner
 from ipp.planners.random import RandomPlanner
 from ipp.priors import mgp
@@ -48,12 +47,15 @@ PLANNERS = {"ipp": lambda: InformativePlanner(iterations=3), "random": RandomPla
 
 @pytest.mark.parametrize("name", list(PLANNERS))
 def test_one_uav_is_run_mission_bit_for_bit(setup, name):
+    """FleetPolicy with one UAV (the sweep's policy when it learns) flies as Solo (run_mission's default): the same
+    records, path, notes, map, frames and snapshots, bit for bit."""
     world, prior, truth = setup
     a = run_mission(world, PLANNERS[name](), prior, truth, 25.0, np.random.default_rng(1), np.random.default_rng(2))
     b = run_fleet(world, PLANNERS[name](), prior, truth, 25.0, np.random.default_rng(1), np.random.default_rng(2))
     assert len(a.records) == len(b.records) > 3
     for ra, rb in zip(a.records, b.records, strict=True):
-        assert {k: v for k, v in ra.items() if k != "plan_s"} == {k: rb[k] for k in ra if k != "plan_s"}  # exact
+        exact = [k for k in ra if k not in ("plan_s", "variance_hat", "lengthscale_hat", "learn_s")]
+        assert set(ra) == set(rb) and {k: ra[k] for k in exact} == {k: rb[k] for k in exact}
         assert rb["uav"] == 0 and np.isnan(rb["variance_hat"]) and np.isnan(rb["learn_s"])
     assert np.array_equal(a.path, b.path) and a.planner_notes == b.planner_notes
     assert np.array_equal(a.final_map.mean, b.final_map.mean)
@@ -86,13 +88,11 @@ def test_shared_map_is_every_uavs_images_fused_in_time_order(setup):
 def test_planning_map_holds_the_others_committed_images(setup):
     """The map a UAV plans on is the shared map with the others' committed images' covariance update (batch
     formula P − P Hᵀ (H P Hᵀ + R)⁻¹ H P over their readings), the mean untouched; with none, the map itself."""
-    from ipp.fleet import _Image
-
     world, prior, _ = setup
     gmap = from_prior(prior, world.scene.mapped)
     assert _planning_map(world, gmap, []) is gmap
     poses = world.library.poses[[0, 7]]
-    committed = [_Image(5.0 * (i + 1), 1, pose, 0.0, 1.0, 0.0, np.nan, 1) for i, pose in enumerate(poses)]
+    committed = [Shot(5.0 * (i + 1), 1, pose, 0.0, 1.0, 0.0, np.nan, 1) for i, pose in enumerate(poses)]
     planning = _planning_map(world, gmap, committed)
     views = world.camera.views(world.scene, poses)
     h, noise = views.facets, world.camera.noise_var(views.distances)
@@ -318,12 +318,13 @@ def test_rejected_plans_are_counted_apart_from_the_flown_fallbacks(setup):
         "uav 1 replan 1: scripted to (-10.0, 12.0, 10.0)",
         "uav 1 replan 1: fleet: flew plan 2: 1 plan(s) came within 1.00 m of another UAV (separation 2 m)"]
     assert result.fallbacks == 3
-    assert result.rejected == ["uav 1 replan 1: fleet: plan 1 not flown: it comes within 1.00 m of another UAV "
-                               "(separation 2 m); its notes: uav 1 replan 1: scripted to (-10.0, 1.0, 10.0)"]
-    assert result.meta["rejected_plans"] == 1 and result.meta["rejected_plan_notes"] == result.rejected
+    assert result.meta["rejected_plan_notes"] == [
+        "uav 1 replan 1: fleet: plan 1 not flown: it comes within 1.00 m of another UAV (separation 2 m); its notes: "
+        "uav 1 replan 1: scripted to (-10.0, 1.0, 10.0)"]
+    assert result.meta["rejected_plans"] == 1
     flown = result.paths[1]  # UAV 1 never went below y = 10 (the rejected plan was not flown)
     assert flown[:, 2].min() == pytest.approx(10.0, abs=1e-9) and flown[-1, 2] == pytest.approx(12.0, abs=1e-9)
-    assert result.min_separation >= 2.0
+    assert result.meta["min_separation"] >= 2.0
 
 
 def test_wait_then_holds_the_start_then_flies_the_plan(setup):
@@ -357,7 +358,7 @@ def test_a_plan_without_alternative_waits_only_as_long_as_the_conflict(setup):
                        settings=settings)
     fleet_notes = [note for note in result.planner_notes if "fleet:" in note]
     assert len(fleet_notes) == 1 and fleet_notes[0].startswith("uav 1 replan 1: fleet: waited ")
-    assert result.rejected == [] and result.fallbacks == 3  # the two plans' notes and the wait
+    assert result.meta["rejected_plan_notes"] == [] and result.fallbacks == 3  # the two plans' notes and the wait
     from ipp.fleet import WAIT_STEP  # (after the behaviour: on the old code the asserts above fail first)
 
     wait = float(fleet_notes[0].split("waited ")[1].split(" s")[0])
@@ -375,7 +376,7 @@ def test_a_plan_without_alternative_waits_only_as_long_as_the_conflict(setup):
     assert closest(wait - WAIT_STEP) < 2.0  # the shortest safe wait on the grid
     flown = result.paths[1]  # held at the start for the wait, then the plan
     assert np.allclose(flown[flown[:, 0] <= wait + 1e-9, 1:4], b0, atol=1e-9)
-    assert flown[-1, 1:4] == pytest.approx(b1, abs=1e-9) and result.min_separation >= 2.0
+    assert flown[-1, 1:4] == pytest.approx(b1, abs=1e-9) and result.meta["min_separation"] >= 2.0
 
 
 class _Brief:
@@ -444,5 +445,5 @@ def test_two_uavs_in_each_others_way_hover_short_then_whole_periods(setup):
         "uav 1 replan 4: fleet: waited 3.75 s, then flew plan 1: 1 plan(s) came within 0.07 m of another UAV "
         "(separation 2 m)",
         "uav 0 replan 5: scripted to (-10.0, 3.0, 10.0)"]
-    assert len(result.rejected) == len(hovers) == 7 and result.meta["rejected_plans"] == 7
-    assert result.min_separation >= 2.0
+    assert len(result.meta["rejected_plan_notes"]) == len(hovers) == 7 and result.meta["rejected_plans"] == 7
+    assert result.meta["min_separation"] >= 2.0

@@ -13,6 +13,7 @@ ipp over coverage comes from adaptivity, not from seeing more:
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -257,3 +258,69 @@ class CoveragePlanner:
         trajectory, note = world.safe_trajectory(route)
         self.notes += [note] if note else []
         return trajectory
+
+
+# -- a fleet's coverage (ipp.fleet.FleetPolicy): the tour split among the UAVs ------------------------------
+
+
+@dataclass
+class CoverageShare(CoveragePlanner):
+    """One UAV's coverage: its ``share`` (K, 4) of the fleet's viewpoints, toured as :class:`CoveragePlanner`
+    tours its whole set (the spiral about ``centre`` for a ring, else a tour)."""
+
+    share: np.ndarray | None = None
+    centre: np.ndarray | None = None
+
+    def choose(self, world: World, budget: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.share, self.centre
+
+
+def balanced_partition(legs: np.ndarray, approach: np.ndarray) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Cut a tour of K viewpoints into N = ``len(approach)`` consecutive non-empty pieces and assign them to UAVs,
+    minimising the longest ``approach[u][piece] + length(piece)``, by exhaustive search (K ≤ a few hundred, N ≤ 3
+    in practice: C(K−1, N−1)·N! candidates).
+
+    ``legs`` (K−1,) lengths between consecutive viewpoints; ``approach`` (N, K) the path length from each UAV's
+    start to each viewpoint (a piece is entered at its nearer end). Returns (cut indices, UAV of each piece)."""
+    n, k = approach.shape
+    if k < n:
+        raise ValueError(f"coverage fleet: {k} viewpoints for {n} UAVs, expected at least one each")
+    cumulative = np.concatenate([[0.0], np.cumsum(legs)])
+    best, answer = math.inf, ((), tuple(range(n)))
+    for cuts in itertools.combinations(range(1, k), n - 1):
+        bounds = (0, *cuts, k)
+        pieces = [(bounds[i], bounds[i + 1]) for i in range(n)]
+        for owners in itertools.permutations(range(n)):
+            cost = max(min(approach[u, a], approach[u, b - 1]) + cumulative[b - 1] - cumulative[a]
+                       for (a, b), u in zip(pieces, owners, strict=True))
+            if cost < best - 1e-12:
+                best, answer = cost, (cuts, owners)
+    return answer
+
+
+def coverage_shares(world: World, planner: CoveragePlanner, starts: np.ndarray, budget: float) -> list[CoverageShare]:
+    """One :class:`CoverageShare` per start: ``planner``'s viewpoint set for the fleet (its choice for a budget of
+    N·B, so ``budgeted`` takes ⌊N·B·f⌋ viewpoints), ordered as ``planner`` orders it from UAV 0's start, split by
+    :func:`balanced_partition` on collision-free path lengths."""
+    n = len(starts)
+    candidates, centre = planner.choose(world, budget * n)
+    unobservable = planner.unobservable
+    nodes = np.vstack([starts, candidates, world.library.poses])  # detours through the library
+    lengths, _ = sight_graph(world, nodes)
+    views = np.arange(n, n + len(candidates))
+    order = ("spiral" if planner.viewpoints == "ring" else "tour") if planner.order == "auto" else planner.order
+    if order == "spiral":
+        sequence = views[spiral_order(candidates[:, :3], centre, starts[0], planner.band)]
+    else:
+        local = np.concatenate([[0], views])
+        sequence = local[tour_order(lengths[np.ix_(local, local)])]
+    legs = lengths[sequence[:-1], sequence[1:]]
+    cuts, owners = balanced_partition(legs, lengths[np.ix_(np.arange(n), sequence)])
+    pieces = np.split(sequence, cuts)
+    shares: list[CoverageShare] = [None] * n  # type: ignore[list-item]
+    for piece, owner in zip(pieces, owners, strict=True):
+        share = CoverageShare(viewpoints=planner.viewpoints, order=planner.order, band=planner.band,
+                              share=nodes[piece], centre=centre)
+        share.unobservable = unobservable
+        shares[owner] = share
+    return shares
