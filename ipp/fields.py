@@ -81,7 +81,7 @@ def _check_positive(name: str, **values) -> None:
             raise FieldError(f"{name}: {label}={value!r}, expected a positive number")
 
 
-def heat(scene: Scene, seed: int | np.random.Generator, sources: int = 3, source_width: float = 2.0,
+def heat(scene: Scene, rng: int | np.random.Generator, sources: int = 3, source_width: float = 2.0,
          conductivity: float = 1.0, convection: float = 0.05, normalized: bool = True) -> np.ndarray:
     """Steady temperature of a thin conducting shell heated by ``sources`` Gaussian spots.
 
@@ -89,7 +89,7 @@ def heat(scene: Scene, seed: int | np.random.Generator, sources: int = 3, source
     cotangent Laplacian ``L`` and lumped mass ``M`` of robust-laplacian on the mesh vertices; a facet takes
     the mean of its three vertices. The heat decays over a length ``sqrt(k / h)`` (≈ 4.5 m by default, near
     the prior's length scale).
-    Sources sit at the centres of mapped facets chosen by ``seed``, strengths uniform in [0.5, 1].
+    Sources sit at the centres of mapped facets chosen by ``rng`` (a generator or seed), strengths uniform in [0.5, 1].
     Mostly cool with hot spots: normalised mean ≈ 0.2 on the tank (see :func:`thermal` for broad gradients).
 
     Returns:
@@ -98,7 +98,7 @@ def heat(scene: Scene, seed: int | np.random.Generator, sources: int = 3, source
     if sources < 1:
         raise FieldError(f"heat: sources={sources!r}, expected at least 1")
     _check_positive("heat", source_width=source_width, conductivity=conductivity, convection=convection)
-    flux, _ = _spots(scene, np.random.default_rng(seed), sources, source_width)
+    flux, _ = _spots(scene, np.random.default_rng(rng), sources, source_width)
     temperature = _shell_temperature(scene, flux, conductivity, convection)
     return normalize(temperature) if normalized else temperature
 
@@ -109,7 +109,7 @@ def sun_direction(elevation_deg: float, azimuth_deg: float) -> np.ndarray:
     return np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
 
 
-def thermal(scene: Scene, seed: int | np.random.Generator, sun: float = 1.0, sun_elevation_min: float = 20.0,
+def thermal(scene: Scene, rng: int | np.random.Generator, sun: float = 1.0, sun_elevation_min: float = 20.0,
             sun_elevation_max: float = 70.0, diffuse: float = 0.5, ground_cooling: float = 1.0,
             base_height: float = 1.0, sources: int = 3, source_strength: float = 1.0, source_width: float = 2.0,
             conductivity: float = 1.0, convection: float = 0.08, normalized: bool = True) -> np.ndarray:
@@ -123,7 +123,7 @@ def thermal(scene: Scene, seed: int | np.random.Generator, sun: float = 1.0, sun
     - convective loss ``h(z) = convection + ground_cooling · exp(-(z - z_min) / base_height)``: the
       ground draws heat from the lowest ``base_height`` metres, so temperature rises smoothly with height.
     Facet flux is spread to vertices area-weighted (``M q`` is then the exact FEM load of a per-facet flux).
-    ``seed`` draws the elevation, then the azimuth, then the sources (as :func:`heat` does).
+    ``rng`` draws the elevation, then the azimuth, then the sources (as :func:`heat` does).
     With the defaults on the tank (30 seeds, mapped facets): mean 0.56, sd 0.24, the lowest tenth of heights ≈ 0.15,
     the highest ≈ 0.84 — near the authors' SolidWorks tank (0.53, 0.22); :func:`heat` gives 0.23, 0.22.
 
@@ -141,7 +141,7 @@ def thermal(scene: Scene, seed: int | np.random.Generator, sun: float = 1.0, sun
     if not 0 <= sun_elevation_min <= sun_elevation_max <= 90:
         raise FieldError(f"thermal: sun_elevation_min={sun_elevation_min!r}, sun_elevation_max="
                          f"{sun_elevation_max!r}, expected 0 <= min <= max <= 90 degrees")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(rng)
     towards_sun = sun_direction(rng.uniform(sun_elevation_min, sun_elevation_max), rng.uniform(0.0, 360.0))
     facet_flux = sun * np.maximum(0.0, scene.normals @ towards_sun) + diffuse  # (F,)
     weight = np.zeros(len(scene.vertices))
@@ -223,14 +223,14 @@ GP_JITTER = 1e-8
 matrix has eigenvalues clipped to exactly 0, which a Cholesky factorisation does not accept."""
 
 
-def gp(scene: Scene, seed: int | np.random.Generator, lengthscale: float | None = None,
+def gp(scene: Scene, rng: int | np.random.Generator, lengthscale: float | None = None,
        variance: float | None = None, mean: float | None = None, kernel: str = "mgp", normalized: bool = False,
        cache: str | None = None, geodesic_method: str = "auto") -> np.ndarray:
     """A draw ``f = μ0 + L z`` from the mesh GP prior ``kernel`` (``"mgp"``: ``ipp.priors.mgp``, the geodesic
     Matérn 3/2 repaired to PSD; ``"lbmatern"``: ``ipp.priors.lbmatern``) with σ_f² ``variance``, length scale
     ``lengthscale`` m and constant mean ``mean`` (None: the prior defaults ``ipp.priors.VARIANCE``,
     ``LENGTHSCALE``, ``MEAN``). ``L`` is the Cholesky factor of the prior covariance + ``GP_JITTER``·σ_f²·I and
-    ``z`` (F,) standard normal from ``seed`` (a seed or a generator). The covariance comes from the prior cache
+    ``z`` (F,) standard normal from ``rng`` (a generator or a seed). The covariance comes from the prior cache
     (``cache``; built on a miss). ``geodesic_method`` (``geodesic.method``) computes the mGP kernel's d_g, as for
     the map's own mGP prior; the Laplace–Beltrami kernel uses no geodesics, so it ignores the setting.
 
@@ -256,5 +256,5 @@ def gp(scene: Scene, seed: int | np.random.Generator, lengthscale: float | None 
     cov = float(variance) * unit.cov
     cov[np.diag_indices_from(cov)] += GP_JITTER * variance
     factor = np.linalg.cholesky(cov)
-    values = float(mean) + factor @ np.random.default_rng(seed).standard_normal(scene.n_facets)
+    values = float(mean) + factor @ np.random.default_rng(rng).standard_normal(scene.n_facets)
     return normalize(values) if normalized else values
