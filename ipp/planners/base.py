@@ -287,12 +287,48 @@ class Objective:
 
 
 class Planner(Protocol):
-    """Plan the next trajectory from ``start`` (4,) given the map; never mutates ``gmap``.
+    """The planner protocol: what a planner (a built-in or a user's plug-in) is given, returns and must not do.
 
-    The trajectory returned must pass :meth:`World.is_safe` (make it with :meth:`World.safe_trajectory`
-    or :meth:`World.ensure_safe`); the mission checks it again and never flies a colliding one. ``notes``
-    holds one line per fallback of the last :meth:`plan` (a collision repair or replacement, CMA-ES
-    abandoned), which the mission counts and records.
+    **The call.** The mission calls ``plan(world, gmap, start, elapsed, remaining, rng)`` whenever the UAV's
+    trajectory has ended (once at t = 0, then after every trajectory; in a fleet, for each UAV in turn):
+
+    - ``world`` (:class:`World`): the scene (mesh, ``mapped`` facets, flight box), the camera, the collision field
+      ``world.esdf``, the viewpoint library ``world.library`` (poses (L, 4), their views), the best-yaw table,
+      the trajectory settings (:meth:`World.trajectory`), the flight check (:meth:`World.is_safe`,
+      :meth:`World.safe_trajectory`), :meth:`World.reachable` and the mission's clock ``world.imaging``;
+    - ``gmap`` (:class:`ipp.map.SurfaceMap`): the map as it is now (every image taken so far fused; in a fleet
+      also the others' committed images, as covariance-only updates), READ ONLY: ``mean`` (F,), ``variance``
+      (F,), ``trace()``, ``information_gain()`` (the fast Eq. 5 gain of candidate readings), ``copy()`` to
+      experiment on;
+    - ``start`` (4,) ``[x, y, z, yaw]``: where the UAV is (a copy: changing it changes nothing);
+    - ``elapsed`` (s) flown so far and ``remaining`` (s) of the budget B (B = elapsed + remaining); images
+      within ``remaining`` count, the mission cuts the trajectory at the budget;
+    - ``rng`` (``np.random.Generator``): the trial's planner stream, the only randomness a planner may use.
+
+    **The answer.** An :class:`ipp.trajectory.Trajectory` (e.g. ``world.safe_trajectory(waypoints)`` through
+    waypoints (N, 4), N >= 2, the first = ``start``) that starts at ``start``, passes the flight check and ends
+    where the next replan can leave. The mission images along it every 1/f s (``world.imaging``) and fuses the
+    images into the map in time order; then it calls ``plan`` again from where the trajectory ended. A plan
+    lasting at most :data:`ipp.mission.MIN_PROGRESS` s ends the UAV's flight (a counted note).
+
+    **Must not**: change the map (``gmap.fuse``, writing ``gmap.mean`` / its covariance: fuse into ``gmap.copy()``
+    instead), draw from numpy's global RNG (``np.random.rand`` ...) or the ``random`` module, return a colliding,
+    NaN/inf, wrong-shape or teleporting trajectory, or end out of reach.
+
+    **The guard** (:mod:`ipp.guard`) checks every plan of every planner before it is flown: the map's fingerprint
+    and the global RNG states before and after ``plan()``; a Trajectory with (N, 4) finite waypoints and finite
+    segment times, knot derivatives and coefficients; its start within 1e-6 m of ``start``; the flight check
+    (:meth:`World.is_safe`); its end inside the flight box with a library viewpoint in line of sight. A breach is
+    never flown: the trial fails with one line, ``planner 'NAME' broke the planner protocol at replan K (t = T s):
+    BREACH; its plan was not flown``, and the sweep goes on with the other trials. Exceptions the planner raises
+    itself fail the trial the same way (write them as one line naming the value and what was expected).
+
+    **Notes and fallbacks.** ``notes`` holds one line per fallback of the LAST ``plan()`` call (reset it at the
+    start of each call): a collision repair or replacement, a route cut short, CMA-ES abandoned. The mission
+    prefixes each with "replan K: " (a fleet: "uav U replan K: ") and records the notes of the plans flown as the
+    trial's ``planner_notes``; their number is the trial's ``fallbacks`` (a fleet's plans rejected by the
+    separation check are counted apart, in ``rejected_plans``). ``name`` names the planner in the records and
+    in the guard's errors.
     """
 
     name: str
