@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from ipp import _tank, checks
-from ipp.cache import content_hash
+from ipp.cache import cached, code_key, content_hash
 
 MAX_FACETS = 2_000_000
 """Largest mesh a scene accepts: a sanity cap (2M facets ≈ 100 MB of faces and ~1 GB of derived per-facet
@@ -288,10 +288,10 @@ def _airliner_mesh(length: float, span: float, height: float, facets: int,
     """:func:`ipp._airliner.airliner_mesh`, cached on disk (in ``cache``, the sweep's ``cache_dir``; None:
     ``$IPP_CACHE_DIR`` or ``~/.cache/ipp``, :func:`ipp.cache.cache_dir`) above
     :data:`AIRLINER_CACHE_FACETS` facets: its clean-up passes run in Python, 45 s at 100k facets, and every
-    trial of a sweep builds its scene. The key holds the arguments and the recipe's source file, so editing
-    ``ipp/_airliner.py`` rebuilds; the entry holds exactly the arrays the recipe returned."""
+    trial of a sweep builds its scene. The key holds the arguments and the recipe's code (:func:`ipp.cache.code_key`
+    of ``ipp._airliner``: its source and that of the ipp modules it imports, the clean-up's ``ipp._cleanup``), so
+    editing either rebuilds; the entry holds exactly the arrays the recipe returned."""
     from ipp import _airliner
-    from ipp.cache import cached
 
     def build() -> dict[str, np.ndarray]:
         mesh, mapped = _airliner.airliner_mesh(length=length, span=span, height=height, facets=facets)
@@ -300,7 +300,7 @@ def _airliner_mesh(length: float, span: float, height: float, facets: int,
     if facets <= AIRLINER_CACHE_FACETS:
         arrays = build()
     else:
-        recipe = Path(_airliner.__file__).read_bytes()
+        recipe = code_key(_airliner.__name__)
         key = content_hash("airliner-mesh", recipe, float(length), float(span), float(height), int(facets))
         arrays = cached("airliner-mesh", key, build, directory=cache, keys=("vertices", "faces", "mapped"))
     mesh = trimesh.Trimesh(arrays["vertices"], arrays["faces"], process=False)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from ipp import _airliner
+from ipp import _airliner, _cleanup
 from ipp._airliner import GROUND_CLEARANCE, UNMAPPED_BELOW_HORIZON_DEG, airliner_mesh
 
 TARGET_FACETS = 3616
@@ -110,7 +110,7 @@ def test_facets_are_even_in_shape_and_size(airliner):
     print(f"\nworst aspect ratio {aspect.max():.2f} (equilateral = 1; 99th percentile "
           f"{np.percentile(aspect, 99):.2f}), area max/median {spread:.2f}, "
           f"min/median {area.min() / np.median(area):.3f}")
-    np.testing.assert_allclose(aspect, _airliner._aspect(mesh.triangles), rtol=1e-9)
+    np.testing.assert_allclose(aspect, _cleanup.aspect(mesh.triangles), rtol=1e-9)
     assert aspect.max() < 6.0
     assert np.percentile(aspect, 99) < 3.0
     assert spread < 2.0

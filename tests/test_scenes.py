@@ -360,6 +360,7 @@ def test_the_airliner_mesh_cache_is_cache_dir(tmp_path, monkeypatch):
 
     import ipp.scenes as scenes
     from ipp import _airliner
+    from ipp.cache import code_modules
     from ipp.sweep import component, config_hash
 
     monkeypatch.setattr(scenes, "AIRLINER_CACHE_FACETS", 1000)
@@ -380,3 +381,5 @@ def test_the_airliner_mesh_cache_is_cache_dir(tmp_path, monkeypatch):
         np.testing.assert_array_equal(scene.faces, mesh.faces)
         np.testing.assert_array_equal(scene.mapped, mapped)
     assert config_hash(cfg) == config_hash(composed(tmp_path / "elsewhere"))
+    # the entry's key holds the recipe's code: ipp._airliner and the clean-up it imports (ipp._cleanup)
+    assert {"ipp._airliner", "ipp._cleanup"} <= set(code_modules("ipp._airliner"))
