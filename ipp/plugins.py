@@ -1,47 +1,52 @@
-"""Plug-ins from the user's own folder: a planner, a scene, a field or a prior next to the built-ins.
+"""Plug-ins from the user's own folder: planners, scenes, fields and priors next to the built-ins, no edit to ipp.
 
-One documented way (README "Your own planner", ``examples/custom_planner/``)::
+One documented way (``examples/custom_planner/`` is a complete plug-in folder with its README)::
 
-    ipp sweep --plugins DIR[,DIR2] planner=ipp,coverage,mine        # the command
-    IPP_PLUGINS=DIR[:DIR2] python -m ipp.sweep planner=ipp,coverage,mine   # the same, os.pathsep-separated
+    ipp sweep --plugins DIR[,DIR2] planner=ipp,coverage,mine                  # the command
+    IPP_PLUGINS=DIR[:DIR2] python -m ipp.sweep planner=ipp,coverage,mine      # the same, os.pathsep-separated
 
-A plug-in folder holds Python modules (``mine.py``) and Hydra configs in the built-in groups' layout
-(``planner/mine.yaml``, ``scene/NAME.yaml``, ``field/NAME.yaml``, ``prior/NAME.yaml``), each config naming its
-class or function by ``_target_: mine.MyPlanner``. :func:`activate` puts each folder on ``sys.path`` (after the
-installed packages: a plug-in cannot shadow ``ipp`` or a dependency) and exports :data:`ENV`, so joblib's and
-submitit's worker processes, which call :func:`activate_from_env` first, import the same modules;
+A plug-in folder holds Python modules (``mine.py``) and Hydra configs laid out like the built-in groups
+(``planner/NAME.yaml``, ``scene/NAME.yaml``, ``field/NAME.yaml``, ``prior/NAME.yaml``), each naming its class or
+function by ``_target_: mine.MinePlanner`` and declaring its settings with defaults; the target's annotations type
+them (``max_range: float``), checked before any trial runs, and a sweep over planners sets one planner's with
+``planners.NAME.KEY=...`` (:mod:`ipp.config`). :func:`activate` puts each folder on ``sys.path`` (after the
+installed packages: a plug-in never shadows ipp or a dependency) and exports :data:`ENV`, so the sweep's worker
+processes, which call :func:`activate_from_env` at the start of each trial, import the same modules;
 :func:`with_searchpath` adds each folder to Hydra's search path (``hydra.searchpath=['file://DIR']``), so the
 user's configs compose next to the built-ins. A missing folder is bad input: :class:`PluginError`, one line
-naming it (the commands exit 2).
+naming it (exit 2). A plug-in's code version (:func:`code_versions`, a hash of its folder's ``.py`` and
+``.yaml`` files) is recorded with every trial, next to ipp's.
 
-The protocol as a plug-in receives it (the built-ins follow the same one):
+The protocol, as a plug-in receives it (the built-ins follow the same one):
 
-* **planner** (``planner/NAME.yaml``: ``_target_`` a class; its other keys are its constructor's settings):
-  ``plan(world, gmap, start, elapsed, remaining, rng) -> Trajectory`` is called at every replan with the
-  :class:`ipp.planners.base.World` (scene, camera, ESDF, viewpoint library, best-yaw table, trajectory limits,
-  the mission clock; its helpers ``reachable``, ``safe_trajectory``, ``trajectory`` build flyable plans), the
-  current map ``gmap`` (:class:`ipp.map.SurfaceMap`: ``mean`` (F,), ``variance()`` (F,), ``gain`` ...), the
-  start pose ``(4,)`` = x, y, z, yaw (m, rad), the flight time used and left (s), and the planner's own
-  ``numpy.random.Generator``. It returns an :class:`ipp.trajectory.Trajectory` starting at ``start``; it may
-  set ``notes`` (list of str: counted fallbacks) and ``name``. The full contract is the docstring of
-  :class:`ipp.planners.base.Planner`.
+* **planner** (``planner/NAME.yaml``, ``_target_`` a class built once per trial with its settings): the mission
+  calls ``plan(world, gmap, start, elapsed, remaining, rng) -> Trajectory`` at every replan, with the
+  :class:`ipp.planners.base.World` (scene, camera, ESDF, viewpoint library, best-yaw table, trajectory settings,
+  mission clock; helpers ``reachable``, ``safe_trajectory``, ``is_safe``), the current map ``gmap``
+  (:class:`ipp.map.SurfaceMap`, read only: ``mean`` (F,), ``variance`` (F,), ``mapped`` (F,),
+  ``information_gain()``, ``copy()``), the pose ``start`` (4,) = x, y, z (m), yaw (rad), the flight time used
+  and left (s) and the trial's planner stream ``rng`` (``numpy.random.Generator``). It returns an
+  :class:`ipp.trajectory.Trajectory` from ``start``, and keeps one line per fallback of its last plan in
+  ``notes`` (counted, recorded); ``name`` names it in records and errors. The full contract is the docstring
+  of :class:`ipp.planners.base.Planner`.
 * **scene** (``scene/NAME.yaml``, ``# @package _global_`` like the built-ins, ``scene._target_`` a function):
-  called with its settings and ``margin`` (m, the camera's range), returns an :class:`ipp.scenes.Scene`
-  (``ipp.scenes.from_file`` builds one from an STL/OBJ/PLY; a plug-in usually just points it at a file).
-* **field** (``field/NAME.yaml``): called with its settings, ``scene=`` and, when it declares ``rng``, the
-  trial's field stream; returns the ground truth (F,) at the scene's facets, normalised to [0, 1].
-* **prior** (``prior/NAME.yaml``): called with its settings, ``scene=``, ``cache=`` and, when it declares
-  ``rng``, the trial's prior stream; returns the prior covariance (F, F), symmetric positive semi-definite.
+  called with its settings and ``margin`` (m, the camera's range); returns an :class:`ipp.scenes.Scene`
+  (``ipp.scenes.from_file`` makes one from an STL / OBJ / PLY file).
+* **field** (``field/NAME.yaml``): called with its settings, ``scene=`` and, if it declares a keyword parameter
+  ``rng``, the trial's field stream; returns the ground truth (F,) at the scene's facets, in [0, 1]
+  (``ipp.fields.from_csv`` reads an ``x,y,z,value`` export, ``ipp.fields.normalize`` scales).
+* **prior** (``prior/NAME.yaml``): called with its settings, ``scene=``, ``cache=`` (a folder or None) and, if it
+  declares ``rng``, the trial's prior stream; returns an :class:`ipp.priors.Prior` (``mean`` (F,), ``cov``
+  (F, F) symmetric PSD).
 
-What a plug-in must not do: mutate the map it is given (planners read it; the mission's fusion is its only
-writer), draw from global random state (``numpy.random.*``, ``random``: use the generator it is passed, so
-trial i is the same trial for every planner and on every machine), fly through the surface or leave the
-flight box, or return NaN or wrong-shape waypoints. The mission's guard (``ipp.guard``) checks each plan before
-it is flown: a colliding plan (the flight check), NaN or wrong-shape waypoints, a mutated map (a fingerprint
-of mean and covariance before and after ``plan``), a plan that does not start at ``start`` or ends out of
-reach. A breach is never flown: the trial fails with one line naming the planner and the breach, recorded in
-``_failed/``, and the sweep goes on. A plug-in's code version is recorded with its trials like ipp's
-(:func:`code_versions`).
+What a plug-in must not do: change the map it is given (fuse into ``gmap.copy()`` to experiment; the mission's
+fusion is the map's only writer), draw from global random state (``numpy.random.*``, ``random``: the stream it
+is passed makes trial i the same trial for every planner, on every machine), return a colliding, NaN/inf,
+wrong-shape or teleporting trajectory, or one that ends out of reach. The guard (:mod:`ipp.guard`) checks every
+plan before it is flown: the map's fingerprint (mean and covariance) and the global RNG states before and
+after ``plan()``, the trajectory's shape and finiteness, its start, the flight check, and that its end is in
+the flight box with a library viewpoint in sight. A breach is never flown: the trial fails with one line
+naming the planner and the breach (recorded in ``_failed/``), and the sweep goes on.
 """
 
 from __future__ import annotations

@@ -141,3 +141,19 @@ def test_a_plugin_planner_runs_next_to_a_builtin_and_a_failing_one_makes_the_swe
     pd.testing.assert_frame_equal(mine, builtin, check_exact=True)
     failed = [json.loads(path.read_text()) for path in (results / "_failed").glob("*broken*.json")]
     assert len(failed) == 1 and "broken planner: refuses to plan" in failed[0]["error"]
+
+
+def test_ipp_plugins_variable_composes_a_plugin_config_for_python_m_ipp_sweep(tmp_path):
+    folder = tmp_path / "plug"
+    (folder / "planner").mkdir(parents=True)
+    (folder / "planner" / "mine.yaml").write_text("_target_: my_planners.Mine\nwaypoints: 4\nmax_range: 12.5\n")
+    done = subprocess.run([sys.executable, "-m", "ipp.sweep", "--cfg", "job", "planner=mine"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT), plugins.ENV: str(folder)})
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "planner:\n  _target_: my_planners.Mine\n  waypoints: 4\n  max_range: 12.5\n" in done.stdout
+    missing = subprocess.run([sys.executable, "-m", "ipp.sweep", "planner=random"], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=120,
+                             env={**os.environ, "PYTHONPATH": str(ROOT), plugins.ENV: str(tmp_path / "gone")})
+    assert missing.returncode == 2 and missing.stderr.strip().count("\n") == 0, missing.stderr
+    assert f"'{tmp_path / 'gone'}' does not exist" in missing.stderr
