@@ -157,3 +157,9 @@ def test_ipp_plugins_variable_composes_a_plugin_config_for_python_m_ipp_sweep(tm
                              env={**os.environ, "PYTHONPATH": str(ROOT), plugins.ENV: str(tmp_path / "gone")})
     assert missing.returncode == 2 and missing.stderr.strip().count("\n") == 0, missing.stderr
     assert f"'{tmp_path / 'gone'}' does not exist" in missing.stderr
+
+
+def test_python_m_ipp_is_the_same_command(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "ipp", "--help"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0 and done.stdout.strip() == cli.usage()
