@@ -9,8 +9,10 @@ import tempfile
 import numpy as np
 import pytest
 
-from ipp.bench import cli, workload
+from ipp.bench import cli, scale_report, workload
 from ipp.bench import scale as scale_curve
+from ipp.bench import stages as scale_stages
+from ipp.bench import stand_in as graph_stand_in
 from ipp.geodesic import facet_distances
 from ipp.scenes import cylinder_tank
 
@@ -30,7 +32,7 @@ def tank300_world(tank300, tmp_path_factory):
 
 
 def test_stand_in_is_a_symmetric_upper_bound_close_to_the_geodesics(tank300, tmp_path):
-    stand_in = scale_curve.stand_in_distances(tank300)
+    stand_in = graph_stand_in.stand_in_distances(tank300)
     exact = facet_distances(tank300, cache=tmp_path)
     off = ~np.eye(tank300.n_facets, dtype=bool)
     euclidean = np.linalg.norm(tank300.centers[:, None] - tank300.centers[None], axis=2)
@@ -44,10 +46,10 @@ def test_stand_in_is_a_symmetric_upper_bound_close_to_the_geodesics(tank300, tmp
 def test_stand_in_goes_under_the_exact_key_of_a_temporary_cache_only(tank300, tmp_path, monkeypatch):
     monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "user"))
     with pytest.raises(ValueError, match="never the user's cache"):
-        scale_curve.write_stand_in(tank300, None)
+        graph_stand_in.write_stand_in(tank300, None)
     with pytest.raises(ValueError, match="never the user's cache"):
-        scale_curve.write_stand_in(tank300, tmp_path / "user")
-    stored = scale_curve.write_stand_in(tank300, tmp_path / "temporary")
+        graph_stand_in.write_stand_in(tank300, tmp_path / "user")
+    stored = graph_stand_in.write_stand_in(tank300, tmp_path / "temporary")
     # facet_distances reads it back instead of running MMP (which would give different numbers)
     assert np.array_equal(facet_distances(tank300, cache=tmp_path / "temporary"), stored)
     assert not (tmp_path / "user").exists()
@@ -139,7 +141,7 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     # are checked in-process below; --full itself is the README's benchmark, not CI's
     assert cli.main(["--full", "--out", str(out), "--facets", "300", "--repeats", "1", "--sizes", "150",
                        "--trial-budget", "5", "--exact-limit", "100", "--scenes", "tank", "--maps", "dense"]) == 0
-    parent_peak = scale_curve._peak_mb()
+    parent_peak = scale_stages._peak_mb()
     del ballast
     results = json.loads((out / "bench.json").read_text())
     printed = capsys.readouterr().out
@@ -149,7 +151,7 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     assert scale["sizes"] == [150] and [row["size"] for row in scale["rows"]] == [150]
     assert scale["failures"] == []
     for row in scale["rows"]:
-        assert set(row["stages"]) == set(scale_curve.SCALE_STAGES)
+        assert set(row["stages"]) == set(scale_stages.SCALE_STAGES)
         assert (row["scene"], row["map"], row["prior"]) == ("tank", "dense", "mgp") and row["scene_s"] > 0
         assert row["stages"]["compare"]["status"] == "n/a"  # a dense row compares with nothing
         for stage, entry in row["stages"].items():
@@ -165,11 +167,11 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     assert stand_in["geodesic_stand_in"] is True and stand_in["geodesic_extrapolated_s"] > 0
     assert stand_in["geodesic_s"] is None
     assert stand_in["stages"]["geodesics"]["heat_per_source_s"] > 0
-    assert scale["memory_fit"]["largest_stage"] in scale_curve.SCALE_STAGES
+    assert scale["memory_fit"]["largest_stage"] in scale_stages.SCALE_STAGES
     assert "stand-in" in printed and "needs two sizes" in printed
 
     for size in (150,):  # the stand-in (and everything else) stayed in the removed temporary caches
-        key = scale_curve._geodesic_key(cylinder_tank(facets=size))
+        key = graph_stand_in._geodesic_key(cylinder_tank(facets=size))
         assert not (user_cache / "geodesic" / f"{key}.npz").exists()
     assert list(temporaries.iterdir()) == []
 
@@ -178,10 +180,10 @@ def test_geodesics_stage_measures_exact_mmp_in_full_up_to_the_exact_limit(tmp_pa
     from types import SimpleNamespace
 
     scene = cylinder_tank(facets=150)
-    out = scale_curve.stage_geodesics(scene, SimpleNamespace(exact_limit=200, cache=str(tmp_path)))
+    out = scale_stages.stage_geodesics(scene, SimpleNamespace(exact_limit=200, cache=str(tmp_path)))
     assert out["method"] == "exact" and out["stand_in"] is False and out["extrapolated"] is False
     assert out["measured_s"] > 0 and out["time_s"] == out["measured_s"] and out["heat_per_source_s"] > 0
-    assert (tmp_path / "geodesic" / f"{scale_curve._geodesic_key(scene)}.npz").exists()
+    assert (tmp_path / "geodesic" / f"{graph_stand_in._geodesic_key(scene)}.npz").exists()
 
 
 def _row(facets: int, seconds: float, scene: str = "tank", map_kind: str = "dense") -> dict:
@@ -210,11 +212,11 @@ def test_a_child_that_dies_is_reported_and_its_dependents_skipped(tmp_path, monk
     options = cli._parser().parse_args(["--sizes", "300", "--trial-budget", "5", "--repeats", "1", "--scenes", "tank",
                                         "--maps", "dense"])
     result = scale_curve.scale(options)
-    scale_curve.report_scale(result)
+    scale_report.report_scale(result)
     stages = result["rows"][0]["stages"]
     assert stages["geodesics"]["status"] == stages["prior"]["status"] == "ok"
     assert stages["esdf"]["status"] == "killed" and "signal 9" in stages["esdf"]["error"]
-    assert all(stages[name]["status"] == "skipped" for name in scale_curve.SCALE_STAGES[3:-1])
+    assert all(stages[name]["status"] == "skipped" for name in scale_stages.SCALE_STAGES[3:-1])
     assert stages["compare"]["status"] == "n/a"  # a dense row has nothing to compare with
     assert [(f["stage"], f["status"]) for f in result["failures"]][0] == ("esdf", "killed")
     assert "KILLED" in capsys.readouterr().out

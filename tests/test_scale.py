@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 import ipp.geodesic as geodesic
-from ipp.bench.scale import cylinder_side_pairs
+from ipp.bench.heat_errors import cylinder_side_pairs
 from ipp.records import read_metadata
 from ipp.scenes import _scene, cylinder_tank
 

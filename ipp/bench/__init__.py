@@ -8,12 +8,15 @@ every stage of a trial (geodesics, mGP prior, ESDF, library, yaw table, objectiv
 of the trial), each stage in a fresh child process (``--stage``, internal) sharing the size's temporary
 cache; the log-log growth of each cost with F, and a fit of peak memory as a + b·F². Exact geodesics above
 ``--exact-limit`` facets would take hours (~F^2.6): they are timed on 24 sources and extrapolated, and the
-later stages run on a graph stand-in (:func:`ipp.bench.scale.stand_in_distances`) stored in the temporary
+later stages run on a graph stand-in (:func:`ipp.bench.stand_in.stand_in_distances`) stored in the temporary
 cache only.
 
-Modules: :mod:`ipp.bench.quick` (the default run), :mod:`ipp.bench.scale` (``--full``),
+Modules: :mod:`ipp.bench.quick` (the default run), :mod:`ipp.bench.scale` (``--full``: the rows and their
+child processes), :mod:`ipp.bench.stages` (what each child measures), :mod:`ipp.bench.stand_in` (the graph
+stand-in for d_g), :mod:`ipp.bench.scale_report` (the tables), :mod:`ipp.bench.heat_errors` (``--geodesics``),
 :mod:`ipp.bench.workload` (the trajectories and the sequential references both time the fast gain on),
-:mod:`ipp.bench.cli` (the command); here, the timing helpers they share.
+:mod:`ipp.bench.lowrank` (``python -m ipp.bench.lowrank``), :mod:`ipp.bench.cli` (the command); here, the timing
+helpers they share.
 """
 
 from __future__ import annotations

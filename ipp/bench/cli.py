@@ -10,8 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from ipp.bench import one_blas_thread, write_json
+from ipp.bench.heat_errors import heat_errors, report_heat_errors
 from ipp.bench.quick import foundation, planning, report, sensing
-from ipp.bench.scale import SCALE_STAGES, SCENES, heat_errors, report_heat_errors, report_scale, scale, stage_main
+from ipp.bench.scale import scale
+from ipp.bench.scale_report import report_scale
+from ipp.bench.stages import SCALE_STAGES, SCENES, stage_main
 
 
 def _parser() -> argparse.ArgumentParser:
