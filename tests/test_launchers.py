@@ -1,18 +1,18 @@
-"""The sweep beyond one machine: the same ``python -m ipp.sweep`` through submitit's local executor with real
-processes, the SLURM launcher config composed and rendered into an sbatch script (no SLURM here), and the
-Ray config composed when hydra-ray-launcher is installed."""
+"""The sweep beyond one machine through submitit: the same ``python -m ipp.sweep`` through submitit's local
+executor with real processes (slow: CI runs it with ``-m slow``), and the SLURM launcher config composed and
+rendered into an sbatch script (no SLURM here). hydra-submitit-launcher is a test extra, so nothing here skips.
+The Dask launcher: tests/test_cluster.py. Ray is not supported (docs/cluster.md says why)."""
 
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import hydra_plugins.hydra_submitit_launcher  # noqa: F401  (a test extra: a missing plug-in fails, never skips)
 import pandas as pd
 import pytest
 from hydra import compose, initialize_config_module
 from hydra.utils import instantiate
-
-pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="pip install '.[cluster]'")
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ("trials=2", "planner=random", "budget=10", "scene.facets=300")
@@ -57,6 +57,13 @@ def test_the_default_stays_joblib_and_no_launcher_chokes_on_n_jobs():
         launcher = composed(f"hydra/launcher={name}", "n_jobs=3").hydra.launcher
         assert launcher._target_ == f"hydra_plugins.hydra_submitit_launcher.submitit_launcher.{target}"
         assert "n_jobs" not in launcher and launcher.cpus_per_task == 1
+    assert "n_jobs" not in composed("hydra/launcher=dask", "n_jobs=3").hydra.launcher
+
+
+def test_the_launchers_are_the_supported_ones():
+    """Every launcher config is one CI exercises (this file, tests/test_cluster.py); Ray's is gone."""
+    configs = sorted(path.stem for path in (ROOT / "ipp" / "conf" / "hydra" / "launcher").glob("*.yaml"))
+    assert configs == ["dask", "local", "slurm", "workers"]
 
 
 def test_slurm_config_composes_into_an_sbatch_script(tmp_path, monkeypatch):
@@ -87,24 +94,3 @@ def test_slurm_config_composes_into_an_sbatch_script(tmp_path, monkeypatch):
         assert line in script, line
     assert executor._executor.parameters["array_parallelism"] == 64
 
-
-def test_ray_config_composes_when_the_plugin_is_installed():
-    pytest.importorskip("hydra_plugins.hydra_ray_launcher", reason="hydra-ray-launcher is not installed")
-    launcher = composed("hydra/launcher=ray_cluster").hydra.launcher
-    assert launcher._target_ == "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher"
-    assert launcher.ray.init.address == "auto" and launcher.ray.remote.num_cpus == 1
-    assert launcher.ray.init.object_store_memory is None  # ray.init refuses it for an existing cluster
-
-
-def test_ray_launcher_runs_the_sweep_on_a_throwaway_local_cluster(tmp_path):
-    """``address: null`` starts a one-machine Ray instance that ends with the sweep (the tested path;
-    ``address: auto`` joins a running cluster, which needs absolute results_dir and cache_dir)."""
-    pytest.importorskip("hydra_plugins.hydra_ray_launcher", reason="hydra-ray-launcher is not installed")
-    results, cwd = tmp_path / "results", tmp_path / "elsewhere"
-    cwd.mkdir()
-    done = sweep(results, "hydra/launcher=ray_cluster", "hydra.launcher.ray.init.address=null",
-                 "+hydra.launcher.ray.init.num_cpus=2", "+hydra.launcher.ray.init.include_dashboard=false", *TINY,
-                 cwd=cwd)
-    assert "2 trials: 2 ran, 0 already complete, 0 failed" in done.stdout
-    assert "2/2 trials done, 0 failed" in done.stdout + done.stderr  # Ray forwards the workers' output
-    assert sorted(pd.read_parquet(results).trial.unique()) == [0, 1]

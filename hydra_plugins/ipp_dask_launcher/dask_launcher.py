@@ -1,0 +1,196 @@
+"""A Hydra launcher that runs a sweep's jobs on a Dask distributed cluster (``hydra/launcher=dask``).
+
+``python -m ipp.sweep hydra/launcher=dask hydra.launcher.scheduler=tcp://head:8786 ...`` connects a
+``distributed.Client`` to the running scheduler and submits one task per Hydra job; a task runs its job with
+Hydra's public :func:`hydra.core.utils.run_job` exactly as the joblib launcher's worker does, so a job is one
+trial (``ipp.sweep``: one BLAS thread, the same records, a complete trial skipped on a rerun). Setup and the
+comparison with SLURM: docs/cluster.md.
+
+What a lost worker does: the scheduler reschedules the tasks it was running on the other workers (a killed
+trial leaves at most temporaries, which the next sweep removes, never a partial record), so the sweep completes
+by itself. A task whose workers keep dying (``distributed.scheduler.allowed-failures`` times, default 3:
+e.g. out of memory) is given up with ``KilledWorker``; the launcher still waits for every other job, then prints
+one line per lost job and exits 1. Rerunning the same command runs what is missing.
+"""
+
+# No `from __future__ import annotations`: Hydra's plug-in scan runs this module before it is in sys.modules,
+# where dataclasses cannot resolve string annotations.
+import logging
+import os
+import sys
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.singleton import Singleton
+from hydra.core.utils import JobReturn, configure_log, filter_overrides, run_job, setup_globals
+from hydra.plugins.launcher import Launcher
+from hydra.types import HydraContext, TaskFunction
+from omegaconf import DictConfig, open_dict
+
+log = logging.getLogger(__name__)
+
+FORWARDED = ("IPP_SWEEP_PROGRESS", "IPP_PLUGINS")
+"""Environment variables a job needs from the launching process (Dask workers are started on their own and
+inherit nothing from it): the sweep's progress file (``ipp.sweep``) and the plug-in folders (``ipp.plugins``)."""
+EXIT_BAD_INPUT, EXIT_FAILED = 2, 1  # as ipp.sweep: bad input (nothing ran) | some job did not finish
+
+
+@dataclass
+class DaskLauncherConf:
+    """``hydra.launcher`` of ``hydra/launcher=dask`` (conf/hydra/launcher/dask.yaml)."""
+
+    _target_: str = "hydra_plugins.ipp_dask_launcher.dask_launcher.DaskLauncher"
+    scheduler: str | None = None  # tcp://host:8786; None: Dask's own `scheduler-address` ($DASK_SCHEDULER_ADDRESS)
+    connect_timeout_s: float = 30.0  # for the scheduler to answer and for its first worker to be there
+    env: list[str] = field(default_factory=lambda: list(FORWARDED))  # copied from this process into every job
+
+
+ConfigStore.instance().store(group="hydra/launcher", name="dask_distributed", node=DaskLauncherConf, provider="ipp")
+
+
+class LaunchError(Exception):
+    """A cluster that cannot run the sweep (no address, unreachable, wrong workers): one line, exit 2."""
+
+
+def apply_env(env: dict[str, str | None]) -> None:
+    """Set this process's environment to ``env`` (name: value, None: unset): a variable unset in the launching
+    process is unset here too, so a previous sweep's value, left in a long-lived worker, does not leak."""
+    for name, value in env.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
+def run_on_worker(idx: int, overrides: Sequence[str], hydra_context: HydraContext, config: DictConfig,
+                  task_function: TaskFunction, singleton_state: dict[Any, Any],
+                  env: dict[str, str | None]) -> JobReturn:
+    """One Hydra job in a Dask worker: the launcher's ``env`` (:func:`apply_env`), then the job as the joblib
+    launcher's worker runs it."""
+    apply_env(env)
+    setup_globals()
+    Singleton.set_state(singleton_state)
+    sweep_config = hydra_context.config_loader.load_sweep_config(config, list(overrides))
+    with open_dict(sweep_config):
+        sweep_config.hydra.job.id = f"{sweep_config.hydra.job.name}_{idx}"
+        sweep_config.hydra.job.num = idx
+    HydraConfig.instance().set_config(sweep_config)
+    return run_job(hydra_context=hydra_context, config=sweep_config, task_function=task_function,
+                   job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir")
+
+
+def ipp_code_version() -> str:
+    """The ipp code this process runs trials with (:func:`ipp.provenance.code_version`), to compare workers."""
+    from ipp.provenance import code_version
+
+    return code_version()
+
+
+class DaskLauncher(Launcher):
+    """Submits every job of the sweep to the scheduler at ``scheduler`` and waits for all of them."""
+
+    def __init__(self, scheduler: str | None = None, connect_timeout_s: float = 30.0,
+                 env: Sequence[str] = FORWARDED) -> None:
+        self.scheduler, self.connect_timeout_s, self.env = scheduler, float(connect_timeout_s), list(env)
+        self.config: DictConfig | None = None
+        self.task_function: TaskFunction | None = None
+        self.hydra_context: HydraContext | None = None
+
+    def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
+        self.config, self.task_function, self.hydra_context = config, task_function, hydra_context
+
+    def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
+        setup_globals()
+        assert self.config is not None and self.task_function is not None and self.hydra_context is not None
+        try:
+            address = self.address()  # settings first: nothing is set up for a command that cannot run
+            configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
+            Path(str(self.config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
+            with self.connect(address) as client:
+                log.info(f"Dask launcher: {len(job_overrides)} jobs on {address}")
+                for idx, overrides in enumerate(job_overrides):
+                    log.info(f"\t#{initial_job_idx + idx} : {' '.join(filter_overrides(overrides))}")
+                return self.run(client, job_overrides, initial_job_idx)
+        except LaunchError as error:
+            print(f"error: {error}", file=sys.stderr, flush=True)
+            raise SystemExit(EXIT_BAD_INPUT) from None
+
+    def address(self) -> str:
+        """``scheduler``, else Dask's ``scheduler-address`` setting (``$DASK_SCHEDULER_ADDRESS``); checks the
+        settings (:class:`LaunchError`)."""
+        import dask
+
+        if not 0 < self.connect_timeout_s < float("inf"):
+            raise LaunchError(f"hydra.launcher.connect_timeout_s={self.connect_timeout_s:g}, expected a positive "
+                              "number of seconds")
+
+        address = self.scheduler or dask.config.get("scheduler-address", None)
+        if not address:
+            raise LaunchError("hydra.launcher.scheduler=null and DASK_SCHEDULER_ADDRESS is unset, expected the "
+                              "address of a running Dask scheduler, e.g. hydra.launcher.scheduler=tcp://head:8786")
+        return str(address)
+
+    def connect(self, address: str):
+        """A client of the scheduler at ``address`` with at least one worker, every worker one thread running
+        this process's ipp code (else :class:`LaunchError`)."""
+        from distributed import Client
+
+        try:
+            client = Client(address, timeout=self.connect_timeout_s, set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as error:
+            raise LaunchError(f"hydra.launcher.scheduler={address}: no Dask scheduler answered "
+                              f"({type(error).__name__}: {error})") from None
+        try:
+            self.check_workers(client, address)
+        except BaseException:
+            client.close()
+            raise
+        return client
+
+    def check_workers(self, client, address: str) -> None:
+        """Every worker present must run one thread (a job sets process-wide state: Hydra's job config, the
+        environment, BLAS limits) and this process's ipp code (trials record the code that ran them)."""
+        try:
+            client.wait_for_workers(1, timeout=self.connect_timeout_s)
+        except TimeoutError:
+            raise LaunchError(f"hydra.launcher.scheduler={address}: no Dask worker joined within "
+                              f"{self.connect_timeout_s:g} s (hydra.launcher.connect_timeout_s)") from None
+        threads = client.nthreads()
+        threaded = sorted(name for name, count in threads.items() if count != 1)
+        if threaded:
+            raise LaunchError(f"Dask worker {threaded[0]} has {threads[threaded[0]]} threads, expected 1 "
+                              f"per worker process: start workers with `dask worker {address} --nthreads 1 "
+                              f"--nworkers N`")
+        mine = ipp_code_version()
+        other = {name: code for name, code in client.run(ipp_code_version).items() if code != mine}
+        if other:
+            name = sorted(other)[0]
+            raise LaunchError(f"Dask worker {name} runs other ipp code ({other[name][:12]}) than this command "
+                              f"({mine[:12]}): install the same ipp on every node")
+
+    def run(self, client, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> list[JobReturn]:
+        """Submit one task per job, wait for all, and return their JobReturns; a job that never finished
+        (its workers died, see the module's docstring) is reported in one line each after the others, exit 1."""
+        from distributed import as_completed
+
+        env = {name: os.environ.get(name) for name in self.env}
+        state, token = Singleton.get_state(), uuid.uuid4().hex[:8]
+        futures = [client.submit(run_on_worker, initial_job_idx + k, list(overrides), self.hydra_context,
+                                 self.config, self.task_function, state, env, key=f"ipp-job-{initial_job_idx + k}-"
+                                 f"{token}", pure=False, retries=0) for k, overrides in enumerate(job_overrides)]
+        for _ in as_completed(futures, loop=client.loop):  # every job to its end, lost ones included
+            pass
+        lost = [(k, future.exception()) for k, future in enumerate(futures) if future.status != "finished"]
+        for k, error in lost:
+            print(f"[ipp] job #{initial_job_idx + k} ({' '.join(filter_overrides(job_overrides[k]))}) did not finish "
+                  f"on the Dask cluster: {type(error).__name__}: {error}", file=sys.stderr, flush=True)
+        if lost:
+            print(f"[ipp] {len(lost)} of {len(futures)} jobs lost; the others are recorded: rerun the same command "
+                  "to run the lost ones", file=sys.stderr, flush=True)
+            raise SystemExit(EXIT_FAILED)
+        return [future.result() for future in futures]
