@@ -11,8 +11,9 @@ RESULTS_DIR/:data:`MANIFEST` (the loader skips "_" files).
 The table (`python -m analysis.ablation table RESULTS_DIR [--out FILE.md]`): a trial belongs to a configuration when
 its recorded settings have the configuration's value of every switch — the base's, except the switched one (a
 switch key a trial does not record, e.g. a planner setting coverage has not, fits either value: that trial is the
-same whichever value it is). Per configuration, the paired per-trial differences ipp − coverage and ipp − random
-in Tr(P) and RMSE at 30 / 60 / 120 s with their Student-t CIs (:func:`analysis.claims.paired`), each marked with
+same whichever value it is). Per configuration, the paired per-trial differences a − b of every pair of planners
+in the records (ipp − coverage, ipp − random, coverage − random: :func:`analysis.arms.pairs`) in Tr(P) and RMSE at
+30 / 60 / 120 s with their Student-t CIs (:func:`analysis.claims.paired`), each marked with
 its direction (:func:`analysis.claims.direction`: "<" CI below 0, ">" above, "≈" includes 0), and a column naming
 the cells whose direction differs from the base's: which deviations change the paper's conclusions, and by how
 much.
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import claims, load, stats
+from . import arms, claims, cli, load, stats
 
 MANIFEST = "_ablation.json"
 PROTOCOLS = ("authors", "paper")
@@ -42,15 +43,14 @@ PROTOCOLS = ("authors", "paper")
 DEFAULTS = {"scene": "cylinder", "prior": "mgp", "planner": "ipp,coverage,random", "trials": "30",
             "experiment_name": "ablation"}
 """Overrides of every ablation sweep (the tank, mGP, 3 planners, 30 trials); extra overrides of the same key win."""
-REFERENCE, BASELINES, METRICS = "ipp", ("coverage", "random"), ("trace", "rmse")
+METRICS = ("trace", "rmse")
 MARKS = {-1: "<", 0: "≈", 1: ">"}
 
 Switch = tuple[str, object, object]
 """(override key, paper value, authors value)."""
 
 
-class InputError(ValueError):
-    """Bad input for the ablation (reported as one line, exit 2)."""
+InputError = cli.InputError  # bad input for the ablation (reported as one line, exit 2)
 
 
 @dataclass(frozen=True)
@@ -220,9 +220,26 @@ def members(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Sw
 # --- the table ----------------------------------------------------------------------------------------------
 
 
+def _switched(diffs: pd.DataFrame, run: Run, stems: dict[str, set[str]], planner_of: pd.Series) -> pd.DataFrame:
+    """``diffs`` of a switched configuration without the pairs whose two arms are the same trials as in its base
+    (neither records the switch, e.g. coverage − random under an ipp-only setting): those rows equal the base's by
+    construction and say nothing about the switch."""
+    if run.key is None or not len(diffs):
+        return diffs
+
+    def trials(label: str, planner: str) -> set[str]:
+        return {s for s in stems[label] if planner_of[s] == planner}
+
+    same = {(a, b) for a, b in set(zip(diffs["planner"], diffs["baseline"], strict=True))
+            if all(trials(run.label, p) == trials(run.base, p) for p in (a, b))}
+    keep = [(a, b) not in same for a, b in zip(diffs["planner"], diffs["baseline"], strict=True)]
+    return diffs[np.asarray(keep, dtype=bool)]
+
+
 def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Switch],
           times: Sequence[float] = stats.DEFAULT_TIMES, level: float = 0.95) -> tuple[pd.DataFrame, list[str]]:
-    """Per configuration and baseline, the paired ipp − baseline differences of Tr(P) and RMSE at `times`.
+    """Per configuration and pair of planners (every pair, :func:`analysis.arms.pairs`), the paired planner −
+    baseline differences of Tr(P) and RMSE at `times`.
 
     Returns (rows, notes): rows with label, base, key, value, the group keys (claims.KEYS), metric, t, n, mean,
     half, direction (−1/0/+1), base_direction (the same cell of the configuration's base; NaN without one) and
@@ -236,13 +253,15 @@ def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Swit
     values = claims.at_requested(stats.trial_values(records, times, METRICS), times)
     values = values[values["stat"] == "value"]
     frames, notes = [], list(load.notes(records))  # skipped files and mixed provenance first
+    planner_of = records.drop_duplicates("stem").set_index("stem")["planner"]
     for run in runs:
         sub = values[values["stem"].isin(stems[run.label])]
-        diffs = claims.paired(sub, "planner", REFERENCE, BASELINES, METRICS, level) if len(sub) else sub.iloc[:0]
+        diffs = claims.paired(sub, "planner", None, None, METRICS, level) if len(sub) else sub.iloc[:0]
+        diffs = _switched(diffs, run, stems, planner_of)
         if not len(diffs):
-            notes.append(f"{run.label}: no paired trials of {REFERENCE} and {' or '.join(BASELINES)}")
+            notes.append(f"{run.label}: no paired trials of two planners that the switch changes")
             continue
-        context = diffs.groupby(["baseline", "metric", "t"]).size()
+        context = diffs.groupby(["planner", "baseline", "metric", "t"]).size()
         if (context > 1).any():
             configs = sorted(set(zip(diffs["config"], diffs["baseline_config"], strict=True)))
             shown = "; ".join(f"{a!r} vs {b!r}" for a, b in configs[:3])
@@ -254,7 +273,7 @@ def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Swit
         raise InputError("no configuration of the ablation has paired trials in the results")
     out = pd.concat(frames, ignore_index=True)
     out["direction"] = [claims.direction(m, h) for m, h in zip(out["mean"], out["half"], strict=True)]
-    cell = ["baseline", "metric", "t"]
+    cell = ["planner", "baseline", "metric", "t"]
     bases = out[out["key"] == ""].set_index(["base", *cell])["direction"]
     out["base_direction"] = [bases.get((b, *c), np.nan)
                              for b, c in zip(out["base"], out[cell].itertuples(index=False), strict=True)]
@@ -274,21 +293,25 @@ def _column(metric: str, t: float) -> str:
     return f"Δ{stats.METRIC_LABELS.get(metric, metric)} @{t:g} s"
 
 
+def _pairs(rows: pd.DataFrame) -> list[tuple[str, str]]:
+    """The (planner, baseline) pairs of ``rows`` in comparison order (:func:`analysis.arms.rank`)."""
+    found = set(zip(rows["planner"], rows["baseline"], strict=True))
+    return sorted(found, key=lambda p: (arms.rank(p[0], "planner"), arms.rank(p[1], "planner")))
+
+
 def markdown(rows: pd.DataFrame, level: float, notes: Sequence[str] = ()) -> str:
-    """The table as Markdown: one row per configuration and baseline (bases first), a column per metric and time,
-    n, and the cells whose direction differs from the base's."""
+    """The table as Markdown: one row per configuration and pair of planners (bases first), a column per metric and
+    time, n, and the cells whose direction differs from the base's."""
     order = list(dict.fromkeys(rows["label"]))
     cols = [(m, t) for m in METRICS for t in sorted(rows.loc[rows["metric"] == m, "t"].unique())]
-    head = ["configuration", "vs", "n", *(_column(m, t) for m, t in cols), "direction differs from the base"]
-    lines = [f"ipp − baseline per trial (paired by seed and trial), mean ± {level:.0%} CI half-width (Student t, "
-             "n − 1 dof); < CI below 0 (ipp lower), > above, ≈ includes 0.", "",
+    head = ["configuration", "pair", "n", *(_column(m, t) for m, t in cols), "direction differs from the base"]
+    lines = [f"a − b per trial (paired by seed and trial), mean ± {level:.0%} CI half-width (Student t, n − 1 dof); "
+             "< CI below 0 (a lower: better), > above, ≈ includes 0.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label in order:
         part = rows[rows["label"] == label]
-        for baseline in BASELINES:
-            cells = part[part["baseline"] == baseline].set_index(["metric", "t"])
-            if not len(cells):
-                continue
+        for planner, baseline in _pairs(part):
+            cells = part[(part["planner"] == planner) & (part["baseline"] == baseline)].set_index(["metric", "t"])
             n = sorted(set(cells["n"]))
             changed = []
             for (m, t), r in cells.iterrows():
@@ -301,7 +324,7 @@ def markdown(rows: pd.DataFrame, level: float, notes: Sequence[str] = ()) -> str
                 note = "no base"
             else:
                 note = "; ".join(changed) or "none"
-            row = [label, baseline, "/".join(map(str, n)),
+            row = [label, f"{planner} − {baseline}", "/".join(map(str, n)),
                    *(_cell(*cells.loc[(m, t), ["mean", "half", "direction"]]) if (m, t) in cells.index else "–"
                      for m, t in cols), note]
             lines.append("| " + " | ".join(row) + " |")
@@ -312,13 +335,8 @@ def markdown(rows: pd.DataFrame, level: float, notes: Sequence[str] = ()) -> str
 # --- CLI ----------------------------------------------------------------------------------------------------
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit 2
-        raise InputError(message)
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = _Parser(prog="python -m analysis.ablation", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m analysis.ablation", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("table", help="the ablation table of RESULTS_DIR")
     t.add_argument("results_dir", type=Path)
@@ -326,8 +344,6 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     t.add_argument("--level", type=float, default=0.95, help="confidence level (default 0.95)")
     t.add_argument("--times", type=float, nargs="+", default=list(stats.DEFAULT_TIMES),
                    help="times in s (default 30 60 120); times beyond the budget are skipped")
-    for s in sub.choices.values():
-        s.error = p.error
     args = p.parse_args(argv)
     claims.check_level(args.level)
     if not all(math.isfinite(t) and t >= 0 for t in args.times):
@@ -335,16 +351,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+@cli.command
 def main(argv: Sequence[str] | None = None) -> int:
     """`python -m analysis.ablation table RESULTS_DIR [--out FILE.md]`: exit 0 when it ran, 2 on bad input."""
-    try:
-        args = parse_args(argv)
-        records = load.load_results(args.results_dir)
-        switches = read_manifest(args.results_dir)
-        rows, notes = table(records, load.load_metadata(args.results_dir), switches, args.times, args.level)
-    except (InputError, claims.InputError, load.NoResultsError, load.MixingError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    args = parse_args(argv)
+    records = load.load_results(args.results_dir)
+    switches = read_manifest(args.results_dir)
+    rows, notes = table(records, load.load_metadata(args.results_dir), switches, args.times, args.level)
     text = markdown(rows, args.level, notes)
     print(text, end="")
     if args.out is not None:

@@ -13,14 +13,15 @@ Reads the Parquet records only (analysis never imports the planners). Exit 0, or
 
 from __future__ import annotations
 
-import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from . import claims, load, stats
+from . import cli, load, stats
+from .beyond_claims import _trial_value, trial_arms, without_arm_keys
 
 TIMES = (30.0, 60.0, 120.0)
 
@@ -45,7 +46,7 @@ def _per_replan(group: pd.DataFrame, column: str) -> np.ndarray:
 
 
 def _values(group: pd.DataFrame, metric: str, stat: str, t: float) -> list[float]:
-    return [claims._trial_value(trial, metric, stat, t) for _, trial in group.groupby("stem", sort=True)]
+    return [_trial_value(trial, metric, stat, t) for _, trial in group.groupby("stem", sort=True)]
 
 
 def _group_row(key: tuple) -> dict:
@@ -58,7 +59,7 @@ def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
     RMSE at TIMES and at the end (mean ± Student-t 95 % half-width), replan wall times, closest approach,
     fallbacks (of flown plans) and rejected plans (candidates the separation check refused: never flown; "—" when a
     trial's records predate the count)."""
-    arms = claims.trial_arms(records)
+    arms = trial_arms(records)
     separation = {row.stem: row.meta.get("min_separation") for row in meta.itertuples()}
     rejected = {row.stem: row.meta.get("rejected_plans") for row in meta.itertuples()}  # absent before issue 24
     rows = []
@@ -87,7 +88,7 @@ def fleet_table(records: pd.DataFrame, meta: pd.DataFrame) -> pd.DataFrame:
 def learn_table(records: pd.DataFrame) -> pd.DataFrame:
     """One row per group (every setting: planner, prior, field and the truth's length scale included): fixed or
     learned, RMSE and NLL at TIMES and averaged over [0, T], the learned σ_f² and l at the end, wall times."""
-    arms = claims.trial_arms(records)
+    arms = trial_arms(records)
     rows = []
     for key, trials in arms.groupby(load.GROUP, sort=True):
         group = records[records["stem"].isin(trials["stem"])]
@@ -163,7 +164,7 @@ def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
     import matplotlib.pyplot as plt
 
     metrics = ("trace", "rmse")
-    arms = claims.trial_arms(records).groupby(load.GROUP, sort=True).agg(uavs=("uavs", "max"),
+    arms = trial_arms(records).groupby(load.GROUP, sort=True).agg(uavs=("uavs", "max"),
                                                                          budget=("budget", "max"))
     shape = {key: (int(a.uavs), float(a.budget)) for key, a in zip(arms.index, arms.itertuples(), strict=True)}
     bands = stats.band(stats.resample(records, 1.0, metrics), metrics)
@@ -184,7 +185,7 @@ def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
                              & np.logical_and.reduce([mine[c] == v for c, v in zip(load.GROUP, key, strict=True)])]
                 colour = f"C{(uavs - 1) % 10}"
                 dashed = budget < whole
-                rest = claims.without_arm_keys(key[5], ("fleet.size", "budget"))
+                rest = without_arm_keys(key[5], ("fleet.size", "budget"))
                 extra = " ".join([*(str(v) for c, v in zip(load.GROUP, key, strict=False) if c in varying),
                                   *([f"[{rest}]"] if rest else [])])
                 axis.plot(curve["t"], curve["mean"], color=colour, linestyle="--" if dashed else "-",
@@ -199,19 +200,17 @@ def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
     return _save(figure, path, title)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m analysis.beyond", description=__doc__.splitlines()[0])
+@cli.command
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point: 0 when it wrote the table and figures, 2 with one line on bad input."""
+    parser = cli.Parser(prog="python -m analysis.beyond", description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=("fleet", "learn"))
     parser.add_argument("results_dir", type=Path)
     parser.add_argument("--out", type=Path, default=None, help="folder of the table and figures (default "
                         "RESULTS_DIR/_figures)")
     args = parser.parse_args(argv)
     out = args.out or args.results_dir / "_figures"
-    try:
-        records = load.load_results(args.results_dir)
-    except (load.NoResultsError, load.MixingError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    records = load.load_results(args.results_dir)
     out.mkdir(parents=True, exist_ok=True)
     if args.experiment == "fleet":
         table = fleet_table(records, load.load_metadata(args.results_dir))
@@ -229,7 +228,7 @@ def main(argv=None) -> int:
                         f"learned hyperparameters, {scene} (truth's l dashed)", truth)
     text = markdown(table, load.notes(records))
     print(text)
-    return claims.write_output("--out", out / f"{args.experiment}.md", text)
+    return cli.write_output("--out", out / f"{args.experiment}.md", text)
 
 
 if __name__ == "__main__":

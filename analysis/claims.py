@@ -3,11 +3,14 @@
 Every claim is a mean per-trial difference with a Student-t confidence interval (t.ppf((1 + level)/2, n − 1) ·
 sd / √n, :func:`analysis.stats.ci_halfwidth`'s formula) and a verdict from the side the interval lies on:
 
-- Fig. 4 — ipp < coverage and ipp < random, in Tr(P) and RMSE at 30 / 60 / 120 s and in the normalised area under
-  the curve over [0, T] (:func:`analysis.stats.normalised_area`): paired per trial (seed, trial) with the prior,
-  scene, field and every other setting fixed (:func:`analysis.stats.paired_differences`, ``by="planner"``).
-- Fig. 6 — mGP < identity and mGP < SPD in RMSE (same times and area), paired across priors with the planner and
-  every other setting fixed (``by="prior"``).
+- Fig. 4 — every planner against every other planner of the records (the paper's ipp < coverage and ipp < random,
+  and so a user's planner like the built-ins), in Tr(P) and RMSE at 30 / 60 / 120 s and in the normalised area
+  under the curve over [0, T] (:func:`analysis.stats.normalised_area`): paired per trial (seed, trial) with the
+  prior, scene, field and every other setting fixed (:func:`analysis.stats.paired_differences`, ``by="planner"``).
+  Of a pair, the one earlier in :func:`analysis.arms.order` (ipp, coverage, random, then the others by name) is
+  the claimed lower: "a < b"; its verdict ``fails`` says b is lower.
+- Fig. 6 — every prior against every other in RMSE (same times and area; the paper's mGP < identity and
+  mGP < SPD), paired across priors with the planner and every other setting fixed (``by="prior"``).
 - Fig. 8 — Tr(P) and RMSE fall over the mission: per trial value(T) − value(0), T the group's horizon (its flight
   budget), values by zero-order hold (value(0) is the map after the first image, taken at the start pose at
   t = 0); tested on every group (one planner, prior and setting), not only the airliner's.
@@ -22,6 +25,7 @@ Beyond the paper (issue 16), when the results hold the arms:
   every other setting equal (the truth's length scale included), in RMSE and NLL at the requested times and their
   time-average over [0, T] (stat ``average``; NLL can be negative, so no normalised area).
 
+Lower is better in every metric here (Tr(P), RMSE, NLL): every claim is "a < b", a difference a − b below 0.
 Verdicts: ``holds`` when the CI lies entirely on the claimed side of 0 (< 0 for every claim here), ``fails`` when it
 lies entirely on the other side, ``inconclusive`` when it includes 0 (or is undefined: n < 2).
 
@@ -48,35 +52,41 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from . import load, stats
+from . import arms, cli, load, stats
+from .beyond_claims import (  # noqa: F401  (re-exported: the claims' public names stay importable from here)
+    FLEET,
+    IMAGE_POSE,
+    LEARN,
+    POSE_DECIMALS,
+    _trial_value,
+    beyond_claims,
+    sees_more,
+    trial_arms,
+    without_arm_keys,
+)
+from .cli import InputError, write_atomic, write_output  # noqa: F401  (re-exported)
 
 VERDICTS = ("holds", "fails", "inconclusive")
 BY_CONSTRUCTION = "by construction"
 """The verdict column of a claim that cannot fail (module docstring): listed apart, not counted as a verdict."""
 LOWER = -1
 """The claimed side of every paper claim here: the difference is below 0 (the claimed better arm is lower)."""
-FIG4 = ("Fig.4", "planner", "ipp", ("coverage", "random"), ("trace", "rmse"))
-FIG6 = ("Fig.6", "prior", "mgp", ("identity", "spd"), ("rmse",))
-"""(figure, compared config group, claimed better arm, rivals, metrics) of the paired claims."""
+PAIRED = (("Fig.4", "planner", ("trace", "rmse")), ("Fig.6", "prior", ("rmse",)))
+"""(figure, compared config group, metrics) of the paired claims: every pair of the group's values in the records
+(:func:`analysis.arms.pairs`), the earlier in :func:`analysis.arms.order` claimed lower."""
 FIG8_METRICS = ("trace", "rmse")
 KEYS = [*load.GROUP, "baseline", "baseline_config"]
 """Group keys of a claim: the claimed arm's GROUP (for Fig. 8 the group itself), the rival and its settings label
 ("" for Fig. 8)."""
 COLUMNS = ["verdict", "figure", "claim", "metric", "stat", "t", "mean", "half", "lo", "hi", "n", "level", *KEYS,
            "by_construction"]
-
-
-class InputError(ValueError):
-    """Bad input for the claims report (reported as one line, exit 2)."""
 
 
 def direction(mean: float, half: float) -> int:
@@ -115,14 +125,14 @@ def undefined_values(values: pd.DataFrame) -> int:
 def paired(
     values: pd.DataFrame,
     by: str,
-    reference: str,
-    baselines: Sequence[str],
+    reference: str | None,
+    baselines: Sequence[str] | None,
     metrics: Sequence[str],
     level: float,
 ) -> pd.DataFrame:
     """Paired differences reference − baseline of the per-trial `values` (`stats.trial_values` output, already
     restricted with :func:`at_requested`) for the given metrics: `stats.paired_differences` rows (KEYS, metric,
-    stat, t, n, mean, std, half)."""
+    stat, t, n, mean, std, half). ``reference=None``: every pair of the values of `by` (:func:`stats.pairs_of`)."""
     part = values[values["metric"].isin(metrics)]
     return stats.paired_differences(part, reference, baselines, level, by=by)
 
@@ -144,10 +154,10 @@ def mission_changes(records: pd.DataFrame, metrics: Sequence[str] = FIG8_METRICS
 
 def _paired_claims(values: pd.DataFrame, level: float) -> list[dict]:
     out = []
-    for figure, by, reference, rivals, metrics in (FIG4, FIG6):
-        diffs = paired(values, by, reference, rivals, metrics, level)
+    for figure, by, metrics in PAIRED:
+        diffs = paired(values, by, None, None, metrics, level)
         for _, r in diffs.iterrows():
-            out.append({**{k: r[k] for k in KEYS}, "figure": figure, "claim": f"{reference} < {r['baseline']}",
+            out.append({**{k: r[k] for k in KEYS}, "figure": figure, "claim": f"{r[by]} < {r['baseline']}",
                         "metric": r["metric"], "stat": r["stat"], "t": float(r["t"]), "mean": float(r["mean"]),
                         "half": float(r["half"]), "n": int(r["n"])})
     return out
@@ -171,123 +181,6 @@ def _mission_claims(records: pd.DataFrame, level: float) -> tuple[list[dict], in
             "by_construction": r["metric"] == "trace" and tuple(r[k] for k in load.GROUP) not in learning}
            for _, r in summary.iterrows()]
     return out, undefined_values(changes)
-
-
-FLEET, LEARN = "Fleet", "Learn"
-IMAGE_POSE = ["x", "y", "z", "yaw"]
-POSE_DECIMALS = 9  # m and rad: equal poses are bit-equal here (one code path computes both); rounding only merges
-
-
-def without_arm_keys(config: str, keys: Sequence[str]) -> str:
-    """A settings label ("budget=60, fleet.size=2, x=1") without ``keys`` ("x=1"): for legends that show the arm
-    keys otherwise; labels never group trials (the loader's GROUP does)."""
-    parts = [p for p in str(config or "").split(", ") if p]
-    return ", ".join(p for p in parts if p.split("=", 1)[0] not in keys)
-
-
-def trial_arms(records: pd.DataFrame) -> pd.DataFrame:
-    """One row per trial: CHOICES, config, seed, trial, stem, ``budget``, ``pair_fleet`` and ``pair_learn`` (the
-    settings without what those comparisons vary, :data:`analysis.load.PAIR_DIMENSIONS`), ``uavs`` (1 + the
-    largest ``uav``; 1 for records without the column) and ``learned`` (any ``variance_hat`` recorded)."""
-    keys = [*load.CHOICES, "config", "seed", "trial", "stem", "budget", "pair_fleet", "pair_learn"]
-    frame = records.assign(uav=records["uav"] if "uav" in records else 0,
-                           variance_hat=records["variance_hat"] if "variance_hat" in records else np.nan)
-    trials = frame.groupby(keys, sort=True, dropna=False).agg(uavs=("uav", "max"), learned=("variance_hat", "count"))
-    trials = trials.reset_index()
-    trials["uavs"] = trials["uavs"].fillna(0).astype(int) + 1
-    trials["learned"] = trials["learned"] > 0
-    return trials
-
-
-def _trial_value(trial: pd.DataFrame, metric: str, stat: str, t: float) -> float:
-    series_t, series_y = trial["t"].to_numpy(), trial[metric].to_numpy()
-    if stat == "area":
-        return stats.normalised_area(series_t, series_y, t)
-    if stat == "average":
-        return stats.zoh_mean(series_t, series_y, t)
-    return float(stats.zoh(series_t, series_y, [t])[0])
-
-
-def sees_more(a: pd.DataFrame, b: pd.DataFrame, t_a: float, t_b: float) -> bool:
-    """Whether trial ``a``'s images up to ``t_a`` include (as a multiset of poses x, y, z, yaw) trial ``b``'s up to
-    ``t_b``: then, with fixed hyperparameters, Tr(P) of ``a`` at ``t_a`` is at most ``b``'s at ``t_b`` whatever the
-    planners (module docstring). False when a record lacks a pose."""
-    def poses(trial: pd.DataFrame, t: float) -> pd.Series:
-        if any(c not in trial for c in IMAGE_POSE):
-            return pd.Series(dtype="int64")
-        rows = trial.loc[trial["t"] <= t, IMAGE_POSE].round(POSE_DECIMALS)
-        return rows.value_counts() if not rows.isna().any(axis=None) else pd.Series(dtype="int64")
-
-    mine, theirs = poses(a, t_a), poses(b, t_b)
-    return len(theirs) > 0 and bool((mine.reindex(theirs.index, fill_value=0) >= theirs).all())
-
-
-def _arm_rows(records, pairs, figure, claim, metrics, points, level, config_a, config_b, baseline,
-              learning=False) -> list[dict]:
-    """Claims from ``pairs`` [(stem A, stem B)]: for each metric and (stat, t_A, t_B) of ``points``, the mean paired
-    difference A − B with its Student-t half-width; a Tr(P) claim is ``by_construction`` when neither arm learns
-    (``learning``) and every A trial :func:`sees_more` than its B trial up to those times (the whole horizon t_A
-    for the normalised area)."""
-    by_stem = dict(tuple(records.groupby("stem", sort=False)))
-    out = []
-    for metric in metrics:
-        for stat, t_a, t_b in points:
-            diffs = np.array([_trial_value(by_stem[a], metric, stat, t_a) - _trial_value(by_stem[b], metric, stat, t_b)
-                              for a, b in pairs])
-            diffs = diffs[np.isfinite(diffs)]
-            if len(diffs) == 0:
-                continue
-            half = stats.ci_halfwidth(diffs, level) if len(diffs) > 1 else float("nan")
-            construction = metric == "trace" and not learning and all(
-                sees_more(by_stem[a], by_stem[b], t_a, t_b) for a, b in pairs)
-            out.append({"figure": figure, "claim": claim, "metric": metric, "stat": stat, "t": float(t_a),
-                        "mean": float(diffs.mean()), "half": float(half), "n": len(diffs), "config": config_a,
-                        "baseline": baseline, "baseline_config": config_b, "by_construction": construction})
-    return out
-
-
-def _points(times: Sequence[float], horizon: float, last: str) -> list[tuple[str, float, float]]:
-    return [("value", float(t), float(t)) for t in times if t <= horizon + 1e-9] + [(last, horizon, horizon)]
-
-
-def _matched(a: pd.DataFrame, b: pd.DataFrame, dimension: str) -> list[tuple[str, str]]:
-    """(stem A, stem B) of the trials of arms A and B with equal seed, trial and ``pair_<dimension>`` (every
-    setting equal but what the comparison varies)."""
-    joined = a.merge(b, on=["seed", "trial", f"pair_{dimension}"], suffixes=("_a", "_b"))
-    return list(zip(joined["stem_a"], joined["stem_b"], strict=True))
-
-
-def beyond_claims(records: pd.DataFrame, times: Sequence[float], level: float) -> list[dict]:
-    """The Fleet and Learn claims of the module docstring, rows as :func:`evaluate` builds them (GROUP keys of the
-    claimed arm A). Arms are the loader's groups (every setting): a fleet group pairs with a one-UAV group whose
-    settings differ only in ``fleet.size`` and ``budget`` (``pair_fleet``), a learning group with a fixed one whose
-    settings differ only in ``prior.learn`` (``pair_learn``), trial by trial (seed, trial)."""
-    arms = trial_arms(records)
-    out = []
-    for key, group in arms.groupby(load.CHOICES, sort=True):
-        base = dict(zip(load.CHOICES, key, strict=True))
-        single = group[group["uavs"] == 1]
-        for (config, uavs, budget, learns), fleet in group[group["uavs"] > 1].groupby(
-                ["config", "uavs", "budget", "learned"], sort=True):
-            for (other, one_budget), one in single.groupby(["config", "budget"], sort=True):
-                if np.isclose(one_budget, budget):
-                    claim, points, name = f"{uavs} UAVs < 1 UAV", _points(times, budget, "area"), "1 UAV"
-                elif np.isclose(one_budget, uavs * budget):
-                    claim, points, name = f"{uavs} UAVs × B/{uavs} < 1 UAV × B", [("end", budget, one_budget)], \
-                        "1 UAV × B"
-                else:
-                    continue
-                if pairs := _matched(fleet, one, "fleet"):
-                    out += [{**base, **r} for r in _arm_rows(records, pairs, FLEET, claim, ("trace", "rmse"), points,
-                                                              level, config, other, name, learning=learns)]
-        for config, learned in group[group["learned"]].groupby("config", sort=True):
-            for other, fixed in group[~group["learned"]].groupby("config", sort=True):
-                if pairs := _matched(learned, fixed, "learn"):
-                    budget = float(learned["budget"].iloc[0])
-                    out += [{**base, **r} for r in _arm_rows(records, pairs, LEARN, "learned < fixed",
-                                                              ("rmse", "nll"), _points(times, budget, "average"),
-                                                              level, config, other, "fixed", learning=True)]
-    return out
 
 
 def evaluate(records: pd.DataFrame, times: Iterable[float] = stats.DEFAULT_TIMES,
@@ -314,11 +207,27 @@ def evaluate(records: pd.DataFrame, times: Iterable[float] = stats.DEFAULT_TIMES
     table["level"] = level
     stat_order = table["stat"].map({"value": 0, "area": 1, "change": 2, "average": 3, "end": 4})
     table = table.assign(_s=stat_order, _m=table["metric"].map({"trace": 0, "rmse": 1, "nll": 2}))
-    order = ["by_construction", "figure", "experiment", "scene", "field", "prior", "planner", "config", "baseline",
+    table = table.assign(**_arm_keys(table))
+    order = ["by_construction", "figure", "experiment", "scene", "field", "_prior", "_planner", "config", "_baseline",
              "baseline_config", "_m", "_s", "t"]
-    table = table.sort_values(order, kind="stable").drop(columns=["_s", "_m"]).reset_index(drop=True)
+    table = table.sort_values(order, kind="stable").drop(columns=["_s", "_m", *_arm_keys(table)])
+    table = table.reset_index(drop=True)
     table["n"] = table["n"].astype("int64")
     return table[COLUMNS], undefined
+
+
+def _arm_keys(table: pd.DataFrame) -> dict[str, list]:
+    """Sort keys of the arm columns: in a paired claim the compared group and the baseline by
+    :func:`analysis.arms.rank` (ipp's claims before coverage's, as the paper lists them), every other by name."""
+    compared = table["figure"].map({figure: by for figure, by, _ in PAIRED}).tolist()
+
+    def key(value, by) -> tuple:
+        return arms.rank(value, by) if isinstance(by, str) else (2, 0, str(value))
+
+    keys = {f"_{col}": [key(v, by if by == col else None) for v, by in zip(table[col], compared, strict=True)]
+            for col in arms.COMPARED}
+    keys["_baseline"] = [key(v, by) for v, by in zip(table["baseline"], compared, strict=True)]
+    return keys
 
 
 def check_level(level: float) -> None:
@@ -423,7 +332,8 @@ def footer(table: pd.DataFrame, undefined: int = 0) -> str:
     text = (f"{len(table) - apart} claims testable: {counts.get('holds', 0)} hold, {counts.get('fails', 0)} fail, "
             f"{counts.get('inconclusive', 0)} inconclusive")
     if level is not None:
-        text += f" ({level:.0%} CI of the mean paired per-trial difference, Student t with n − 1 dof)"
+        text += (f" ({level:.0%} CI of the mean paired per-trial difference a − b, Student t with n − 1 dof; "
+                 "a < b: a lower, i.e. better)")
     if apart:
         text += f"; {apart} more hold by construction (listed apart, not verdicts)"
     if undefined:
@@ -466,41 +376,11 @@ def to_json(table: pd.DataFrame) -> list[dict]:
     return [{k: _plain(v) for k, v in row.items()} for row in table.to_dict("records")]
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write text to path through a temporary file in the same folder and a rename (never a half-written file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_output(option: str, path: Path, text: str) -> int:
-    """Write a CLI's output file atomically and say so; 0, or 2 with one ``error:`` line naming ``option``."""
-    try:
-        write_atomic(path, text)
-    except OSError as err:
-        print(f"error: {option} {path}: cannot write ({err.strerror or err})", file=sys.stderr)
-        return 2
-    print(f"wrote {path}")
-    return 0
-
-
 # --- CLI ----------------------------------------------------------------------------------------------------
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit 2 (argparse prints usage and two lines)
-        raise InputError(message)
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = _Parser(prog="python -m analysis.claims", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m analysis.claims", description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
     p.add_argument("--json", type=Path, default=None, help="also write the claims as a JSON list of dicts")
     p.add_argument("--level", type=float, default=0.95, help="confidence level of the CIs (default 0.95)")
@@ -511,15 +391,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+@cli.command
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: prints one line per claim and the count; exit 0 when it ran, 2 on bad input."""
-    try:
-        args = parse_args(argv)
-        records = load.load_results(args.results_dir)
-        table, undefined = evaluate(records, args.times, args.level)
-    except (InputError, load.NoResultsError, load.MixingError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    args = parse_args(argv)
+    records = load.load_results(args.results_dir)
+    table, undefined = evaluate(records, args.times, args.level)
     for note in load.notes(records):
         print(f"warning: {note}")
     for line in lines(table):

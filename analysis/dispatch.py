@@ -17,14 +17,13 @@ Exit 2 with one line when a folder holds no trials, or when a folder mixes code 
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from analysis import load, stats
+from . import cli, load, stats
 
 WALL_COLUMNS = ("plan_s", "learn_s")
 """Recorded columns that are wall times: they differ between any two runs."""
@@ -108,17 +107,18 @@ def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -
     return pd.DataFrame(rows), {"A": (code_a, env_a), "B": (code_b, env_b)}
 
 
+@cli.command
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m analysis.dispatch", description=__doc__.splitlines()[0])
+    """CLI entry point: 0 when it compared, 2 with one line on bad input."""
+    parser = cli.Parser(prog="python -m analysis.dispatch", description=__doc__.splitlines()[0])
     parser.add_argument("a", type=Path)
     parser.add_argument("b", type=Path)
     parser.add_argument("--times", type=float, nargs="+", default=[30.0, 60.0, 120.0])
     args = parser.parse_args(argv)
     try:
         table, provenance = compare(args.a, args.b, args.times)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except ValueError as err:  # a folder without trials, or mixing code versions / environments
+        raise cli.InputError(str(err)) from None
     for side, (code, env) in provenance.items():
         print(f"{side}: code_version {code[:12]}, numeric environment {env}")
     if provenance["A"][0] != provenance["B"][0]:

@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from . import claims, load, stats
+from . import arms, claims, cli, load, stats
 
 STYLE = {
     "font.size": 8,
@@ -49,28 +49,18 @@ COLUMN_WIDTH = 3.5  # in: one IEEE column
 PAGE_WIDTH = 7.16  # in: both columns
 DPI = 200
 
-PLANNERS = ["ipp", "coverage", "random"]
-PRIORS = ["mgp", "identity", "spd", "lbmatern"]
-PREFERRED = PLANNERS + PRIORS
 LABELS = {"ipp": "IPP", "mgp": "mGP", "spd": "SPD", "lbmatern": "LB-Matérn"}
+"""Display names of built-in arms in legends and titles; any other arm shows its own name."""
 AXIS_LABELS = {"trace": "Tr(P)", "rmse": "RMSE", "nll": "NLL"}
 FIELD_CMAP, VAR_CMAP = "viridis", "plasma"
 UNMAPPED = (0.82, 0.82, 0.82, 1.0)
 LINESTYLES = ["-", "--", ":", "-."]  # curves of one planner/prior with different settings
 
 
-def _order(names: Sequence[str]) -> list[str]:
-    """Names in the paper's order (ipp, coverage, random; mgp, identity, spd), the rest alphabetically."""
-    return sorted(set(names), key=lambda n: (PREFERRED.index(n) if n in PREFERRED else len(PREFERRED), n))
-
-
-def _color(name: str, others: Sequence[str]) -> str:
-    """A colour that stays the same for a name across figures (ipp and mgp are always C0)."""
-    for known in (PLANNERS, PRIORS):
-        if name in known:
-            return f"C{known.index(name)}"
-    unknown = [n for n in _order(others) if n not in PREFERRED]
-    return f"C{(len(PRIORS) + unknown.index(name)) % 10}"
+def _color(name: str, names: Sequence[str], by: str) -> str:
+    """The matplotlib colour of an arm (:func:`analysis.arms.color_index`): a built-in's in every figure (ipp and
+    mgp are always C0), another's the next free one among the figure's ``names``."""
+    return f"C{arms.color_index(name, names, by)}"
 
 
 def slug(text: str) -> str:
@@ -92,7 +82,7 @@ def plot_curves(bands: pd.DataFrame, by: str, metrics: Sequence[str] = stats.MET
     with matplotlib.rc_context(STYLE):
         fig = Figure(figsize=(COLUMN_WIDTH, 1.75), layout="constrained")
         axes = fig.subplots(1, len(metrics), squeeze=False)[0]
-        names = _order(bands[by])
+        names = arms.order(bands[by], by)
         curves = [(name, config) for name in names
                   for config in sorted(bands.loc[bands[by] == name, "config"].unique())]
         for ax, metric in zip(axes, metrics, strict=True):
@@ -100,7 +90,7 @@ def plot_curves(bands: pd.DataFrame, by: str, metrics: Sequence[str] = stats.MET
                 b = bands[(bands[by] == name) & (bands["config"] == config) & (bands["metric"] == metric)]
                 b = b.sort_values("t")
                 style = LINESTYLES[[c for n, c in curves if n == name].index(config) % len(LINESTYLES)]
-                _curve(ax, b, _label(name, b, config), _color(name, names), style)
+                _curve(ax, b, _label(name, b, config), _color(name, names, by), style)
             ax.set_xlabel("time [s]")
             ax.set_ylabel(AXIS_LABELS.get(metric, metric))
             ax.set_xlim(0, bands["t"].max())
@@ -135,7 +125,7 @@ def comparison_groups(records: pd.DataFrame, by: str) -> list[tuple[dict, list[s
     fixed = [c for c in load.CHOICES if c != by]
     out = []
     for key, g in records.groupby(fixed, sort=True):
-        values = _order(g[by].unique())
+        values = arms.order(g[by].unique(), by)
         scene = records[(records["experiment"] == g["experiment"].iloc[0]) & (records["scene"] == g["scene"].iloc[0])]
         alone = by == "planner" and scene[["planner", "prior"]].drop_duplicates().shape[0] == 1
         if len(values) >= 2 or alone:
@@ -367,21 +357,25 @@ def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], l
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m analysis.figures", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m analysis.figures", description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
     p.add_argument("--out", type=Path, default=None, help="output folder (default RESULTS_DIR/_figures)")
     p.add_argument("--times", type=float, nargs="+", default=list(stats.DEFAULT_TIMES),
                    help="summary times in s, clipped to the budget (default 30 60 120)")
     p.add_argument("--level", type=float, default=0.95, help="confidence level of bands and CIs (default 0.95)")
     p.add_argument("--step", type=float, default=1.0, help="resampling grid step in s (default 1)")
-    p.add_argument("--reference", default="ipp", help="planner compared pairwise to the baselines")
-    p.add_argument("--baselines", nargs="*", default=["coverage", "random"])
+    p.add_argument("--reference", default=None,
+                   help="only the summary's pairs of this planner (default: every pair of planners)")
+    p.add_argument("--baselines", nargs="*", default=None,
+                   help="with --reference: only these baselines (default: every other planner)")
     p.add_argument("--no-3d", action="store_true", help="skip the 3D (Fig. 5-style) figures")
     args = p.parse_args(argv)
     if not 0 < args.level < 1:
-        p.error("--level must be in (0, 1)")
+        p.error(f"--level {args.level}: expected a confidence level in (0, 1), e.g. 0.95")
     if args.step <= 0:
-        p.error("--step must be > 0")
+        p.error(f"--step {args.step}: expected a grid step > 0 in s")
+    if args.baselines is not None and args.reference is None:
+        p.error("--baselines without --reference: give both, or neither for every pair")
     return args
 
 
@@ -424,15 +418,12 @@ def _write_3d(results_dir: Path, records: pd.DataFrame, out: Path) -> list[Path]
     return written
 
 
+@cli.command
 def main(argv: Sequence[str] | None = None) -> int:
-    """CLI entry point; exit code 2 with a one-line message when there are no results."""
+    """CLI entry point: 0 when it ran, 2 with a one-line message on bad input (no results, a mixed group)."""
     args = parse_args(argv)
     matplotlib.use("Agg")
-    try:
-        written = run(args)
-    except (load.NoResultsError, load.MixingError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    written = run(args)
     print(f"wrote {len(written)} files:")
     for p in written:
         print(f"  {p}")

@@ -4,8 +4,8 @@ The page holds: the run's metadata (trials, host, wall time, code and package ve
 between groups), the summary table (`analysis.stats.summary_table`: mean ± t CI, and the robust statistics:
 interquartile mean, stratified bootstrap CI, probability of improvement), the claims report
 (`analysis.claims`), interactive Tr(P) / RMSE curves with their confidence bands per group and the paired
-differences ipp − rival over time (plotly), fallbacks and minimum clearance per planner, the failed trials with
-their errors (`_failed/*.json`), and a link to the viewer (`analysis.view`) of trial 0 of every group.
+differences of every pair of planners over time (plotly), fallbacks and minimum clearance per planner, the failed
+trials with their errors (`_failed/*.json`), and a link to the viewer (`analysis.view`) of trial 0 of every group.
 
 Offline and self-contained as one folder: DIR holds index.html, one viewer-*.html per group and a single
 plotly.min.js they all load (copy the folder anywhere; no network needed).
@@ -13,7 +13,6 @@ plotly.min.js they all load (copy the folder anywhere; no network needed).
 
 from __future__ import annotations
 
-import argparse
 import html
 import json
 import re
@@ -27,10 +26,14 @@ import plotly.graph_objects as go
 from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
 
-from . import claims, figures, load, stats, view
+from . import arms, claims, cli, figures, load, stats, view
 
 PLOTLY_JS = "plotly.min.js"
-PALETTE = ["31,119,180", "255,127,14", "44,160,44", "214,39,40", "148,103,189", "140,86,75", "227,119,194"]
+PALETTE = ["31,119,180", "255,127,14", "44,160,44", "214,39,40", "148,103,189", "140,86,75", "227,119,194",
+           "127,127,127", "188,189,34", "23,190,207"]
+"""matplotlib's C0..C9 as RGB: an arm has the same colour here as in the PNG figures (:mod:`analysis.arms`)."""
+DASHES = ["solid", "dash", "dot", "dashdot"]  # curves of one planner/prior with different settings (figures'
+#                                               LINESTYLES)
 DIFF_STEP = 5.0  # s between the times of the paired-difference curves
 
 
@@ -74,10 +77,12 @@ def _rgb(index: int) -> str:
     return PALETTE[index % len(PALETTE)]
 
 
-def _band_traces(fig, b: pd.DataFrame, name: str, color: str, row: int, col: int, legend: bool) -> None:
+def _band_traces(fig, b: pd.DataFrame, name: str, color: str, row: int, col: int, legend: bool,
+                 dash: str = "solid") -> None:
     """Mean step line and its CI band (a filled polygon) of one curve."""
     b = b.sort_values("t")
-    fig.add_trace(go.Scatter(x=b["t"], y=b["mean"], mode="lines", line={"color": f"rgb({color})", "shape": "hv"},
+    line = {"color": f"rgb({color})", "shape": "hv", "dash": dash}
+    fig.add_trace(go.Scatter(x=b["t"], y=b["mean"], mode="lines", line=line,
                              name=name, legendgroup=name, showlegend=legend), row=row, col=col)
     ok = b["half"].notna()
     if ok.any():
@@ -90,24 +95,28 @@ def _band_traces(fig, b: pd.DataFrame, name: str, color: str, row: int, col: int
 
 
 def curve_figure(bands: pd.DataFrame, title: str, by: str = "planner") -> go.Figure:
-    """Tr(P) and RMSE vs time, one curve (mean ± CI band) per value of `by` and settings label."""
+    """Tr(P) and RMSE vs time, one curve (mean ± CI band) per value of `by` and settings label: an arm's colour
+    (:func:`analysis.arms.color_index`, as in the PNG figures), one line dash per settings label."""
     fig = make_subplots(rows=1, cols=2, subplot_titles=[figures.AXIS_LABELS[m] for m in stats.METRICS])
-    curves = [(name, config) for name in figures._order(bands[by])
-              for config in sorted(bands.loc[bands[by] == name, "config"].unique())]
-    for index, (name, config) in enumerate(curves):
-        label = figures.LABELS.get(name, name) + (f" [{config}]" if config else "")
-        for col, metric in enumerate(stats.METRICS, start=1):
-            b = bands[(bands[by] == name) & (bands["config"] == config) & (bands["metric"] == metric)]
-            n = int(b["n"].max()) if len(b) else 0
-            _band_traces(fig, b, f"{label} (n={n})", _rgb(index), 1, col, legend=col == 1)
+    names = arms.order(bands[by], by)
+    for name in names:
+        configs = sorted(bands.loc[bands[by] == name, "config"].unique())
+        for index, config in enumerate(configs):
+            label = figures.LABELS.get(name, name) + (f" [{config}]" if config else "")
+            for col, metric in enumerate(stats.METRICS, start=1):
+                b = bands[(bands[by] == name) & (bands["config"] == config) & (bands["metric"] == metric)]
+                n = int(b["n"].max()) if len(b) else 0
+                _band_traces(fig, b, f"{label} (n={n})", _rgb(arms.color_index(name, names, by)), 1, col,
+                             legend=col == 1, dash=DASHES[index % len(DASHES)])
         fig.update_xaxes(title_text="time [s]")
     fig.update_layout(title=title, height=380, margin={"t": 60, "b": 40, "l": 50, "r": 20})
     return fig
 
 
-def difference_figure(records: pd.DataFrame, key: dict, reference: str, baselines: Sequence[str],
-                      level: float) -> go.Figure | None:
-    """Paired differences reference − baseline (per trial, `stats.paired_differences`) every DIFF_STEP s, mean ±
+def difference_figure(records: pd.DataFrame, key: dict, reference: str | None = None,
+                      baselines: Sequence[str] | None = None, level: float = 0.95) -> go.Figure | None:
+    """Paired differences a − b of planners (per trial, `stats.paired_differences`: every pair, the earlier in
+    :func:`analysis.arms.order` first, unless ``reference`` / ``baselines`` restrict them) every DIFF_STEP s, mean ±
     CI band; None when no pair exists."""
     sub = records[np.logical_and.reduce([records[c] == v for c, v in key.items()])]
     horizon = max(stats.horizons(sub).values())
@@ -117,18 +126,20 @@ def difference_figure(records: pd.DataFrame, key: dict, reference: str, baseline
         return None
     diffs = diffs.assign(lo=diffs["mean"] - diffs["half"], hi=diffs["mean"] + diffs["half"])
     fig = make_subplots(rows=1, cols=2, subplot_titles=[f"Δ{figures.AXIS_LABELS[m]}" for m in stats.METRICS])
-    pairs = diffs[["config", "baseline", "baseline_config"]].drop_duplicates().itertuples(index=False)
-    for index, (config, baseline, baseline_config) in enumerate(pairs):
-        label = f"{reference}{f' [{config}]' if config else ''} − {baseline}" + \
+    pairs = diffs[["planner", "config", "baseline", "baseline_config"]].drop_duplicates()
+    pairs = sorted(pairs.itertuples(index=False), key=lambda p: (arms.rank(p[0], "planner"), p[1],
+                                                                  arms.rank(p[2], "planner"), p[3]))
+    for index, (mine, config, baseline, baseline_config) in enumerate(pairs):
+        label = f"{mine}{f' [{config}]' if config else ''} − {baseline}" + \
             (f" [{baseline_config}]" if baseline_config else "")
         for col, metric in enumerate(stats.METRICS, start=1):
-            b = diffs[(diffs["config"] == config) & (diffs["baseline"] == baseline)
+            b = diffs[(diffs["planner"] == mine) & (diffs["config"] == config) & (diffs["baseline"] == baseline)
                       & (diffs["baseline_config"] == baseline_config) & (diffs["metric"] == metric)]
             _band_traces(fig, b, f"{label} (n={int(b['n'].max())})", _rgb(index + 1), 1, col, legend=col == 1)
     for col in (1, 2):
         fig.add_hline(y=0, line={"color": "grey", "width": 1}, row=1, col=col)
     fig.update_xaxes(title_text="time [s]")
-    fig.update_layout(title=f"paired per trial (seed, trial), {level:.0%} t band; < 0: {reference} lower",
+    fig.update_layout(title=f"paired per trial (seed, trial), {level:.0%} t band; a − b < 0: a lower (better)",
                       height=360, margin={"t": 60, "b": 40, "l": 50, "r": 20})
     return fig
 
@@ -237,9 +248,9 @@ pre{font-size:0.8em;background:#f6f6f6;padding:0.5em}"""
 
 
 def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = stats.DEFAULT_TIMES,
-          level: float = 0.95, reference: str = "ipp",
-          baselines: Sequence[str] = ("coverage", "random")) -> Path:
-    """Write the report folder; returns the index.html path."""
+          level: float = 0.95, reference: str | None = None, baselines: Sequence[str] | None = None) -> Path:
+    """Write the report folder; returns the index.html path. Every pair of planners is compared (summary, claims,
+    difference curves) unless ``reference`` / ``baselines`` restrict the summary's and the curves' pairs."""
     results_dir, out = Path(results_dir), Path(out)
     records = load.load_results(results_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -253,8 +264,9 @@ def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = sta
             mask = np.logical_and.reduce([bands[c] == v for c, v in key.items()]) & bands[by].isin(values)
             title = f"by {by}: " + " · ".join(str(v) for v in key.values())
             plots.append(curve_figure(bands[mask], title, by))
-            if by == "planner" and reference in values:
-                diff = difference_figure(records, key, reference, [b for b in baselines if b in values], level)
+            rivals = None if baselines is None else [b for b in baselines if b in values]
+            if by == "planner" and (reference is None or reference in values) and rivals != []:
+                diff = difference_figure(records, key, reference, rivals, level)
                 if diff is not None:
                     plots.append(diff)
     curves = "\n".join(p.to_html(full_html=False, include_plotlyjs=False) for p in plots)
@@ -282,19 +294,17 @@ def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = sta
     return index
 
 
+@cli.command
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m analysis.report", description=__doc__.splitlines()[0])
+    """CLI entry point: 0 when it wrote the report, 2 with one line on bad input."""
+    p = cli.Parser(prog="python -m analysis.report", description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path)
     p.add_argument("--out", type=Path, required=True, help="report folder (index.html, viewers, plotly.min.js)")
     p.add_argument("--times", type=float, nargs="+", default=list(stats.DEFAULT_TIMES))
     p.add_argument("--level", type=float, default=0.95)
     args = p.parse_args(argv)
-    try:
-        claims.check_level(args.level)
-        index = build(args.results_dir, args.out, args.times, args.level)
-    except (load.NoResultsError, load.MixingError, claims.InputError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    claims.check_level(args.level)
+    index = build(args.results_dir, args.out, args.times, args.level)
     size = sum(f.stat().st_size for f in args.out.iterdir() if f.is_file())
     print(f"wrote {index} ({len(list(args.out.glob('viewer-*.html')))} viewers; folder {size / 1e6:.1f} MB)")
     return 0

@@ -16,7 +16,21 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
+from . import arms
 from .load import ARM_COLUMN, CHOICES, GROUP, PAIR_DIMENSIONS, arms_agree
+from .robust import (  # noqa: F401  (re-exported: analysis.stats is where callers have always found them)
+    BOOTSTRAP_RESAMPLES,
+    BOOTSTRAP_SEED,
+    ROBUST,
+    STRATUM,
+    _robust,
+    bootstrap_rng,
+    improvement_scores,
+    iqm,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
+from .tables import METRIC_LABELS, summary_markdown  # noqa: F401  (re-exported)
 
 METRICS = ("trace", "rmse")
 DEFAULT_TIMES = (30.0, 60.0, 120.0)
@@ -211,10 +225,23 @@ def _agreeing(pairs: pd.DataFrame, by: str) -> pd.DataFrame:
     return pairs[np.asarray(keep, dtype=bool)].drop(columns=[left, right])
 
 
+def pairs_of(names: Iterable[str], by: str, reference: str | None = None,
+             baselines: Sequence[str] | None = None) -> list[tuple[str, str]]:
+    """The (reference, baseline) pairs of ``by`` values to compare among ``names``: every pair of
+    :func:`analysis.arms.pairs` (the earlier in :func:`analysis.arms.order` first) when ``reference`` is None;
+    else ``reference`` against each of ``baselines`` (default: every other name)."""
+    if reference is None:
+        if baselines is not None:
+            raise ValueError("baselines without a reference: give both, or neither for every pair")
+        return arms.pairs(names, by)
+    others = [n for n in arms.order(names, by) if n != reference] if baselines is None else list(baselines)
+    return [(reference, base) for base in others]
+
+
 def paired_differences(
     values: pd.DataFrame,
-    reference: str = "ipp",
-    baselines: Sequence[str] = ("coverage", "random"),
+    reference: str | None = None,
+    baselines: Sequence[str] | None = None,
     level: float = 0.95,
     by: str = "planner",
     robust: bool = False,
@@ -222,7 +249,8 @@ def paired_differences(
     """Per-trial differences reference − baseline (two values of `by`), matched one-to-one on `match_columns(by)`
     (+ metric, stat, t) where their arms agree (:func:`analysis.load.arms_agree`), then mean ± CI per pair of
     groups; with ``robust`` also :data:`ROBUST` of the differences and p_improve, p_lo, p_hi
-    (:func:`probability_of_improvement`, P(reference < baseline)).
+    (:func:`probability_of_improvement`, P(reference < baseline)). The pairs are :func:`pairs_of` the values of
+    `by` in `values`: by default every pair of them (a user's planner is compared like the built-ins).
 
     values: output of `trial_values`. Returns GROUP (with `by` = reference, `config` its label), baseline,
     baseline_config, metric, stat, t, n (pairs), mean, std, half; empty when no baseline has matching trials.
@@ -232,26 +260,26 @@ def paired_differences(
     match = match_columns(by)
     _require(values, [*match, "config", "metric", "stat", "t", "value"], "paired_differences")
     on = [*match, "metric", "stat", "t"]
-    arms = [ARM_COLUMN] if ARM_COLUMN in values else []  # hand-built tables without it: the pair hash alone
-    side = [*on, "config", "value", *arms]
-    ref = values[values[by] == reference][side]
+    arm_columns = [ARM_COLUMN] if ARM_COLUMN in values else []  # hand-built tables without it: the pair hash alone
+    side = [*on, "config", "value", *arm_columns]
     frames = []
-    for base in baselines:
+    for mine, base in pairs_of(values[by].unique(), by, reference, baselines):
+        ref = values[values[by] == mine][side]
         other = values[values[by] == base][side]
         pairs = ref.merge(other, on=on, suffixes=("_ref", "_base"))
-        if arms:
+        if arm_columns:
             pairs = _agreeing(pairs, by)
         comparison = [*on, "config_ref", "config_base"]
         repeated = pairs[pairs.duplicated(comparison, keep=False)]
         if len(repeated):
             r = repeated.iloc[0]
-            raise ValueError(f"paired differences {reference} − {base}: seed {r['seed']} trial {r['trial']} of "
+            raise ValueError(f"paired differences {mine} − {base}: seed {r['seed']} trial {r['trial']} of "
                              f"{' · '.join(str(r[c]) for c in CHOICES if c != by)} appears more than once in one "
                              "group, so it would pair many-to-many; keep one record per trial")
         if len(pairs):
             pairs["value"] = pairs["value_ref"] - pairs["value_base"]
             frames.append(pairs.rename(columns={"config_ref": "config", "config_base": "baseline_config"})
-                          .assign(**{by: reference, "baseline": base}))
+                          .assign(**{by: mine, "baseline": base}))
     cols = [*GROUP, "baseline", "baseline_config", "metric", "stat", "t"]
     extra = [*ROBUST, "p_improve", "p_lo", "p_hi"] if robust else []
     if not frames:
@@ -262,111 +290,6 @@ def paired_differences(
         out = out.merge(_robust(pairs, cols, level), on=cols, how="left")
         out = out.merge(probability_of_improvement(pairs, cols, level), on=cols, how="left")
     return out
-
-
-# --- robust statistics: stratified bootstrap, interquartile mean, probability of improvement ---------------
-
-BOOTSTRAP_SEED = 20210309
-"""Seed of every bootstrap here (the paper's arXiv date): each CI draws from a fresh
-``np.random.default_rng(BOOTSTRAP_SEED)``, so a cell's interval does not depend on which other cells were
-computed, and reruns give the same numbers."""
-BOOTSTRAP_RESAMPLES = 9999
-STRATUM = "seed"
-"""Bootstrap strata: trials are resampled within their seed (a sample of several seeds keeps each seed's share)."""
-
-
-def bootstrap_rng() -> np.random.Generator:
-    """The generator of one bootstrap CI, seeded from :data:`BOOTSTRAP_SEED`."""
-    return np.random.default_rng(BOOTSTRAP_SEED)
-
-
-def _pooled_mean(*samples, axis=-1):
-    """Mean over all strata pooled (each stratum's sum over the total count): the statistic of a stratified
-    bootstrap of the mean; vectorised over leading axes as ``scipy.stats.bootstrap`` calls it."""
-    return sum(np.sum(s, axis=axis) for s in samples) / sum(s.shape[axis] for s in samples)
-
-
-def _pooled_iqm(*samples, axis=-1):
-    """Interquartile mean of all strata pooled (:func:`iqm` of their concatenation): the statistic of a stratified
-    bootstrap of the IQM; vectorised over leading axes like :func:`_pooled_mean`."""
-    return sps.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
-
-
-def stratified_bootstrap_ci(x: Sequence[float], strata: Sequence | None = None, level: float = 0.95,
-                            rng: np.random.Generator | None = None, statistic=None,
-                            n_resamples: int = BOOTSTRAP_RESAMPLES, method: str = "BCa") -> tuple[float, float]:
-    """CI of ``statistic`` (default: the pooled mean) of x (n,) by a bootstrap that resamples within each stratum
-    (``strata`` (n,) labels, e.g. the seeds; None: one stratum) — ``scipy.stats.bootstrap`` with one sample per
-    stratum, resampled independently (``paired=False``).
-
-    ``rng`` defaults to :func:`bootstrap_rng`. Non-finite x are dropped. Returns (lo, hi); (NaN, NaN) when n < 2;
-    (v, v) when every value equals v (no spread to resample). ``statistic(*samples, axis)`` gets the strata."""
-    x = np.asarray(x, dtype="float64")
-    labels = np.zeros(len(x), dtype="int64") if strata is None else np.asarray(strata)
-    if labels.shape != x.shape:
-        raise ValueError(f"strata has shape {labels.shape}, expected one label per value {x.shape}")
-    finite = np.isfinite(x)
-    x, labels = x[finite], labels[finite]
-    if len(x) < 2:
-        return float("nan"), float("nan")
-    if np.all(x == x[0]):
-        return float(x[0]), float(x[0])
-    samples = tuple(x[labels == label] for label in pd.unique(labels))
-    # BCa's jackknife needs >= 2 values per stratum; a stratum of one falls back to the percentile interval.
-    method = method if min(len(s) for s in samples) >= 2 else "percentile"
-    result = sps.bootstrap(samples, statistic or _pooled_mean, n_resamples=n_resamples, confidence_level=level,
-                           method=method, vectorized=True, paired=False, rng=rng or bootstrap_rng())
-    return float(result.confidence_interval.low), float(result.confidence_interval.high)
-
-
-def iqm(x: Sequence[float]) -> float:
-    """Interquartile mean: the mean of x (NaNs dropped) without its lowest and highest int(n/4) values
-    (``scipy.stats.trim_mean(x, 0.25)``, as rliable's IQM). NaN for no values."""
-    x = np.asarray(x, dtype="float64")
-    x = x[np.isfinite(x)]
-    return float(sps.trim_mean(x, 0.25)) if len(x) else float("nan")
-
-
-def improvement_scores(reference: Sequence[float], rival: Sequence[float]) -> np.ndarray:
-    """(n,) per paired trial: 1 where the reference is lower (better: every metric here is lower-better), 1/2 on a
-    tie, 0 where it is higher. Their mean is the probability of improvement P(reference < rival)."""
-    reference, rival = np.asarray(reference, dtype="float64"), np.asarray(rival, dtype="float64")
-    if reference.shape != rival.shape:
-        raise ValueError(f"reference {reference.shape} and rival {rival.shape}: expected one value each per pair")
-    return np.where(reference < rival, 1.0, np.where(reference == rival, 0.5, 0.0))
-
-
-ROBUST = ["iqm", "iqm_lo", "iqm_hi", "boot_lo", "boot_hi"]
-"""Columns of :func:`_robust`: each statistic with its own stratified bootstrap CI (the IQM's, the mean's)."""
-
-
-def _robust(df: pd.DataFrame, by: list[str], level: float) -> pd.DataFrame:
-    """Per `by` (strata: :data:`STRATUM`): the IQM of `value` with the stratified bootstrap CI of the IQM
-    (iqm_lo, iqm_hi), and the stratified bootstrap CI of the mean (boot_lo, boot_hi)."""
-    rows = []
-    for key, g in df.groupby(by, sort=True):
-        x = g["value"].to_numpy()
-        strata = g[STRATUM].to_numpy() if STRATUM in g else None
-        iqm_lo, iqm_hi = stratified_bootstrap_ci(x, strata, level, statistic=_pooled_iqm)
-        lo, hi = stratified_bootstrap_ci(x, strata, level)
-        rows.append({**dict(zip(by, key, strict=True)), "iqm": iqm(x), "iqm_lo": iqm_lo, "iqm_hi": iqm_hi,
-                     "boot_lo": lo, "boot_hi": hi})
-    return pd.DataFrame(rows, columns=[*by, *ROBUST])
-
-
-def probability_of_improvement(pairs: pd.DataFrame, by: list[str], level: float) -> pd.DataFrame:
-    """P(reference < rival) per `by` from paired rows (value_ref, value_base): the mean of
-    :func:`improvement_scores`, with its stratified bootstrap CI (p_lo, p_hi; percentile method, the scores being
-    0 / ½ / 1)."""
-    rows = []
-    for key, g in pairs.groupby(by, sort=True):
-        ok = g["value_ref"].notna() & g["value_base"].notna()
-        scores = improvement_scores(g.loc[ok, "value_ref"], g.loc[ok, "value_base"])
-        strata = g.loc[ok, STRATUM].to_numpy() if STRATUM in g else None
-        lo, hi = stratified_bootstrap_ci(scores, strata, level, method="percentile")
-        rows.append({**dict(zip(by, key, strict=True)), "p_improve": float(scores.mean()) if len(scores) else np.nan,
-                     "p_lo": lo, "p_hi": hi})
-    return pd.DataFrame(rows, columns=[*by, "p_improve", "p_lo", "p_hi"])
 
 
 def fallback_counts(records: pd.DataFrame) -> pd.DataFrame:
@@ -388,12 +311,13 @@ def summary_table(
     records: pd.DataFrame,
     times: Iterable[float] = DEFAULT_TIMES,
     level: float = 0.95,
-    reference: str = "ipp",
-    baselines: Sequence[str] = ("coverage", "random"),
+    reference: str | None = None,
+    baselines: Sequence[str] | None = None,
     metrics: Sequence[str] = METRICS,
 ) -> pd.DataFrame:
     """The summary: per group mean ± CI of each metric at the chosen times and of its normalised area (rows with
-    baseline ""), then the paired differences reference − baseline (baseline = its name).
+    baseline ""), then the paired differences planner − baseline (baseline = its name) of every pair of planners
+    in the records (:func:`pairs_of`; ``reference`` / ``baselines`` restrict them).
 
     Returns SUMMARY_COLUMNS; `half` is the CI half-width at `level` (NaN for n < 2); `fallbacks` and
     `fallback_trials` (`fallback_counts`, on the group rows only; NaN on paired rows and where not recorded);
@@ -411,95 +335,3 @@ def summary_table(
     out = pd.concat(parts, ignore_index=True).assign(level=level).reindex(columns=SUMMARY_COLUMNS)
     out["n"] = out["n"].astype("int64")
     return out
-
-
-METRIC_LABELS = {"trace": "Tr(P)", "rmse": "RMSE", "nll": "NLL"}
-
-
-def _cell(mean: float, half: float, n: int) -> str:
-    if not np.isfinite(mean):
-        return "–"
-    return f"{mean:.4g} ± {half:.2g}" if np.isfinite(half) else f"{mean:.4g} (n={n})"
-
-
-def _column(metric: str, stat: str, t: float, diff: bool) -> str:
-    name = ("Δ" if diff else "") + METRIC_LABELS.get(metric, metric)
-    return f"{name} area" if stat == "area" else f"{name} @{t:g} s"
-
-
-def _fallback_cell(total: float, trials: float) -> str:
-    if not np.isfinite(total):
-        return "not recorded"
-    return f"{total:.0f} in {trials:.0f} trials" if total else "0"
-
-
-def _robust_cell(row: pd.Series) -> str:
-    """IQM [the IQM's bootstrap lo, hi] (+ P(better) on paired rows), or "–"."""
-    if not np.isfinite(row.get("iqm", np.nan)):
-        return "–"
-    text = f"{row['iqm']:.4g}"
-    if np.isfinite(row["iqm_lo"]):
-        text += f" [{row['iqm_lo']:.4g}, {row['iqm_hi']:.4g}]"
-    if np.isfinite(row.get("p_improve", np.nan)):
-        text += f" P={row['p_improve']:.2f}" + (f" [{row['p_lo']:.2f}, {row['p_hi']:.2f}]"
-                                                 if np.isfinite(row["p_lo"]) else "")
-    return text
-
-
-def _markdown(df: pd.DataFrame, index: list[str], diff: bool, robust: bool = False) -> str:
-    """One table: a row per group (or pair of groups), a column per (metric, stat, t); cells mean ± CI, or with
-    ``robust`` :func:`_robust_cell`."""
-    df = df.copy()
-    for col in ("config", "baseline_config"):
-        if col in df:
-            df[col] = df[col].fillna("").astype(str)
-    # The settings labels only where some group has one (a single-setting sweep keeps the old table).
-    index = [c for c in index if c not in ("config", "baseline_config") or (df[c] != "").any()]
-    df = df.assign(col=[_column(m, s, t, diff) for m, s, t in zip(df["metric"], df["stat"], df["t"], strict=True)])
-    if robust:
-        df = df.assign(cell=[_robust_cell(r) for _, r in df.iterrows()])
-    else:
-        df = df.assign(cell=[_cell(m, h, n) for m, h, n in zip(df["mean"], df["half"], df["n"], strict=True)])
-    order = list(dict.fromkeys(df.sort_values(["metric", "stat", "t"], ascending=[False, False, True])["col"]))
-    wide = df.pivot_table(index=index, columns="col", values="cell", aggfunc="first", sort=True)[order]
-    n = df.groupby(index, sort=True)["n"].max().rename("n")
-    wide = wide.join(n)
-    head = [*index, "n", *order]
-    if not diff and not robust and "fallbacks" in df:
-        first = df.groupby(index, sort=True)[["fallbacks", "fallback_trials"]].first()
-        wide["fallbacks"] = [_fallback_cell(a, b) for a, b in zip(first["fallbacks"], first["fallback_trials"],
-                                                                   strict=True)]
-        head.append("fallbacks")
-    wide = wide.reset_index().fillna("")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(str(r[c]) for c in head) + " |" for _, r in wide.iterrows()]
-    return "\n".join(lines)
-
-
-def summary_markdown(summary: pd.DataFrame, notes: Sequence[str] = ()) -> str:
-    """The summary as markdown, per (experiment, scene) (their times differ with the budget): a table of mean ± CI
-    per group, then one of the paired differences (if any). ``notes`` (:func:`analysis.load.notes`: skipped
-    files, mixed provenance) come first, one "**warning:**" line each."""
-    level = summary["level"].iloc[0] if len(summary) else 0.95
-    text = [f"**warning:** {note}" for note in notes] + ([""] if notes else [])
-    text += [f"Mean ± {level:.0%} CI half-width (Student t, n − 1 dof); area = time-average over [0, T] / value "
-             "at t = 0. Paired rows: per-trial planner − baseline (< 0: planner lower)."]
-    is_diff = summary["baseline"].fillna("") != ""
-    robust = "iqm" in summary and summary["iqm"].notna().any()
-    for (experiment, scene), part in summary.groupby(["experiment", "scene"], sort=True):
-        diff = is_diff[part.index]
-        text += ["", f"### {experiment} · {scene}", "",
-                 _markdown(part[~diff], ["field", "prior", "planner", "config"], False)]
-        if diff.any():
-            index = ["field", "prior", "planner", "config", "baseline", "baseline_config"]
-            text += ["", _markdown(part[diff], index, diff=True)]
-        if robust:
-            text += ["", f"Robust: interquartile mean [stratified bootstrap {level:.0%} CI of the IQM (BCa, "
-                     f"{BOOTSTRAP_RESAMPLES} resamples within each seed, seed {BOOTSTRAP_SEED}); the mean's own "
-                     "bootstrap CI is in summary.csv (boot_lo, boot_hi)]; paired rows: "
-                     "IQM of the differences and P = probability of improvement P(planner < baseline) per paired "
-                     "trial [percentile bootstrap CI].", "",
-                     _markdown(part[~diff], ["field", "prior", "planner", "config"], False, robust=True)]
-            if diff.any():
-                text += ["", _markdown(part[diff], index, diff=True, robust=True)]
-    return "\n".join(text) + "\n"

@@ -30,7 +30,7 @@ import plotly.graph_objects as go
 import pyarrow.parquet as pq
 from plotly.subplots import make_subplots
 
-from . import claims, load
+from . import cli, load
 
 
 def _scale(colors: list[str]) -> list[list]:
@@ -48,7 +48,7 @@ CAMERA = {"pitch_deg": 15.0, "fov_h_deg": 60.0, "fov_v_deg": 60.0, "max_range": 
 """Camera defaults (conf/sensor/camera.yaml) when a trial's config does not record them."""
 
 
-class ViewError(ValueError):
+class ViewError(cli.InputError):
     """Bad input for the viewer (one line, exit 2)."""
 
 
@@ -355,13 +355,13 @@ def write_viewer(results_dir: str | Path, stem: str, out: str | Path, plotlyjs: 
 
 
 def write_text(path: Path, text: str) -> None:
-    """`claims.write_atomic`, then readable by all (a page to open or serve; the temporary is private)."""
-    claims.write_atomic(path, text)
+    """`cli.write_atomic`, then readable by all (a page to open or serve; the temporary is private)."""
+    cli.write_atomic(path, text)
     path.chmod(0o644)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m analysis.view", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m analysis.view", description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
     p.add_argument("--stem", help="the trial file's name without .parquet")
     p.add_argument("--planner", help="with --trial: the trial of this planner")
@@ -375,15 +375,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+@cli.command
 def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point: 0 when it wrote the viewer, 2 with one line on bad input."""
     args = parse_args(argv)
-    try:
-        stem = args.stem or find_stem(args.results_dir, args.planner, args.trial, experiment=args.experiment,
-                                      scene=args.scene, field=args.field, prior=args.prior)
-        out = write_viewer(args.results_dir, stem, args.out)
-    except (ViewError, load.NoResultsError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    stem = args.stem or find_stem(args.results_dir, args.planner, args.trial, experiment=args.experiment,
+                                  scene=args.scene, field=args.field, prior=args.prior)
+    out = write_viewer(args.results_dir, stem, args.out)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) for trial {stem}")
     return 0
 

@@ -334,12 +334,14 @@ def test_cli_summary_matches_independent_computation(cli):
         else:
             assert math.isnan(r["half"])
     diffs = s[s["baseline"] != ""]
-    # Paired: ipp − coverage and ipp − random on the tank (mgp), ipp − coverage on the airliner.
-    assert set(zip(diffs["scene"], diffs["baseline"], strict=True)) == {
-        ("tank", "coverage"), ("tank", "random"), ("airliner", "coverage")}
-    assert len(diffs) == 3 * 2 * 4 and set(diffs["prior"]) == {"mgp"}
+    # Paired, every pair of planners: ipp − coverage, ipp − random and coverage − random on the tank (mgp),
+    # ipp − coverage on the airliner.
+    assert set(zip(diffs["scene"], diffs["planner"], diffs["baseline"], strict=True)) == {
+        ("tank", "ipp", "coverage"), ("tank", "ipp", "random"), ("tank", "coverage", "random"),
+        ("airliner", "ipp", "coverage")}
+    assert len(diffs) == 4 * 2 * 4 and set(diffs["prior"]) == {"mgp"}
     for _, r in diffs.iterrows():
-        ref = reference_values(r["scene"], "ipp", "mgp", r["metric"], r["stat"], r["t"])
+        ref = reference_values(r["scene"], r["planner"], "mgp", r["metric"], r["stat"], r["t"])
         base = reference_values(r["scene"], r["baseline"], "mgp", r["metric"], r["stat"], r["t"])
         d = ref - base  # trials are listed in the same order (0..3) for both planners
         assert r["n"] == len(d) and r["mean"] == pytest.approx(d.mean(), rel=1e-9, abs=1e-12)

@@ -133,9 +133,10 @@ def test_win_loss_tie_verdicts(table):
 
 
 def test_claims_count_and_no_claim_without_both_arms(table):
-    # Fig. 4: 2 rivals × 2 metrics × (3 times + area); Fig. 6: 2 rivals × RMSE × 4; Fig. 8: 5 groups × 2 metrics.
-    assert (table["figure"] == "Fig.4").sum() == 16
-    assert (table["figure"] == "Fig.6").sum() == 8
+    # Fig. 4: every pair of 3 planners (3) × 2 metrics × (3 times + area); Fig. 6: every pair of 3 priors (3) × RMSE
+    # × 4; Fig. 8: 5 groups × 2 metrics.
+    assert (table["figure"] == "Fig.4").sum() == 24
+    assert (table["figure"] == "Fig.6").sum() == 12
     assert (table["figure"] == "Fig.8").sum() == 10
     assert set(table.loc[table["figure"] == "Fig.4", "prior"]) == {"mgp"}  # identity/spd have no coverage arm
     assert set(table.loc[table["figure"] == "Fig.6", "planner"]) == {"ipp"}
@@ -192,7 +193,7 @@ def test_cli_lines_json_and_exit_0(results, tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     claim_lines = [x for x in lines if x.split(" ", 1)[0] in claims.VERDICTS]
-    assert len(claim_lines) == 29  # 34 claims, of which Fig. 8's 5 "Tr(P) falls" are listed apart
+    assert len(claim_lines) == 41  # 46 claims, of which Fig. 8's 5 "Tr(P) falls" are listed apart
     apart = lines.index(claims.CONSTRUCTION_HEAD)
     assert lines[apart + 1:apart + 6] and all(x.startswith("by construction  Fig.8") and "Tr(P)" in x
                                               for x in lines[apart + 1:apart + 6])
@@ -202,10 +203,10 @@ def test_cli_lines_json_and_exit_0(results, tmp_path):
     assert win.split()[:2] == ["holds", "Fig.4"]
     assert f"Δ = {NOISE.mean() - 10:.2f} ± {half:.2f}" in win and "(n=5)" in win
     assert win.endswith("[planners cylinder heat mgp]")
-    assert "29 claims testable:" in proc.stdout and "Student t" in proc.stdout
+    assert "41 claims testable:" in proc.stdout and "Student t" in proc.stdout
     assert "; 5 more hold by construction (listed apart, not verdicts)" in proc.stdout
     data = json.loads(out.read_text())
-    assert isinstance(data, list) and len(data) == 34
+    assert isinstance(data, list) and len(data) == 46
     first = next(d for d in data if d["claim"] == "ipp < coverage" and d["metric"] == "trace" and d["t"] == 30)
     assert {"claim", "figure", "metric", "stat", "t", "mean", "half", "n", "verdict", "experiment", "scene",
             "field", "prior", "planner", "config", "baseline"} <= set(first)
@@ -241,7 +242,7 @@ def test_figures_write_claims_md(results, tmp_path):
     assert figures.main([str(results), "--out", str(out), "--no-3d"]) == 0
     text = (out / "claims.md").read_text()
     rows = [x for x in text.splitlines() if x.startswith("| ") and x.split(" | ")[0][2:] in claims.VERDICTS]
-    assert len(rows) == 29
+    assert len(rows) == 41
     apart = text.split(claims.CONSTRUCTION_HEAD)[1]
     assert apart.count("| by construction | Fig.8 |") == 5 and "| holds |" not in apart
     expected = claims.markdown(claims.evaluate(load.load_results(results))[0])
@@ -347,9 +348,9 @@ def test_ablation_table(tmp_path):
     assert any(n.startswith("paper + sensor.noise_sim=authors: no paired trials") for n in notes)
     assert any(n.startswith("authors + planner.greedy_time=nfabian") for n in notes)
 
-    def cell(label, baseline, metric="trace", t=30.0):
-        r = rows[(rows["label"] == label) & (rows["baseline"] == baseline) & (rows["metric"] == metric)
-                 & (rows["t"] == t)]
+    def cell(label, baseline, metric="trace", t=30.0, planner="ipp"):
+        r = rows[(rows["label"] == label) & (rows["planner"] == planner) & (rows["baseline"] == baseline)
+                 & (rows["metric"] == metric) & (rows["t"] == t)]
         assert len(r) == 1
         return r.iloc[0]
 
@@ -365,9 +366,14 @@ def test_ablation_table(tmp_path):
     assert (kept["direction"], kept["base_direction"], kept["changed"]) == (-1, -1, False)
     assert not rows.loc[rows["key"] == "", "changed"].any()
     text = ablation.markdown(rows, 0.95, notes)
-    line = next(x for x in text.splitlines() if x.startswith("| authors + sensor.noise_sim=paper | coverage |"))
+    line = next(x for x in text.splitlines() if x.startswith("| authors + sensor.noise_sim=paper | ipp − coverage |"))
     assert "Tr(P) @30 s: < → >" in line and "| 5 |" in line
-    assert next(x for x in text.splitlines() if x.startswith("| authors | coverage |")).endswith("(base) |")
+    assert next(x for x in text.splitlines() if x.startswith("| authors | ipp − coverage |")).endswith("(base) |")
+    # every pair of planners: coverage − random = 100 − 80 in every configuration, in the built-ins' order
+    pairs = rows[(rows["planner"] == "coverage") & (rows["baseline"] == "random") & (rows["metric"] == "trace")]
+    assert set(pairs["label"]) == labels and np.allclose(pairs["mean"], 20.0) and (pairs["direction"] == 1).all()
+    authors = [x.split(" | ")[1] for x in text.splitlines() if x.startswith("| authors | ")]
+    assert authors == ["ipp − coverage", "ipp − random", "coverage − random"]
 
 
 def test_ablation_cli(tmp_path):
@@ -376,7 +382,7 @@ def test_ablation_cli(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "analysis.ablation", "table", str(root), "--out", str(out)],
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert out.read_text() in proc.stdout and "| authors | coverage |" in out.read_text()
+    assert out.read_text() in proc.stdout and "| authors | ipp − coverage |" in out.read_text()
     (root / ablation.MANIFEST).unlink()
     proc = subprocess.run([sys.executable, "-m", "analysis.ablation", "table", str(root)], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
@@ -398,9 +404,12 @@ def test_ablation_refuses_two_configurations_of_one_arm(tmp_path):
             df = records(planner, "mgp", k)
             write_parquet(root / f"A60-{planner}-t{k}.parquet", df[df["t"] <= 60.0], m)
     recs = load.load_results(root)
-    with pytest.raises(ablation.InputError, match="authors: its trials hold 3 settings beyond the switches") as err:
+    with pytest.raises(ablation.InputError, match="authors: its trials hold 4 settings beyond the switches") as err:
         ablation.table(recs, load.load_metadata(root), ablation.read_manifest(root))
-    # ipp and coverage at 120 s and at 60 s, random (120 s only, so its label names no budget): never 120 with 60
-    assert "'budget=60, planner.greedy_time=authors, sensor.noise_sim=authors, trajectory.derivative=2' vs " \
-        "'budget=60, sensor.noise_sim=authors, trajectory.derivative=2'" in str(err.value)
-    assert str(err.value).count("budget=60") == 2
+    # ipp and coverage at 120 s and at 60 s, random (120 s only, so its label names no budget): the pairs of
+    # settings it names (the first 3 of 4, sorted) never put 120 s with 60 s
+    shown = str(err.value).split(" beyond the switches (")[1].split("); run each")[0].split("; ")
+    assert len(shown) == 3
+    for pair in shown:
+        a, b = pair.split(" vs ")
+        assert not ("budget=120" in a and "budget=60" in b) and not ("budget=60" in a and "budget=120" in b)

@@ -150,16 +150,20 @@ def test_prior_pairs_match_the_shared_prior_settings(paired):
 def test_fig4_fig6_claims_summary_and_figures_keep_the_configurations_apart(paired, tmp_path):
     table = claims.evaluate(paired, [30.0])[0]
     fig4 = table[(table["figure"] == "Fig.4") & (table["metric"] == "trace") & (table["stat"] == "value")]
-    random = fig4[fig4["baseline"] == "random"]
+    random = fig4[(fig4["planner"] == "ipp") & (fig4["baseline"] == "random")]
     # per max_range (random flew only the mgp prior at variance 1): never 12 with 16
     assert len(random) == 2 and all(("max_range=12" in a) == ("max_range=12" in b)
                                         for a, b in zip(random["config"], random["baseline_config"], strict=True))
     assert (fig4["n"] == TRIALS).all()
+    # every pair of planners: coverage records no max_range, so it pairs with random at 12 m and at 16 m
+    assert sorted(fig4.loc[fig4["planner"] == "coverage", "baseline_config"]) == [
+        "options.max_range=12, planner.max_range=12", "options.max_range=16, planner.max_range=16"]
     fig6 = table[(table["figure"] == "Fig.6") & (table["stat"] == "value")]
     assert len(fig6) == 2 and (fig6["n"] == TRIALS).all()
     assert all(b in a for a, b in zip(fig6["config"], fig6["baseline_config"], strict=True))  # prior.variance=v
     summary = stats.summary_table(paired, [30.0])
-    rows = summary[(summary["baseline"] == "random") & (summary["metric"] == "trace") & (summary["stat"] == "value")]
+    rows = summary[(summary["planner"] == "ipp") & (summary["baseline"] == "random") & (summary["metric"] == "trace")
+                   & (summary["stat"] == "value")]
     assert sorted(zip(rows["config"], rows["baseline_config"], strict=True)) == sorted(
         zip(random["config"], random["baseline_config"], strict=True))
     groups = summary[summary["baseline"] == ""]

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import stats
+from analysis import robust, stats
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -145,7 +145,7 @@ def test_iqm_bootstrap_agrees_with_a_naive_loop():
     loop's 2.5 % / 97.5 % quantiles (1.71, 4.51) have standard errors 0.006 / 0.014; tolerance 0.07, about 3.5
     standard errors of a difference of two such estimates)."""
     lo, hi = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, level=0.95, method="percentile",
-                                           n_resamples=20000, statistic=stats._pooled_iqm)
+                                           n_resamples=20000, statistic=robust._pooled_iqm)
     ref = naive_stratified_iqm_percentile(SKEWED, SKEWED_STRATA, 0.95, 20000, np.random.default_rng(5))
     assert lo == pytest.approx(ref[0], abs=0.07) and hi == pytest.approx(ref[1], abs=0.07)
     # the mean's interval is another one: the outliers pull it far above the IQM's
@@ -156,9 +156,9 @@ def test_iqm_bootstrap_agrees_with_a_naive_loop():
 
 def test_pooled_iqm_is_the_iqm_of_the_strata_together():
     a, b = SKEWED[:6], SKEWED[6:]
-    assert stats._pooled_iqm(a, b) == pytest.approx(stats.iqm(SKEWED), abs=1e-15)
+    assert robust._pooled_iqm(a, b) == pytest.approx(stats.iqm(SKEWED), abs=1e-15)
     batch = np.stack([SKEWED[::-1], SKEWED])  # vectorised over a leading axis, as scipy.stats.bootstrap calls it
-    assert np.allclose(stats._pooled_iqm(batch[:, :6], batch[:, 6:]), [stats.iqm(SKEWED)] * 2, rtol=0, atol=1e-15)
+    assert np.allclose(robust._pooled_iqm(batch[:, :6], batch[:, 6:]), [stats.iqm(SKEWED)] * 2, rtol=0, atol=1e-15)
 
 
 def test_the_summary_prints_the_iqm_with_its_own_interval():
@@ -170,7 +170,7 @@ def test_the_summary_prints_the_iqm_with_its_own_interval():
             for k, (v, s) in enumerate(zip(SKEWED, SKEWED_STRATA, strict=True)) for t, y in ((0.0, 20.0), (10.0, v))]
     summary = stats.summary_table(pd.DataFrame(rows), times=[10.0], metrics=["trace"])
     row = summary[(summary["stat"] == "value") & (summary["t"] == 10.0)].iloc[0]
-    iqm_ci = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, 0.95, statistic=stats._pooled_iqm)
+    iqm_ci = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, 0.95, statistic=robust._pooled_iqm)
     mean_ci = stats.stratified_bootstrap_ci(SKEWED, SKEWED_STRATA, 0.95)
     assert row["iqm"] == pytest.approx(stats.iqm(SKEWED), abs=1e-15)
     assert (row["iqm_lo"], row["iqm_hi"]) == iqm_ci and (row["boot_lo"], row["boot_hi"]) == mean_ci
