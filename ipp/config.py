@@ -9,15 +9,18 @@ the trials. A trial's file name is made of plain names only (:data:`STEM_PARTS`)
 
 from __future__ import annotations
 
+import copy
+import functools
 import hashlib
 import json
-import re
+import os
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from ipp import checks
+from ipp import checks, schema
+from ipp.schema import REGISTRIES, SHARED
 
 HASH_EXCLUDED = ("trial", "trials", "results_dir", "cache_dir", "n_jobs", "rerun_stale", "records")  # which, where,
 # how (records: what _aux/ keeps for the viewer): not what is computed.
@@ -36,10 +39,12 @@ SWEEP_KEYS = {"field": ("fixed",), "prior": ("learn", "learn_every", "learn_vari
                                              "learn_per_octave")}
 """Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
 field for every trial); :func:`component` removes them before instantiating. The one list of such keys."""
-OPTIONS = "options"
-"""Top-level node of settings of one option of a group (``options.greedy_time`` for planner=ipp), taken by that
-option's yaml as ``${options.<key>}``, so that one override composes with every option of the group."""
-_OPTION_REFERENCE = re.compile(r"\$\{" + OPTIONS + r"\.(\w+)\}")
+ALIASES = {"options.max_range": "planners.all.max_range", "options.greedy_time": "planners.ipp.greedy_time",
+           "options.viewpoints": "planners.coverage.viewpoints", "options.spd_method": "priors.spd.method"}
+"""Deprecated override keys (before issue 25) → their one name now: the same setting, the same config hash."""
+CONFIG_SCHEMA = 2
+"""Recorded per trial (``config_schema``): 2 = the typed config of issue 25 (registries, no ``options`` node,
+no ``seed: null`` keys), whose hashes differ from those of the trials recorded before (no ``config_schema``)."""
 
 
 def input_files(plain: dict) -> dict[str, str]:
@@ -72,17 +77,16 @@ def file_digest(path: str) -> str | None:
 
 
 def recorded_config(cfg: DictConfig) -> dict:
-    """The resolved configuration a trial records and hashes: every leaf, except the :data:`OPTIONS` leaves that
-    none of its other settings refers to (a coverage trial's ``options.greedy_time``). So a switch of an option
-    this trial does not use leaves it equal (reused on resume), and the trial records only the options it ran.
-    A configuration naming input files (``scene.path``) gains :data:`INPUT_DIGESTS`, their contents' SHA-256
-    (:func:`input_files`): the path says where, the digest what was read."""
-    plain = OmegaConf.to_container(cfg, resolve=True)
-    if OPTIONS in plain:
-        raw = OmegaConf.to_container(cfg, resolve=False)
-        raw.pop(OPTIONS)
-        used = set(_OPTION_REFERENCE.findall(json.dumps(raw, default=str)))
-        plain[OPTIONS] = {key: value for key, value in plain[OPTIONS].items() if key in used}
+    """The resolved configuration a trial records and hashes: every leaf of its :func:`effective` configuration
+    (its own planner's and prior's settings applied, the registries gone). So a setting of another option
+    (``planners.coverage.viewpoints`` in an ipp trial) leaves it equal (reused on resume), and a setting's old
+    name (:data:`ALIASES`) gives the same hash. A configuration naming input files (``scene.path``) gains
+    :data:`INPUT_DIGESTS`, their contents' SHA-256 (:func:`input_files`): the path says where, the digest what
+    was read."""
+    node = effective(cfg)
+    if "hydra" in node:  # a composed configuration as the pre-flight holds it: the job's, without Hydra's node
+        node = OmegaConf.masked_copy(node, [key for key in node if key != "hydra"])
+    plain = OmegaConf.to_container(node, resolve=True)
     files = input_files(plain)
     if files:  # only then: the hash of every other configuration is what it was
         plain[INPUT_DIGESTS] = {key: file_digest(path) for key, path in files.items()}
@@ -141,3 +145,92 @@ def trial_stem(cfg: DictConfig, digest: str) -> str:
         checks.file_part(key, value)
     return "-".join(parts.values()) + f"-seed{int(cfg.seed)}-trial{int(cfg.trial):03d}-{digest[:10]}"
 
+
+# -- the registries (planners.NAME.KEY, priors.NAME.KEY) and the old names ---------------------------------------
+
+
+def aliases(overrides: list[str]) -> tuple[list[str], list[str]]:
+    """``overrides`` with every deprecated key (:data:`ALIASES`) renamed, and one note per renamed key."""
+    renamed, notes = [], []
+    for override in overrides:
+        key, sep, value = override.partition("=")
+        prefix = key[:len(key) - len(key.lstrip("+~"))]
+        new = ALIASES.get(key.lstrip("+~"))
+        if sep and new:
+            notes.append(f"{key.lstrip('+~')} is deprecated: it is {new} (same setting, same config hash)")
+            override = f"{prefix}{new}={value}"
+        renamed.append(override)
+    return renamed, notes
+
+
+def _task_overrides(cfg: DictConfig) -> list[str]:
+    if "hydra" in cfg:
+        return list(cfg.hydra.overrides.task)
+    try:
+        return list(HydraConfig.get().overrides.task)
+    except ValueError:
+        return []
+
+
+@functools.cache
+def _option_targets(group: str, plugins_env: str) -> dict[str, str]:
+    """``{option: _target_}`` of a group's yaml files (built-in and plug-in folders of IPP_PLUGINS)."""
+    from ipp import plugins
+    from ipp.schema import _option_files
+
+    folders = plugins.validate(plugins.parse(plugins_env))
+    return {name: str(OmegaConf.load(path).get("_target_")) for name, path in _option_files(group, folders).items()}
+
+
+def _own_option(cfg: DictConfig, group: str) -> str | None:
+    """The option of ``group`` this configuration chose: Hydra's choice, else the one option whose yaml names
+    the node's ``_target_`` (a configuration composed without Hydra's node)."""
+    chosen = group_choices(cfg).get(group)
+    if chosen:
+        return chosen
+    from ipp import plugins
+
+    target = str(cfg[group].get("_target_"))
+    names = [n for n, t in _option_targets(group, os.environ.get(plugins.ENV, "")).items() if t == target]
+    return names[0] if len(names) == 1 else None
+
+
+def _as_floats(node: DictConfig) -> None:
+    """:func:`ipp.schema.as_floats` with the node's target's schema (a target that does not import: as it is,
+    the pre-flight names it)."""
+    try:
+        typed = schema.target_schema(str(node.get("_target_")))
+    except (ImportError, AttributeError, ValueError):
+        return
+    schema.as_floats(node, typed)
+
+
+def effective(cfg: DictConfig) -> DictConfig:
+    """The configuration a trial runs: each registry (``planners``, ``priors``: :data:`ipp.schema.REGISTRIES`)
+    applied to its group's node and removed. ``planners.all.KEY`` sets KEY of the trial's planner if it has KEY,
+    then ``planners.NAME.KEY`` where NAME is the trial's planner; unset entries (``???``) change nothing, and a
+    ``planner.KEY=...`` of the command line wins over both (the one planner's own setting); an int given to a
+    float setting becomes that float (one hash however it was spelled). ``cfg`` itself is not changed; without
+    registries it is returned as it is."""
+    if not any(node in cfg for node in REGISTRIES.values()):
+        return cfg
+    out = copy.deepcopy(cfg)
+    given = {o.partition("=")[0].lstrip("+~") for o in _task_overrides(cfg)}
+    with open_dict(out):
+        for group, node in REGISTRIES.items():
+            registry = out.pop(node, None)
+            if registry is None:
+                continue
+            own = _own_option(cfg, group)
+            takes = set(registry[own]) if own in registry else set(out[group])
+            entries = [registry[SHARED]] + ([registry[own]] if own in registry and own != SHARED else [])
+            for entry in entries:
+                for key in entry:
+                    if key in takes and not OmegaConf.is_missing(entry, key) and f"{group}.{key}" not in given:
+                        out[group][key] = entry[key]
+            _as_floats(out[group])
+            if own is None and any(not OmegaConf.is_missing(e, k) for n, e in registry.items() if n != SHARED
+                                   for k in e):
+                raise ValueError(f"{group}._target_={cfg[group].get('_target_')!r}: cannot tell which {group} "
+                                 f"option this is, expected a configuration composed by Hydra ({node}.NAME.* set)")
+    return out

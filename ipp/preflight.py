@@ -9,7 +9,6 @@ expected (``budget=-5.0, expected a positive flight time in s``); :func:`abort` 
 
 from __future__ import annotations
 
-import functools
 import inspect
 import itertools
 import math
@@ -17,23 +16,20 @@ import os
 import sys
 import tempfile
 import traceback
-import types
-import typing
 import warnings
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException, InstantiationException, MissingConfigException, OverrideParseException
-from hydra.utils import get_object, instantiate
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
-from ipp import checks
+from ipp import checks, schema
 from ipp.cache import cache_dir
-from ipp.config import component, trial_stem
-from ipp.trial import _call, mission_settings, trial_streams
+from ipp.config import component, effective, trial_stem
+from ipp.trial import build, mission_settings, takes_rng, trial_streams
 
 EXIT_BAD_INPUT = 2  # bad input found before any job ran; nothing was written
 
@@ -60,13 +56,17 @@ def _describe(error: BaseException, label: str = "") -> str:
         error = error.__cause__
     if isinstance(error, ValueError):
         return _one_line(error)
+    typed = schema.describe(error)  # a value of the wrong type for the schema
+    if typed is not None:
+        return typed
     if isinstance(error, OverrideParseException):
         return (f"cannot parse the override {error.override!r}: {_one_line(error.message).split('; See ')[0]}; "
                 "expected key=value (https://hydra.cc/docs/advanced/override_grammar/basic)")
     text = _one_line(error)
     if text.startswith("Could not override '"):  # `foo=1`: no such key
         key = text.split("'")[1]
-        return f"{key}: no such setting, expected a key of ipp/conf (to add a new key, write +{key}=...)"
+        return schema.unknown_registry_key(key) or (f"{key}: no such setting, expected a key of ipp/conf (to add a "
+                                                    f"new key, write +{key}=...)")
     if isinstance(error, OmegaConfBaseException):
         text = text.split("; full_key:")[0]
         label = getattr(error, "full_key", None) or label
@@ -128,100 +128,38 @@ def _check_writable(label: str, folder) -> Path:
     return path
 
 
-_KINDS = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
-_STREAMS = ("seed", "rng")  # a group's `seed: null` / `rng: null`: filled with the trial's stream, not a setting
+GROUPS = ("scene", "field", "prior", "map", "sensor", "planner")
+"""Config groups whose node is typed by its ``_target_``'s signature (:func:`ipp.schema.target_schema`)."""
 
 
-def _kind(hint) -> tuple[type, bool] | None:
-    """``(kind, nullable)`` of a setting from its type hint (``int``, ``float | None``, ``str | Path``), or
-    None when the hint is not one plain kind (a Generator, an array: the component checks those)."""
-    options = typing.get_args(hint) if typing.get_origin(hint) in (typing.Union, types.UnionType) else (hint,)
-    kinds = {str if option is Path else option for option in options if option is not type(None)}
-    if len(kinds) != 1 or next(iter(kinds)) not in _KINDS:
-        return None
-    return next(iter(kinds)), type(None) in options
-
-
-def _fits(value, kind: type) -> bool:
-    if kind is bool or isinstance(value, bool):
-        return kind is bool and isinstance(value, bool)
-    if kind is float:
-        return isinstance(value, (int, float)) and math.isfinite(value)
-    return isinstance(value, kind)
-
-
-def _check_kind(key: str, value, kind: type, nullable: bool) -> None:
-    if (value is None and nullable) or _fits(value, kind):
-        return
-    quote = f" (to pass it as text, quote it: {key}='{value}')" if kind is str and value is not None else ""
-    raise InputError(f"{key}={checks.show(value)}, expected {_KINDS[kind]}{' or null' if nullable else ''}{quote}")
-
-
-@functools.cache
-def _setting_kinds() -> dict[str, tuple[type, bool]]:
-    """Kinds of the top-level settings (budget, trials, trajectory.*, library.*) from their defaults in
-    ``conf/config.yaml``, the one place they are declared; a null default says nothing and is skipped."""
-    conf = resources.files("ipp.conf")
-    defaults = OmegaConf.create(conf.joinpath("config.yaml").read_text())
-    defaults.library = OmegaConf.create(conf.joinpath("library", "shell.yaml").read_text())  # the default group
-    found = {}
-    for key, value in defaults.items():
-        if key in ("defaults", "hydra"):
-            continue
-        for leaf, default in value.items() if isinstance(value, DictConfig) else [(None, value)]:
-            if default is not None and not isinstance(default, (DictConfig, ListConfig)):
-                found[key if leaf is None else f"{key}.{leaf}"] = (type(default), False)
-    return found
-
-
-def _check_kinds(cfg: DictConfig) -> None:
-    """Every setting's type, before anything is built, so the message names the full key and the expected
-    kind (``planner.iterations='abc', expected an integer``) rather than the error a component would meet
-    using it. A group's settings take their kinds from the type hints of its ``_target_`` (the code that
-    uses them); the top-level ones from :func:`_setting_kinds`. Floats must be finite. Ranges (positive,
-    below 180°) are the components' to check."""
-    for key, (kind, nullable) in _setting_kinds().items():
-        _check_kind(key, OmegaConf.select(cfg, key), kind, nullable)
-    for group in ("scene", "field", "prior", "map", "sensor", "planner"):
+def _check_types(cfg: DictConfig) -> None:
+    """Every setting's type and declared range, before anything is built, so the message names the full key
+    and what was expected (``planner.iterations='abc', expected an integer``) rather than the error a component
+    would meet using it: the top level's and its nodes' from the schema (:func:`ipp.schema.check`), a group's
+    from its ``_target_``'s annotated signature (built-in or plug-in alike). Floats must be finite. Other
+    ranges of a group's settings (positive, below 180°) are its component's to check."""
+    schema.check(cfg)
+    for group in GROUPS:
         node = cfg[group]
         try:
-            hints = typing.get_type_hints(get_object(node._target_))
+            typed = schema.target_schema(str(node._target_))
         except (ImportError, AttributeError, NameError, TypeError, ValueError) as error:
             raise InputError(f"{group}._target_={node._target_!r}, expected an importable function or class "
                              f"({type(error).__name__}: {_one_line(error)})") from error
-        for name, value in node.items():
-            found = _kind(hints[name]) if name in hints and name not in _STREAMS else None
-            if found is not None:
-                _check_kind(f"{group}.{name}", value, *found)
+        schema.check_node(node, typed, f"{group}.")
 
 
 def _check_settings(cfg: DictConfig) -> None:
-    """Config-level settings of one job (the components validate their own)."""
-    try:
-        budget = float(cfg.budget) if not isinstance(cfg.budget, bool) else math.nan
-    except (TypeError, ValueError):
-        budget = math.nan
-    if not (math.isfinite(budget) and budget > 0):
-        raise InputError(f"budget={checks.show(cfg.budget)}, expected a positive flight time in s")
-    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
-        raise InputError(f"seed={checks.show(cfg.seed)}, expected a non-negative integer")
-    checks.count("trial", cfg.trial, minimum=0)  # SeedSequence([seed, trial]) takes no negative entropy
+    """Config-level settings of one job that the schema cannot type (OmegaConf would cast a number to a folder
+    name; ``n_jobs`` excludes only 0; the band's order; the library kind's scene), and the frames cap."""
     if cfg.cache_dir is not None and not isinstance(cfg.cache_dir, str):
         raise InputError(f"cache_dir={checks.show(cfg.cache_dir)}, expected a folder or null (the default cache)")
     n_jobs = cfg.get("n_jobs", 1)
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
         raise InputError(f"n_jobs={checks.show(n_jobs)}, expected a positive number of worker processes "
                          "(-1: all CPUs)")
-    library = cfg.library
-    from ipp.planners.base import LIBRARY_KINDS
-
-    if library.kind not in LIBRARY_KINDS:
-        raise InputError(f"library.kind={checks.show(library.kind)}, expected one of {', '.join(LIBRARY_KINDS)}")
-    checks.positive("library.spacing", library.spacing, "m")
-    checks.positive("library.yaw_spacing", library.yaw_spacing, "m")
-    checks.count("library.n_yaws", library.n_yaws)
-    band = list(library.band)
-    if len(band) != 2 or not 0 <= checks.real("library.band", band[0]) < checks.real("library.band", band[1]):
+    band = list(cfg.library.band)
+    if len(band) != 2 or not 0 <= band[0] < band[1]:
         raise InputError(f"library.band={checks.show(band)}, expected [near, far] in m with 0 <= near < far")
     from ipp.frames import frame_cap
 
@@ -262,7 +200,7 @@ def _check_prior(cfg: DictConfig) -> None:
     without the cost. Anything it checks later is checked when a trial builds it."""
 
     build = instantiate(component(cfg, "prior"), _partial_=True)  # without the sweep's own keys (prior.learn*)
-    streams = {key: None for key in ("seed", "rng") if key in cfg.prior}
+    streams = {"rng": None} if takes_rng(str(cfg.prior._target_)) else {}
     inspect.signature(build).bind(scene=None, cache=cfg.cache_dir, **streams)
     try:
         build(scene=_ProbeScene(), cache=cfg.cache_dir, **streams)
@@ -284,6 +222,7 @@ def _check_map_size(cfg: DictConfig, scene) -> None:
 def _check_job(cfg: DictConfig, built: dict) -> None:
     """Build the cheap parts of one job's configuration; ``built`` memoises scenes, fields and folders."""
     label = "?"
+    cfg = effective(cfg)  # the trial's own planner and prior settings applied (planners.*, priors.*)
 
     def step(name, make):
         nonlocal label
@@ -295,8 +234,8 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
             if OmegaConf.is_missing(cfg[group], key):
                 raise InputError(_unset(f"{group}.{key}"))
     try:
-        step("settings", lambda: _check_settings(cfg))  # first: its messages say more (budget in s, ...)
-        _check_kinds(cfg)
+        _check_types(cfg)  # first: the schema's messages name the key and what it expects
+        step("settings", lambda: _check_settings(cfg))
 
         step("settings", lambda: trial_stem(cfg, "0" * 64))  # every part one plain file name (issue 24 item 13)
         step("sensor", lambda: instantiate(cfg.sensor))
@@ -329,7 +268,7 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         if field_key not in built:
 
             stream = trial_streams(cfg.seed, 0)["field"]
-            built[field_key] = step("field", lambda: _call(component(cfg, "field"), stream, scene=scene))
+            built[field_key] = step("field", lambda: build(component(cfg, "field"), stream, scene=scene))
     except InputError:
         raise
     except (ValueError, TypeError, HydraException, OmegaConfBaseException) as error:

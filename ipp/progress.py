@@ -34,6 +34,26 @@ STALE_NOTE = ("{n} complete trials are from another code version (ipp source cha
 
 
 
+OLDER_NOTE = ("{n} trials in results_dir were recorded before the typed config of issue 25 changed every config "
+              "hash: they are not reused (their configurations run again beside them); move them to another "
+              "folder to keep one copy of each trial")
+
+
+def older_schema_trials(results_dir: Path) -> int:
+    """How many trial files in ``results_dir`` carry no ``config_schema`` (:data:`ipp.config.CONFIG_SCHEMA`):
+    recorded before the hashes changed, so a sweep cannot recognise them as its own (only the schema footer of
+    each file is read)."""
+    if not results_dir.is_dir():
+        return 0
+    count = 0
+    for path in results_dir.glob("*.parquet"):
+        try:
+            count += "config_schema" not in records.read_metadata(path)
+        except (OSError, ValueError, KeyError, TypeError):  # a damaged or foreign file: the trial reruns anyway
+            continue
+    return count
+
+
 def _workers(config: DictConfig) -> str:
     """How the jobs run, for the first line: joblib's worker count, else the launcher's name."""
     launcher = config.hydra.launcher
@@ -168,6 +188,9 @@ class SweepProgress(Callback):
                       (results_dir, results_dir / "_aux", results_dir / "_failed") if folder.is_dir())
         if removed:
             print(f"[ipp] removed {removed} temporary files left by an interrupted run", flush=True)
+        older = older_schema_trials(results_dir)
+        if older:
+            print(f"[ipp] note: {OLDER_NOTE.format(n=older)}", file=sys.stderr, flush=True)
         sweep_dir = Path(config.hydra.sweep.dir).absolute()
         sweep_dir.mkdir(parents=True, exist_ok=True)
         state = sweep_dir / "progress.json"

@@ -10,29 +10,29 @@ How every switch composes with every option of the groups and is identified in t
 
 - Each switch is a leaf present in every composed configuration: ``sensor.noise_sim``, ``mission.*``,
   ``trajectory.*``, ``metrics.trace``, ``field.fixed`` (config.yaml merges ``fixed`` into every field's node; the
-  sweep reads it and removes it before calling the field, :data:`ipp.sweep.SWEEP_KEYS`), and ``library.kind``
+  sweep reads it and removes it before calling the field, :data:`ipp.config.SWEEP_KEYS`), and ``library.kind``
   (``library.kind=lattice`` is ``library=lattice``: that group file is the shell's with ``kind`` changed). The
   authors' file picks the library group's option (``override /library: lattice``) instead of setting the leaf,
   so that ``library=lattice`` on the command line still wins over ``protocol=paper``; :func:`leaves` reads it as
   the leaf ``library.kind``.
-- A setting of ONE option of a group (ipp's ``greedy_time``, ipp's and random's ``max_range``, coverage's
-  ``viewpoints``, spd's ``method``) is switched through config.yaml's top-level ``options`` node, which that
-  option's yaml reads by interpolation (``greedy_time: ${options.greedy_time}``). So ``options.greedy_time=authors
-  planner=ipp,coverage,random`` composes for every planner, and a plain ``planner.greedy_time=...`` still works
-  for planner=ipp alone.
-- A trial records (and hashes) only the ``options`` leaves its own settings refer to
-  (:func:`ipp.sweep.recorded_config`): a coverage trial records no ``options.greedy_time``, so switching it leaves
-  the coverage trial's configuration equal and a resumed sweep reuses it; an analysis reading the switch from the
-  records finds it absent (the trial is the same under either value).
+- A setting of ONE option of a group (ipp's ``greedy_time``, coverage's ``viewpoints``, spd's ``method``) is switched
+  by its one name in the registry of that group (:mod:`ipp.schema`): ``planners.ipp.greedy_time``,
+  ``planners.coverage.viewpoints``, ``priors.spd.method``; a setting several planners share is one switch,
+  ``planners.all.max_range`` (ipp and random). So ``planners.ipp.greedy_time=authors planner=ipp,coverage,random``
+  composes for every planner, and ``planner.greedy_time=...`` still works for planner=ipp alone.
+- A trial applies and records only its own planner's and prior's entries (:func:`ipp.config.effective`), under its
+  planner's and prior's own keys (``planner.max_range``): a coverage trial records no ``greedy_time``, so switching
+  it leaves the coverage trial's configuration equal and a resumed sweep reuses it. The old names
+  (``options.max_range``, ...: :data:`ipp.config.ALIASES`) still work on the command line, with the same hash.
 - The protocol records no name or node of its own (it only sets leaves), so equal leaves are equal
   configurations: ``protocol=authors`` has the same config hash as ``protocol=paper`` with every switch set to the
   authors' value by hand.
 
 Settings of the authors' runs that are not switches here: 90 % bands on a 5 s grid are analysis options
 (``python -m analysis.figures --level 0.9 --step 5``); the airliner's Euclidean Matérn prior
-(``prior=matern_euclidean``) and start (``scene.start=``) are a scene's own settings. ``library.kind=lattice`` and
-``options.viewpoints=ring`` need a scene with ring lattices (the tank, or ``scene=file`` with ``scene.lattice`` /
-``scene.coverage_lattice``), so ``protocol=authors`` runs on those.
+(``prior=matern_euclidean``) and start (``scene.start=``) are a scene's own settings. ``library.kind=lattice``
+and ``planners.coverage.viewpoints=ring`` need a scene with ring lattices (the tank, or ``scene=file`` with
+``scene.lattice`` / ``scene.coverage_lattice``), so ``protocol=authors`` runs on those.
 """
 
 from __future__ import annotations

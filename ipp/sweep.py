@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 from threadpoolctl import threadpool_limits
 
-from ipp import plugins
+from ipp import plugins, schema
 from ipp.cache import one_off_seconds
 from ipp.config import (
     HASH_EXCLUDED,
@@ -33,6 +33,7 @@ from ipp.config import (
     NOT_SETTINGS,
     STEM_PARTS,
     SWEEP_KEYS,
+    aliases,
     component,
     config_hash,
     input_files,
@@ -95,6 +96,10 @@ def main() -> None:
         sys.argv[1:] = plugins.with_searchpath(sys.argv[1:], folders)  # and their configs on Hydra's search path
     except plugins.PluginError as error:
         abort(error)
+    schema.register(folders)  # the registries with the plug-ins' options (planners.mine.KEY)
+    sys.argv[1:], notes = aliases(sys.argv[1:])
+    for note in dict.fromkeys(notes):
+        print(f"[ipp] note: {note}", file=sys.stderr, flush=True)
     arguments = sys.argv[1:]
     flags = [argument for argument in arguments if argument.startswith("-")]
     if all(flag in ("-m", "--multirun") for flag in flags):

@@ -9,6 +9,7 @@ printed with it.
 
 from __future__ import annotations
 
+import inspect
 import math
 import sys
 import time
@@ -22,7 +23,16 @@ from omegaconf import DictConfig, OmegaConf
 
 from ipp import plugins, records
 from ipp.cache import kill_point
-from ipp.config import NOT_SETTINGS, component, config_hash, labels, recorded_config, trial_stem
+from ipp.config import (
+    CONFIG_SCHEMA,
+    NOT_SETTINGS,
+    component,
+    config_hash,
+    effective,
+    labels,
+    recorded_config,
+    trial_stem,
+)
 from ipp.frames import frame_cap
 from ipp.map import build_prior
 from ipp.provenance import code_version, provenance
@@ -57,11 +67,23 @@ def mission_settings(cfg: DictConfig):
 
 
 
-def _call(node: DictConfig, stream: np.random.Generator, **objects):
-    """Build ``node``'s target with live objects (a Scene, a generator) that must not pass through
-    OmegaConf; a config that declares ``seed: null`` or ``rng: null`` gets the trial's stream there."""
-    streams = {key: stream for key in ("seed", "rng") if key in node}
-    return instantiate(node, _partial_=True)(**objects, **streams)
+def takes_rng(target: str) -> bool:
+    """Whether ``target`` (a field's, prior's function) declares the builder protocol's ``rng`` parameter."""
+    from hydra.utils import get_object
+
+    return "rng" in inspect.signature(get_object(target)).parameters
+
+
+def build(node: DictConfig, stream: np.random.Generator, **objects):
+    """Build ``node``'s target (a field, a prior) with live objects that must not pass through OmegaConf (the
+    scene, the cache folder). The builder protocol for randomness: a target that draws random numbers declares a
+    keyword parameter ``rng: numpy.random.Generator`` and gets ``stream``, the trial's stream for it (field: the
+    field stream, prior: the prior stream; :data:`STREAMS`); nothing else of the trial's randomness reaches it."""
+    extra = {"rng": stream} if takes_rng(str(node._target_)) else {}
+    return instantiate(node, _partial_=True)(**objects, **extra)
+
+
+_call = build  # its name before issue 25 (tests/test_priors.py, tests/test_sweep.py)
 
 
 def build_world(cfg: DictConfig, scene):
@@ -135,6 +157,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
     from ipp.fleet import fly
 
     plugins.activate_from_env()  # a worker process imports the user's plug-in modules too
+    cfg = effective(cfg)  # its own planner's and prior's registry entries applied; what it records and runs
     results_dir = Path(cfg.results_dir).expanduser().absolute()
     digest = config_hash(cfg)
     stem = trial_stem(cfg, digest)
@@ -154,9 +177,9 @@ def run_trial(cfg: DictConfig) -> Outcome:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
         # flight box: the camera's range beyond the mesh
         scene = instantiate(component(cfg, "scene"), margin=cfg.sensor.max_range)
-        truth = _call(component(cfg, "field"), streams["field"], scene=scene)
+        truth = build(component(cfg, "field"), streams["field"], scene=scene)
         map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
-        prior = build_prior(map_settings, scene, lambda: _call(component(cfg, "prior"), streams["prior"], scene=scene,
+        prior = build_prior(map_settings, scene, lambda: build(component(cfg, "prior"), streams["prior"], scene=scene,
                                                                cache=cfg.cache_dir),
                             str(cfg.prior._target_), OmegaConf.to_container(component(cfg, "prior")), cfg.cache_dir)
         world = build_world(cfg, scene)
@@ -173,7 +196,8 @@ def run_trial(cfg: DictConfig) -> Outcome:
             print(f"[ipp] warning: trial {stem}: {fallbacks} planner fallback(s), recorded as fallbacks="
                   f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
         table = records.trial_table(result.records, labels(cfg, scene.name, digest))
-        meta = {"config": recorded_config(cfg), "config_hash": digest, **provenance(version),
+        meta = {"config": recorded_config(cfg), "config_hash": digest, "config_schema": CONFIG_SCHEMA,
+                **provenance(version),
                 "not_settings": list(NOT_SETTINGS), "prior_min_eigenvalue": prior.min_eigenvalue,
                 "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
                 "status": "ok", "budget": float(cfg.budget),

@@ -33,10 +33,12 @@ import pytest
 import trimesh
 from hydra import compose, initialize_config_module
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
+from omegaconf.errors import ValidationError
 from threadpoolctl import threadpool_limits
 
-from ipp.preflight import InputError, _job_overrides, preflight
+from ipp.preflight import InputError, _describe, _job_overrides, preflight
 
 VALUES = ("abc", "-1", "0", "nan", "inf")  # a string, a negative, zero, nan, inf
 GROUPS = ("scene", "field", "prior", "sensor", "planner")
@@ -44,7 +46,6 @@ SMALL = ("trials=1", "budget=5")  # one trial, one replan: what an accepted case
 COARSE = {"scene=cylinder": ("scene.facets=400",),  # the meshes the cases start from, coarse: a case's own
           "scene=airliner": ("scene.facets=1000",)}  # scene.facets override comes after and wins
 CHEAP = {"planner": ("planner=random",), "planner=ipp": ("planner.iterations=2",)}  # planning is not the point
-STREAMS = ("seed", "rng")  # `seed: null` / `rng: null` in a group: the trial's random stream, not a setting
 NEEDS = {  # options with a mandatory file: where the test finds one (INPUTS is the folder made below)
     "scene=file": ("scene.path={INPUTS}/part.stl",),
     "field=csv": ("scene=file", "scene.path={INPUTS}/part.stl", "field.path={INPUTS}/part.csv"),
@@ -77,7 +78,7 @@ def keys(cfg: DictConfig, option: str | None) -> list[str]:
     if option is not None:
         group = option.split("=")[0]
         return [f"{group}.{key}" for key, value in cfg[group].items()
-                if key != "_target_" and key not in STREAMS and _numeric_or_null(value)]
+                if key != "_target_" and _numeric_or_null(value)]
     found = []
     for key, value in cfg.items():
         if key in (*GROUPS, "hydra"):
@@ -137,10 +138,17 @@ def workspace(tmp_path_factory, inputs):
 
 
 def _with_override(cfg: DictConfig, override: str) -> DictConfig:
-    """``cfg`` with one more command-line override, applied as Hydra applies it."""
+    """``cfg`` with one more command-line override, applied as Hydra applies it. A value the typed schema
+    rejects fails there, as Hydra's composition of the command line does (``Error merging override ...``,
+    OmegaConf's ValidationError its cause): InputError with the command's one line (``ipp.sweep.main``)."""
     (parsed,) = OverridesParser.create().parse_overrides([override])
     cfg = copy.deepcopy(cfg)
-    OmegaConf.update(cfg, parsed.key_or_group, parsed.value(), merge=True)
+    try:
+        OmegaConf.update(cfg, parsed.key_or_group, parsed.value(), merge=True)
+    except ValidationError as error:
+        composing = ConfigCompositionException(f"Error merging override {override}")
+        composing.__cause__ = error
+        raise InputError(_describe(composing)) from error
     with open_dict(cfg.hydra):
         cfg.hydra.overrides.task.append(override)
     return cfg
@@ -171,12 +179,11 @@ def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
     from ipp import provenance, sweep
 
     option, key, value = case
-    cfg = _with_override(workspace["composed"][option], f"{key}={value}")
     results = workspace["root"] / "runs" / f"{'trial' if run else 'check'}-{_id(case)}".replace("/", "_")
     results.mkdir(parents=True)
     monkeypatch.chdir(results)  # a relative folder (cache_dir=abc) lands there, not in the repository
     try:
-        preflight(cfg, built=workspace["built"])
+        preflight(_with_override(workspace["composed"][option], f"{key}={value}"), built=workspace["built"])
     except InputError as error:
         message = str(error)
         assert "\n" not in message and message.strip() == message, message
@@ -186,6 +193,7 @@ def _rejected_or_runs(case, workspace, monkeypatch, run: bool) -> None:
     if not run:
         return
     # accepted: a trial with it must run
+    cfg = _with_override(workspace["composed"][option], f"{key}={value}")
     monkeypatch.setattr(provenance, "git_sha", lambda: "test")  # no git process per case
     with open_dict(cfg):
         cfg.results_dir = str(results)

@@ -28,9 +28,17 @@ from ipp.records import read_metadata
 
 PLANNERS = ("ipp", "coverage", "random")
 TINY = ("scene.facets=400", "budget=10", "planner.iterations=2")  # iterations: ipp only (others get it removed)
-USERS = {"options.max_range": {"ipp", "random"}, "options.greedy_time": {"ipp"}, "options.viewpoints": {"coverage"},
-         "options.spd_method": {"spd"}}
-"""Which planner or prior uses each `options` switch (the others leave the configuration equal)."""
+USERS = {"planners.all.max_range": {"ipp", "random"}, "planners.ipp.greedy_time": {"ipp"},
+         "planners.coverage.viewpoints": {"coverage"}, "priors.spd.method": {"spd"}}
+"""Which planner or prior uses each registry switch (the others leave the configuration equal)."""
+
+
+def recorded_key(key: str) -> str:
+    """Where a trial records a switch: a registry key ``planners.NAME.KEY`` as its planner's ``planner.KEY``
+    (``priors.NAME.KEY``: ``prior.KEY``), every other key under its own name."""
+    node, _, rest = key.partition(".")
+    group = {"planners": "planner", "priors": "prior"}.get(node)
+    return f"{group}.{rest.partition('.')[2]}" if group else key
 
 
 @functools.cache
@@ -66,11 +74,11 @@ def test_switches_are_exactly_the_leaves_where_the_composed_protocols_differ():
             raw = [flat(OmegaConf.to_container(composed(f"protocol={p}", f"planner={planner}", f"prior={prior}")))
                    for p in ("paper", "authors")]
             assert {k for k in raw[0] if raw[0][k] != raw[1].get(k)} == set(keys), (planner, prior)
-            # resolved, a leaf also differs where an option's yaml reads a switched `options` leaf
+            # recorded, the registries are applied: a registry switch differs as its planner's or prior's leaf
             paper, authors = (flat(sweep.recorded_config(composed(f"protocol={p}", f"planner={planner}",
                                                                    f"prior={prior}"))) for p in ("paper", "authors"))
-            for key in (k for k in paper if paper[k] != authors[k] and k not in keys):
-                assert raw[0][key] in {f"${{{k}}}" for k in keys}, key
+            assert not any(k.startswith(("planners.", "priors.", "options.")) for k in paper)
+            assert {k for k in paper if paper[k] != authors[k]} <= {recorded_key(k) for k in keys}
 
 
 def test_paper_protocol_is_the_default_configuration():
@@ -101,9 +109,9 @@ def test_every_switch_composes_with_every_planner_and_prior_and_changes_the_hash
         cfg = composed(*base, f"{key}={override_value(authors)}")
         if sweep.config_hash(cfg) != sweep.config_hash(composed(*base)):
             changed.add((planner, prior))
-            assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), key) == authors
-        else:  # an option of another planner or prior: not recorded, the trial is reused
-            assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), key) is None
+            assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), recorded_key(key)) == authors
+        else:  # a setting of another planner or prior: not recorded, the trial is reused
+            assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), recorded_key(key)) != authors
     users = USERS.get(key, {*PLANNERS, "mgp", "spd"})
     assert changed == {pair for pair in pairs if users & set(pair)}
 
@@ -122,7 +130,7 @@ def test_every_switch_runs_a_smoke_trial(key, paper, authors, tmp_path):
     value = override_value(authors)
     cfg, path = _trial(tmp_path, *tiny(planner, f"prior={prior}", f"{key}={value}"))
     recorded = OmegaConf.create(read_metadata(path)["config"])
-    assert OmegaConf.select(recorded, key) == authors
+    assert OmegaConf.select(recorded, recorded_key(key)) == authors
     assert len(pd.read_parquet(path)) >= 2
 
 

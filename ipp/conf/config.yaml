@@ -1,6 +1,7 @@
 # ipp sweep: `python -m ipp.sweep planner=ipp,coverage,random` runs every combination × `trials` trials.
 # Groups: scene/ field/ prior/ sensor/ library/ planner/ protocol/ experiment/. Every paper parameter is an override.
 defaults:
+  - ipp_schema             # the typed schema (ipp.schema): every key's type and range
   - _self_
   - scene: cylinder
   - field: heat
@@ -59,13 +60,11 @@ fleet:                     # issue 16: N UAVs sharing one map (ipp.fleet); size 
   retries: 2               # replans of a plan that breaks the separation (a repeated plan ends them); then the UAV
                            # waits only as long as the conflict lasts (ipp.fleet.WAIT_STEP steps), else hovers
 
-options:                   # a setting of ONE option of a group, here so that one override (or the protocol) reaches
-                           # it in a sweep over every option: that option's yaml takes it by interpolation; a trial
-                           # records only the options its own settings use (ipp.sweep.recorded_config)
-  max_range: 16.0          # m: planner=ipp and planner=random candidates (planner.max_range; authors 12)
-  greedy_time: nfabian     # planner=ipp: Alg. 1 TIME (planner.greedy_time)
-  viewpoints: budgeted     # planner=coverage: its viewpoint set (planner.viewpoints; measured best, README)
-  spd_method: wishart      # prior=spd: how the random SPD matrix is drawn (prior.method)
+# planners.NAME.KEY=...: a setting of one planner option (NAME: ipp, coverage, random, a plug-in's), applied only to
+# that planner's trials, so one override composes with a sweep over planners; planners.all.KEY=...: every planner
+# that has KEY (planners.all.max_range: ipp and random). priors.NAME.KEY / priors.all.KEY likewise. Both nodes come
+# from the schema (ipp.schema.registry_schema: every option's settings, unset), not from this file; a trial records
+# its planner's and prior's settings as planner.* / prior.*, not the registries (ipp.config.effective).
 
 trajectory:                # §IV-D.1
   coefficients: 12         # k per segment

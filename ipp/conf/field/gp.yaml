@@ -1,7 +1,6 @@
 # A draw from the mesh GP itself (issue 16): field=gp field.lengthscale=1.83 makes a prior of another length
 # scale mis-specified. Not normalised by default: an exact draw of the prior family (σ_f², l, mean known).
 _target_: ipp.fields.gp
-seed: null              # filled with the trial's field stream
 lengthscale: null       # m; null = the prior's default ipp.priors.LENGTHSCALE (3.67 m)
 variance: null          # σ_f²; null = ipp.priors.VARIANCE (1.82)
 mean: null              # null = ipp.priors.MEAN (0.5)

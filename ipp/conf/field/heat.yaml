@@ -1,6 +1,5 @@
 # Steady heat conduction from seeded sources (stand-in for the paper's SolidWorks study).
 _target_: ipp.fields.heat
-seed: null              # filled with the trial's field stream
 sources: 3
 source_width: 2.0       # m
 conductivity: 1.0

@@ -1,7 +1,6 @@
 # A shell in the sun on cool ground: broad gradients like a real thermal study (sun-facing side warm,
 # cold base, a few sources); normalised mean ≈ 0.56, sd ≈ 0.24 on the tank (SolidWorks tank: 0.53, 0.22).
 _target_: ipp.fields.thermal
-seed: null              # filled with the trial's field stream
 sun: 1.0                # absorbed direct flux on a facet facing the sun
 sun_elevation_min: 20.0 # degrees above the horizon; seeded uniform in [min, max], azimuth uniform
 sun_elevation_max: 70.0

@@ -14,11 +14,16 @@ mission:
 trajectory:
   derivative: 2             # minimum acceleration
   enforce_limits: false     # Nfabian times, no limit check
-options:
-  max_range: 12.0           # m (the Fig. 4 script's commit; 16 later)
-  greedy_time: authors      # TIME = max(d / v_max, 5 s)
-  viewpoints: ring          # coverage: the 32-pose ring (r 10 m, heights 6/12/18/24), spiral order
-  spd_method: authors       # prior=spd: (U + Uᵀ)/2 + n·I, U uniform, scaled to the mGP trace
+planners:
+  all:
+    max_range: 12.0           # m (the Fig. 4 script's commit; 16 later)
+  ipp:
+    greedy_time: authors      # TIME = max(d / v_max, 5 s)
+  coverage:
+    viewpoints: ring          # coverage: the 32-pose ring (r 10 m, heights 6/12/18/24), spiral order
+priors:
+  spd:
+    method: authors       # prior=spd: (U + Uᵀ)/2 + n·I, U uniform, scaled to the mGP trace
 metrics:
   trace: all                # Tr(P) over all facets, the unobservable bottom included
 field:

@@ -14,11 +14,16 @@ mission:
 trajectory:
   derivative: 4             # minimum snap (§IV-D.1)
   enforce_limits: true      # segment times stretched to respect v_max / a_max
-options:
-  max_range: 16.0           # m, greedy / random candidates
-  greedy_time: nfabian      # Alg. 1 TIME = max(segment time, 1/f)
-  viewpoints: budgeted      # coverage: the floor(B·f) viewpoints imaging the most area (measured best)
-  spd_method: wishart       # prior=spd: Wishart G Gᵀ
+planners:
+  all:
+    max_range: 16.0           # m, greedy / random candidates
+  ipp:
+    greedy_time: nfabian      # Alg. 1 TIME = max(segment time, 1/f)
+  coverage:
+    viewpoints: budgeted      # coverage: the floor(B·f) viewpoints imaging the most area (measured best)
+priors:
+  spd:
+    method: wishart       # prior=spd: Wishart G Gᵀ
 metrics:
   trace: mapped             # Tr(P) over the mapped facets
 field:
