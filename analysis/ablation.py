@@ -336,7 +336,7 @@ def markdown(rows: pd.DataFrame, level: float, notes: Sequence[str] = ()) -> str
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = cli.Parser(prog="python -m analysis.ablation", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=cli.prog("ablation"), description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("table", help="the ablation table of RESULTS_DIR")
     t.add_argument("results_dir", type=Path)

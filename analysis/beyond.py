@@ -203,7 +203,7 @@ def _fleet_curves(records: pd.DataFrame, path: Path, title: str):
 @cli.command
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: 0 when it wrote the table and figures, 2 with one line on bad input."""
-    parser = cli.Parser(prog="python -m analysis.beyond", description=__doc__.splitlines()[0])
+    parser = cli.Parser(prog=cli.prog("beyond"), description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=("fleet", "learn"))
     parser.add_argument("results_dir", type=Path)
     parser.add_argument("--out", type=Path, default=None, help="folder of the table and figures (default "

@@ -380,7 +380,7 @@ def to_json(table: pd.DataFrame) -> list[dict]:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = cli.Parser(prog="python -m analysis.claims", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=cli.prog("claims"), description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
     p.add_argument("--json", type=Path, default=None, help="also write the claims as a JSON list of dicts")
     p.add_argument("--level", type=float, default=0.95, help="confidence level of the CIs (default 0.95)")

@@ -18,6 +18,12 @@ from pathlib import Path
 from . import load
 
 
+def prog(module: str) -> str:
+    """The command name in usage lines: "ipp claims" when the ``ipp`` command runs it (it sets ``sys.argv[0]``),
+    else "python -m analysis.claims"."""
+    return sys.argv[0] if sys.argv[0].startswith("ipp ") else f"python -m analysis.{module}"
+
+
 class InputError(ValueError):
     """Bad input for an analysis command (reported as one line, exit 2)."""
 

@@ -110,7 +110,7 @@ def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -
 @cli.command
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point: 0 when it compared, 2 with one line on bad input."""
-    parser = cli.Parser(prog="python -m analysis.dispatch", description=__doc__.splitlines()[0])
+    parser = cli.Parser(prog=cli.prog("dispatch"), description=__doc__.splitlines()[0])
     parser.add_argument("a", type=Path)
     parser.add_argument("b", type=Path)
     parser.add_argument("--times", type=float, nargs="+", default=[30.0, 60.0, 120.0])

@@ -357,7 +357,7 @@ def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], l
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = cli.Parser(prog="python -m analysis.figures", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=cli.prog("figures"), description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
     p.add_argument("--out", type=Path, default=None, help="output folder (default RESULTS_DIR/_figures)")
     p.add_argument("--times", type=float, nargs="+", default=list(stats.DEFAULT_TIMES),

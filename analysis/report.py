@@ -297,7 +297,7 @@ def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = sta
 @cli.command
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: 0 when it wrote the report, 2 with one line on bad input."""
-    p = cli.Parser(prog="python -m analysis.report", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=cli.prog("report"), description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path)
     p.add_argument("--out", type=Path, required=True, help="report folder (index.html, viewers, plotly.min.js)")
     p.add_argument("--times", type=float, nargs="+", default=list(stats.DEFAULT_TIMES))

@@ -361,7 +361,7 @@ def write_text(path: Path, text: str) -> None:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = cli.Parser(prog="python -m analysis.view", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=cli.prog("view"), description=__doc__.splitlines()[0])
     p.add_argument("results_dir", type=Path, help="the sweep's RESULTS_DIR")
     p.add_argument("--stem", help="the trial file's name without .parquet")
     p.add_argument("--planner", help="with --trial: the trial of this planner")
