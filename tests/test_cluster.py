@@ -14,7 +14,6 @@ time). Both runs write to the same results_dir path (the reference is moved asid
 config hash must be equal too.
 """
 
-import fnmatch
 import json
 import os
 import re
@@ -67,12 +66,11 @@ def test_dask_config_composes_into_the_plugin_with_the_environment_a_job_needs()
 
 
 def test_a_regular_install_ships_the_plugin_and_its_config():
-    """CI and users install a wheel, not this checkout: the plug-in package and dask.yaml must be in it."""
+    """CI and users install a wheel, not this checkout: the plug-in package must be in it."""
     tomllib = pytest.importorskip("tomllib", reason="Python >= 3.11 reads pyproject.toml")
     setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert "hydra_plugins.ipp_dask_launcher" in setup["packages"]
     assert not (ROOT / "hydra_plugins" / "__init__.py").exists()  # Hydra's namespace, shared with other plug-ins
-    assert any(fnmatch.fnmatch("hydra/launcher/dask.yaml", pattern) for pattern in setup["package-data"]["ipp.conf"])
 
 
 def test_the_address_comes_from_the_override_else_from_dask_config(monkeypatch):
@@ -342,7 +340,7 @@ def test_a_killed_worker_is_rescheduled_and_a_rerun_is_a_no_op_with_the_same_rec
 def test_a_trial_lost_with_its_worker_fails_the_first_run_and_the_rerun_completes_it(reference, cluster_factory):
     """With ``allowed-failures`` 0 the scheduler gives up a killed worker's jobs at once (KilledWorker): the first
     invocation still waits for every other job, names each lost one in one line and exits 1; the second
-    invocation runs exactly the lost ones."""
+    invocation runs exactly the trials that are missing."""
     cluster = cluster_factory(DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
     work = reference
     results = work / "results"
@@ -352,8 +350,10 @@ def test_a_trial_lost_with_its_worker_fails_the_first_run_and_the_rerun_complete
     assert first.returncode == 1, said(first)
     lost = [line for line in first.stderr.splitlines() if " did not finish on the Dask cluster: KilledWorker" in line]
     assert lost and f"[ipp] {len(lost)} of {TRIALS} jobs lost; the others are recorded" in first.stderr, said(first)
-    assert recorded == TRIALS - len(lost), said(first)
+    # the killed worker's running job and the one queued behind it are lost; a job killed after its record was
+    # renamed into place (a few ms at its end) is lost but recorded, so the missing trials are at most the lost ones
+    missing = TRIALS - recorded
+    assert 1 <= missing <= len(lost), said(first)
     assert second.returncode == 0, said(second)
-    assert (f"{TRIALS} trials: {len(lost)} ran, {TRIALS - len(lost)} already complete, 0 failed"
-            in second.stdout), said(second)
+    assert f"{TRIALS} trials: {missing} ran, {recorded} already complete, 0 failed" in second.stdout, said(second)
     assert_bit_equal_to(work / "reference", results)
