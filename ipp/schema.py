@@ -380,7 +380,7 @@ def option_schema(path: Path) -> type:
         typed = {}
     names = [*typed, *(k for k in keys if k not in typed)]
     specs = [(name, typed.get(name, Any), field(default=MISSING)) for name in names]
-    return dataclasses.make_dataclass(f"{path.parent.name}_{path.stem}_entry", specs)
+    return _dynamic(f"{path.parent.name}_{path.stem}_entry", specs)
 
 
 def registry_schema(group: str, folders=()) -> type:
@@ -392,13 +392,33 @@ def registry_schema(group: str, folders=()) -> type:
     for entry in entries.values():
         for spec in dataclasses.fields(entry):
             shared[spec.name] = spec.type if shared.get(spec.name, spec.type) == spec.type else Any
-    specs = [(SHARED, _entry(f"{group}_{SHARED}", shared), None)]
-    specs += [(name, entry, None) for name, entry in sorted(entries.items())]
-    return dataclasses.make_dataclass(f"{group}_registry", [(n, t, field(default_factory=t)) for n, t, _ in specs])
+    shared_entry = _dynamic(f"{group}_{SHARED}", [(k, t, field(default=MISSING)) for k, t in shared.items()])
+    specs = [(SHARED, shared_entry), *sorted(entries.items())]
+    return _dynamic(f"{group}_registry", [(n, t, field(default_factory=t)) for n, t in specs])
 
 
-def _entry(name: str, types_: dict) -> type:
-    return dataclasses.make_dataclass(name, [(k, t, field(default=MISSING)) for k, t in types_.items()])
+_DYNAMIC: dict[str, type] = {}  # the schema classes register() made, by name: module attributes (__getattr__)
+
+
+def _dynamic(name: str, specs: list, bases: tuple = ()) -> type:
+    """A dataclass made at run time that pickles by reference like a module-level one (a composed config holds
+    its schema's classes; joblib's, submitit's or a cluster's workers unpickle it): named ``ipp.schema.<name>``,
+    found again by :func:`__getattr__`."""
+    made = dataclasses.make_dataclass(name, specs, bases=bases)
+    made.__module__ = __name__
+    _DYNAMIC[name] = made
+    return made
+
+
+def __getattr__(name: str) -> type:
+    """A class of the registered schema (see :func:`_dynamic`); in a fresh worker process, registering first."""
+    if name.startswith("__"):
+        raise AttributeError(name)
+    if name not in _DYNAMIC:
+        register()
+    if name not in _DYNAMIC:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _DYNAMIC[name]
 
 
 _REGISTERED: dict[str, type] = {}  # registry node -> its schema, as last registered
@@ -432,6 +452,6 @@ def register(folders=None) -> None:
         folders = plugins.validate(plugins.parse(os.environ.get(plugins.ENV, "")))
     registries = {node: registry_schema(group, tuple(folders)) for group, node in REGISTRIES.items()}
     _REGISTERED.update(registries)
-    top = dataclasses.make_dataclass("Config", [(node, schema, field(default_factory=schema))
-                                                for node, schema in registries.items()], bases=(Settings,))
+    top = _dynamic("Config", [(node, schema, field(default_factory=schema)) for node, schema in registries.items()],
+                   bases=(Settings,))
     ConfigStore.instance().store(name=SCHEMA, node=top)
