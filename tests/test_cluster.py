@@ -95,10 +95,15 @@ def test_bad_launcher_settings_end_the_command_in_one_line_with_status_2(tmp_pat
     import dask
 
     cfg = composed("hydra/launcher=dask", f"results_dir={tmp_path}")
-    bad = ((plugin.DaskLauncher(connect_timeout_s=0), "hydra.launcher.connect_timeout_s=0, expected a positive"),
-           (plugin.DaskLauncher(), NO_ADDRESS))
-    for launcher, expected in bad:
-        launcher.setup(hydra_context=object(), task_function=print, config=cfg)
+    given = plugin.DaskLauncher(scheduler="tcp://head:8786")
+    bad = ((plugin.DaskLauncher(connect_timeout_s=0), cfg, "hydra.launcher.connect_timeout_s=0, expected a positive"),
+           (plugin.DaskLauncher(), cfg, NO_ADDRESS),
+           (given, composed("hydra/launcher=dask", "results_dir=results"),
+            "results_dir=results is a relative path, expected an absolute path that every Dask worker sees"),
+           (given, composed("hydra/launcher=dask", f"results_dir={tmp_path}", "cache_dir=cache"),
+            "cache_dir=cache is a relative path"))
+    for launcher, config, expected in bad:
+        launcher.setup(hydra_context=object(), task_function=print, config=config)
         with dask.config.set({"scheduler-address": None}), pytest.raises(SystemExit) as stop:
             launcher.launch([["trial=0"]], initial_job_idx=0)
         assert stop.value.code == 2

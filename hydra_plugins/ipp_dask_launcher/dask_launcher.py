@@ -37,6 +37,7 @@ log = logging.getLogger(__name__)
 FORWARDED = ("IPP_SWEEP_PROGRESS", "IPP_PLUGINS")
 """Environment variables a job needs from the launching process (Dask workers are started on their own and
 inherit nothing from it): the sweep's progress file (``ipp.sweep``) and the plug-in folders (``ipp.plugins``)."""
+PATHS = ("results_dir", "cache_dir")  # where the trials write and cache: the same folder for every worker
 EXIT_BAD_INPUT, EXIT_FAILED = 2, 1  # as ipp.sweep: bad input (nothing ran) | some job did not finish
 
 
@@ -109,6 +110,7 @@ class DaskLauncher(Launcher):
         assert self.config is not None and self.task_function is not None and self.hydra_context is not None
         try:
             address = self.address()  # settings first: nothing is set up for a command that cannot run
+            self.check_paths()
             configure_log(self.config.hydra.hydra_logging, self.config.hydra.verbose)
             Path(str(self.config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
             with self.connect(address) as client:
@@ -134,6 +136,15 @@ class DaskLauncher(Launcher):
             raise LaunchError("hydra.launcher.scheduler=null and DASK_SCHEDULER_ADDRESS is unset, expected the "
                               "address of a running Dask scheduler, e.g. hydra.launcher.scheduler=tcp://head:8786")
         return str(address)
+
+    def check_paths(self) -> None:
+        """``results_dir`` and ``cache_dir`` (if set) must be absolute: a worker would resolve a relative path
+        against its own working folder, on its own node (records scattered over the workers, never resumed)."""
+        for key in PATHS:
+            value = self.config.get(key)
+            if value is not None and not Path(str(value)).is_absolute():
+                raise LaunchError(f"{key}={value} is a relative path, expected an absolute path that every Dask "
+                                  "worker sees (a worker resolves a relative one against its own working folder)")
 
     def connect(self, address: str):
         """A client of the scheduler at ``address`` with at least one worker, every worker one thread running

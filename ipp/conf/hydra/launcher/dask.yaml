@@ -4,7 +4,7 @@
 #   dask worker tcp://head:8786 --nthreads 1 --nworkers N   # on every node, in the same environment as ipp
 #   python -m ipp.sweep hydra/launcher=dask hydra.launcher.scheduler=tcp://head:8786 \
 #       results_dir=/shared/results cache_dir=/shared/cache planner=ipp,coverage,random
-# results_dir and cache_dir must be on storage every worker sees, under the same path. A worker that dies
+# results_dir and cache_dir: absolute paths on storage every worker sees, under the same path. A worker that dies
 # mid-trial: its trial is rescheduled on another worker; a rerun of the same command runs anything left.
 defaults:
   - dask_distributed
