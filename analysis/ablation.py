@@ -168,11 +168,32 @@ def read_manifest(results_dir: str | Path) -> list[Switch]:
 _MISSING = object()
 
 
+REGISTRIES = {"planners": "planner", "priors": "prior"}
+"""Override keys ``planners.NAME.KEY`` / ``priors.NAME.KEY`` (the sweep's per-component settings; NAME ``all``: every
+component that has KEY) → the config group whose node a trial records them in (``planner.KEY``)."""
+
+
+def recorded_key(choices: dict[str, str], key: str) -> str | None:
+    """The dotted setting under which a trial records override ``key``: ``planners.ipp.greedy_time`` →
+    ``planner.greedy_time`` for an ipp trial, None for a trial of another planner (the setting is not its own);
+    ``planners.all.max_range`` → ``planner.max_range`` for every trial; any other key as it is."""
+    root, _, rest = key.partition(".")
+    name, _, leaf = rest.partition(".")
+    if root not in REGISTRIES or not leaf:
+        return key
+    group = REGISTRIES[root]
+    return f"{group}.{leaf}" if name in ("all", choices.get(group)) else None
+
+
 def recorded(flat: dict[str, str], choices: dict[str, str], key: str) -> object:
     """The value a trial recorded for an override key: a config-group choice (CHOICES column) or a leaf setting
-    (decoded JSON); _MISSING when the trial has no such setting. InputError for a key that names a config node."""
+    (decoded JSON; a ``planners.NAME.KEY`` key by :func:`recorded_key`); _MISSING when the trial has no such
+    setting. InputError for a key that names a config node."""
     if key in load.CHOICES:
         return choices[key]
+    key = recorded_key(choices, key)
+    if key is None:
+        return _MISSING
     if key in flat:
         return json.loads(flat[key])
     if any(k.startswith(f"{key}.") for k in flat):

@@ -658,3 +658,49 @@ def test_trials_without_a_recorded_config_are_flagged(tmp_path, capsys):
     records = load.load_results(root)
     assert "warning: 4 trials record no config: grouped by their config_hash, never paired" in capsys.readouterr().err
     assert len(stats.paired_differences(stats.trial_values(records, [30.0]))) == 0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the arms of a comparison (analysis.arms) and the commands' convention (analysis.cli)
+# ---------------------------------------------------------------------------------------------------------
+
+
+def test_arms_order_pairs_and_colours_are_the_built_ins_then_sorted_names():
+    from analysis import arms
+
+    names = ["zeta", "random", "ipp", "alpha", "coverage", "ipp"]
+    assert arms.order(names, "planner") == ["ipp", "coverage", "random", "alpha", "zeta"]
+    assert arms.order(["spd", "mine", "mgp", "lbmatern", "identity"], "prior") == [
+        "mgp", "identity", "spd", "lbmatern", "mine"]
+    pairs = arms.pairs(names, "planner")
+    assert len(pairs) == 5 * 4 // 2 and pairs[:3] == [("ipp", "coverage"), ("ipp", "random"), ("ipp", "alpha")]
+    assert pairs[-1] == ("alpha", "zeta") and len(set(pairs)) == len(pairs)
+    # built-ins keep the colours the figures always gave them, whatever else a figure holds; others take C4, C5, ...
+    for figure in (["ipp", "coverage", "random"], names, ["random", "zeta"]):
+        assert [arms.color_index(n, figure, "planner") for n in ("ipp", "coverage", "random")] == [0, 1, 2]
+    assert [arms.color_index(n, names, "planner") for n in ("alpha", "zeta")] == [4, 5]
+    assert arms.color_index("zeta", ["random", "zeta"], "planner") == 4
+    assert arms.color_index("mgp", names, "prior") == 0 and arms.color_index("lbmatern", [], "prior") == 3
+    with pytest.raises(ValueError, match="by='fleet', expected one of planner, prior"):
+        arms.order(names, "fleet")
+
+
+COMMANDS = {"figures": ["{missing}"], "claims": ["{missing}"], "report": ["{missing}", "--out", "{tmp}/r"],
+            "view": ["{missing}", "--stem", "x", "--out", "{tmp}/v.html"], "ablation": ["table", "{missing}"],
+            "beyond": ["fleet", "{missing}"], "dispatch": ["{missing}", "{missing}"]}
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_command_is_main_argv_returning_0_on_help_and_2_with_one_line(name, tmp_path, capsys):
+    """`ipp <command>` calls <module>.main(argv) in-process: --help returns 0 (no SystemExit), bad input returns 2
+    with one `error:` line on stderr — a missing results folder, and an unknown option."""
+    import importlib
+
+    main = importlib.import_module(f"analysis.{name}").main
+    assert main(["--help"]) == 0
+    assert "usage: python -m analysis." + name in capsys.readouterr().out
+    args = [a.format(missing=tmp_path / "missing", tmp=tmp_path) for a in COMMANDS[name]]
+    for argv in (args, [*args, "--no-such-option"]):
+        assert main(argv) == 2
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert line.startswith("error: "), line

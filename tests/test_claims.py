@@ -19,13 +19,14 @@ import pyarrow.parquet as pq
 import pytest
 from scipy import stats as sps
 
-from analysis import ablation, claims, figures, load
+from analysis import ablation, claims, figures, load, report, stats
 
 REPO = Path(__file__).resolve().parents[1]
 BUDGET, TRIALS, SEED = 120.0, 5, 7
 TIMES = np.arange(0.0, BUDGET + 1e-9, 10.0)  # one record every 10 s
 NOISE = np.array([0.1, -0.2, 0.3, 0.0, -0.1])  # ipp's per-trial Tr(P) offset: ipp − coverage = NOISE − 10
 TIE = np.array([0.01, -0.01, 0.02, -0.02, 0.0])  # coverage's RMSE offset: ipp − coverage RMSE = −TIE, mean 0
+MINE = "nearest"  # a planner that is not built in (a user's plug-in): compared like the built-ins
 
 
 def write_parquet(path, df, meta):
@@ -44,6 +45,8 @@ def curves(planner, prior, k):
         trace, rmse = trace - NOISE[k] + 10.0, rmse + TIE[k]
     elif planner == "random":
         trace, rmse = trace - 20.0 + 0.5 * NOISE[k] ** 2, 0.35 + 0.001 * t
+    elif planner == MINE:  # a user's planner: 5 below ipp in Tr(P) (noisy), 0.02 above it in RMSE
+        trace, rmse = trace - 5.0 + 10.0 * TIE[k], rmse + 0.02
     if prior == "identity":
         rmse = rmse + 0.03
     elif prior == "spd":
@@ -55,7 +58,7 @@ def records(planner, prior, k, field="heat", experiment="planners"):
     trace, rmse = curves(planner, prior, k)
     return pd.DataFrame({"experiment": experiment, "scene": "cylinder", "field": field, "prior": prior,
                          "planner": planner, "trial": np.int64(k), "seed": np.int64(SEED), "t": TIMES,
-                         "trace": trace, "rmse": rmse})
+                         "trace": trace, "rmse": rmse, "clearance": 2.0})
 
 
 def meta(planner, prior, k, budget=BUDGET, extra=None):
@@ -250,6 +253,72 @@ def test_figures_write_claims_md(results, tmp_path):
     assert "| holds | Fig.4 | ipp < coverage | Tr(P) | @30 s |" in text
 
 
+def hand_verdict(mean, half):
+    return "holds" if mean + half < 0 else "fails" if mean - half > 0 else "inconclusive"
+
+
+@pytest.fixture(scope="module")
+def four(tmp_path_factory):
+    """The three built-ins and a user's planner (MINE), one prior."""
+    arms = (("ipp", "mgp"), ("coverage", "mgp"), ("random", "mgp"), (MINE, "mgp"))
+    return build(tmp_path_factory.mktemp("four") / "r", arms=arms)
+
+
+def test_a_fourth_planner_gets_paired_claims_with_the_built_ins(four):
+    """Issue 25 item 1: claims compare every planner in a folder with every other. The user's planner sorts after
+    the built-ins, so each built-in is the claimed-lower arm: "ipp < nearest" fails (nearest is 5 lower in Tr(P)),
+    and holds in RMSE (nearest is 0.02 higher). Values, half-widths and verdicts from the curves by hand."""
+    table = claims.evaluate(load.load_results(four))[0]
+    fig4 = table[table["figure"] == "Fig.4"]
+    assert sorted(set(fig4["claim"])) == sorted(f"{a} < {b}" for a, b in [
+        ("ipp", "coverage"), ("ipp", "random"), ("coverage", "random"), ("ipp", MINE), ("coverage", MINE),
+        ("random", MINE)])
+    at = list(TIMES).index(30.0)
+    for rival in ("ipp", "coverage", "random"):
+        for metric, column in (("trace", 0), ("rmse", 1)):
+            d = np.array([curves(rival, "mgp", k)[column][at] - curves(MINE, "mgp", k)[column][at]
+                          for k in range(TRIALS)])
+            row = pick(table, "Fig.4", f"{rival} < {MINE}", metric, "value", 30.0)
+            assert row["n"] == TRIALS and row["mean"] == pytest.approx(d.mean(), abs=1e-12)
+            assert row["half"] == pytest.approx(t_half(d), rel=1e-9, abs=1e-12)
+            assert row["verdict"] == hand_verdict(d.mean(), t_half(d)) and row["baseline"] == MINE
+    assert pick(table, "Fig.4", f"ipp < {MINE}", "trace", "value", 30.0)["verdict"] == "fails"
+    assert pick(table, "Fig.4", f"ipp < {MINE}", "rmse", "value", 30.0)["verdict"] == "holds"
+    assert pick(table, "Fig.8", f"{MINE} falls", "rmse", "change")["n"] == TRIALS
+    # the built-ins' claims first, in the paper's order, then the pairs with the user's planner
+    order = list(dict.fromkeys(claims.lines(table[table["figure"] == "Fig.4"])))
+    claimed = [" ".join(x.split()[2:5]) for x in order]
+    assert list(dict.fromkeys(claimed)) == ["ipp < coverage", "ipp < random", f"ipp < {MINE}", "coverage < random",
+                                            f"coverage < {MINE}", f"random < {MINE}"]
+
+
+def test_a_fourth_planner_gets_summary_rows_figure_colour_and_report_section(four, tmp_path):
+    records = load.load_results(four)
+    summary = stats.summary_table(records, [30.0])
+    pairs = summary[summary["baseline"] != ""]
+    assert set(zip(pairs["planner"], pairs["baseline"], strict=True)) == {
+        ("ipp", "coverage"), ("ipp", "random"), ("coverage", "random"), ("ipp", MINE), ("coverage", MINE),
+        ("random", MINE)}
+    row = pairs[(pairs["planner"] == "random") & (pairs["baseline"] == MINE) & (pairs["metric"] == "trace")
+                & (pairs["stat"] == "value")].iloc[0]
+    at = list(TIMES).index(30.0)
+    d = np.array([curves("random", "mgp", k)[0][at] - curves(MINE, "mgp", k)[0][at] for k in range(TRIALS)])
+    assert row["mean"] == pytest.approx(d.mean(), abs=1e-12) and row["n"] == TRIALS
+    assert f"| mgp | random | {MINE} |" in stats.summary_markdown(summary).replace("| mgp | random |  |", "")
+    # only --reference restricts the pairs (the old command line keeps its old table)
+    old = stats.summary_table(records, [30.0], reference="ipp", baselines=["coverage", "random"])
+    assert set(old.loc[old["baseline"] != "", "baseline"]) == {"coverage", "random"}
+    bands = stats.band(stats.resample(records))
+    ((_, fig, _),) = figures.curve_figures(bands, records, "planner")
+    colours = {line.get_label().split(" (")[0]: line.get_color() for line in fig.axes[0].get_lines()}
+    assert colours == {"IPP": "C0", "coverage": "C1", "random": "C2", MINE: "C4"}  # built-ins keep theirs
+    out = tmp_path / "report"
+    index = report.build(four, out, times=[30.0])
+    page = index.read_text()
+    assert f"ipp &lt; {MINE}" in page and f"random &lt; {MINE}" in page  # the claims section
+    assert f"ipp − {MINE} (n=5)" in page and f"coverage − {MINE} (n=5)" in page  # the paired-difference curves
+
+
 # ---------------------------------------------------------------------------------------------------------
 # the ablation
 # ---------------------------------------------------------------------------------------------------------
@@ -311,13 +380,13 @@ CONFIGS = {"A": (("authors", 2, "authors"), -10.0), "P": (("paper", 4, "nfabian"
            "A1": (("paper", 2, "authors"), 10.0), "P2": (("paper", 2, "nfabian"), -5.0)}
 
 
-def ablation_results(root):
+def ablation_results(root, planners=("ipp", "coverage", "random"), switches=SWITCHES):
     """The trials of CONFIGS; A1 and P2 differ only in ipp's greedy_time, so (as the sweep's resume would) their
-    coverage and random trials are written once."""
+    coverage and random (and MINE) trials are written once. MINE's Tr(P) is 90."""
     root.mkdir(parents=True)
     written = set()
     for name, ((noise, derivative, greedy), offset) in CONFIGS.items():
-        for planner in ("ipp", "coverage", "random"):
+        for planner in planners:
             if planner != "ipp" and (planner, noise, derivative) in written:
                 continue
             written.add((planner, noise, derivative))
@@ -331,10 +400,12 @@ def ablation_results(root):
                     df["trace"] = 100.0 + offset + NOISE[k]
                 elif planner == "coverage":
                     df["trace"] = 100.0
-                else:
+                elif planner == "random":
                     df["trace"] = 80.0
+                else:
+                    df["trace"] = 90.0
                 write_parquet(root / f"{name}-{planner}-t{k}.parquet", df, m)
-    ablation.write_manifest(root, SWITCHES, [], [])
+    ablation.write_manifest(root, switches, [], [])
     return root
 
 
@@ -374,6 +445,49 @@ def test_ablation_table(tmp_path):
     assert set(pairs["label"]) == labels and np.allclose(pairs["mean"], 20.0) and (pairs["direction"] == 1).all()
     authors = [x.split(" | ")[1] for x in text.splitlines() if x.startswith("| authors | ")]
     assert authors == ["ipp − coverage", "ipp − random", "coverage − random"]
+
+
+def test_ablation_compares_a_fourth_planner_with_every_other(tmp_path):
+    """Every pair of planners in every configuration, the user's planner after the built-ins: ipp − nearest is
+    offset + 10 + NOISE (authors: −10 + 10), coverage − nearest 10, random − nearest −10."""
+    root = ablation_results(tmp_path / "r", planners=("ipp", "coverage", "random", MINE))
+    rows, _ = ablation.table(load.load_results(root), load.load_metadata(root), ablation.read_manifest(root))
+    authors = rows[(rows["label"] == "authors") & (rows["metric"] == "trace") & (rows["t"] == 30.0)]
+    got = {(r.planner, r.baseline): r.mean for r in authors.itertuples()}
+    assert got == pytest.approx({("ipp", "coverage"): -10 + NOISE.mean(), ("ipp", "random"): 10 + NOISE.mean(),
+                                 ("coverage", "random"): 20.0, ("ipp", MINE): NOISE.mean(), ("coverage", MINE): 10.0,
+                                 ("random", MINE): -10.0})
+    flipped = rows[(rows["label"] == "authors + sensor.noise_sim=paper") & (rows["planner"] == "ipp")
+                   & (rows["baseline"] == MINE) & (rows["metric"] == "trace") & (rows["t"] == 30.0)].iloc[0]
+    assert flipped["mean"] == pytest.approx(20 + NOISE.mean()) and flipped["changed"]  # ≈ → >
+    lines = ablation.markdown(rows, 0.95).splitlines()
+    assert [x.split(" | ")[1] for x in lines if x.startswith("| authors | ")] == [
+        "ipp − coverage", "ipp − random", f"ipp − {MINE}", "coverage − random", f"coverage − {MINE}",
+        f"random − {MINE}"]
+    # an ipp-only switch changes no pair without ipp: those rows are not repeated under it
+    greedy = rows[rows["label"] == "paper + trajectory.derivative=2"]
+    assert {p for p in zip(greedy["planner"], greedy["baseline"], strict=True)} >= {("coverage", MINE)}
+    only_ipp = rows[rows["label"].str.contains("greedy_time")]
+    assert only_ipp.empty or (only_ipp["planner"] == "ipp").all()
+
+
+def test_ablation_reads_the_registry_names_of_planner_settings(tmp_path):
+    """The sweep's one name per planner setting (planners.NAME.KEY; planners.all.KEY for every planner that has it)
+    is recorded as planner.KEY by a trial of that planner: the table is the same as with the recorded key."""
+    by_key = ablation_results(tmp_path / "a")
+    registry = [(k.replace("planner.", "planners.ipp."), p, a) for k, p, a in SWITCHES]
+    by_name = ablation_results(tmp_path / "b", switches=registry)
+    everyone = ablation_results(tmp_path / "c", switches=[(k.replace("planner.", "planners.all."), p, a)
+                                                          for k, p, a in SWITCHES])
+    tables = [ablation.table(load.load_results(r), load.load_metadata(r), ablation.read_manifest(r))[0]
+              for r in (by_key, by_name, everyone)]
+    for other in tables[1:]:
+        pd.testing.assert_frame_equal(tables[0].drop(columns=["label", "key"]), other.drop(columns=["label", "key"]))
+    assert ablation.recorded_key({"planner": "coverage"}, "planners.ipp.greedy_time") is None
+    assert ablation.recorded_key({"planner": "ipp"}, "planners.ipp.greedy_time") == "planner.greedy_time"
+    assert ablation.recorded_key({"prior": "spd"}, "priors.spd.method") == "prior.method"
+    assert ablation.recorded_key({"planner": "random"}, "planners.all.max_range") == "planner.max_range"
+    assert ablation.recorded_key({}, "sensor.noise_sim") == "sensor.noise_sim"
 
 
 def test_ablation_cli(tmp_path):
