@@ -12,5 +12,5 @@ source "$here/sweep.sh"
 # Some trials failed (status 1): the table still shows the others, with their n; the status stays 1.
 allow_failed_trials python "$here/ablation.py" "$@"
 for arg in "$@"; do [[ $arg == --dry-run ]] && exit "$status"; done
-python -m analysis.ablation table "$out" --out "$out/ablation.md"
+ipp ablation table "$out" --out "$out/ablation.md"
 exit "$status"

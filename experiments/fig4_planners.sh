@@ -5,5 +5,5 @@ set -euo pipefail
 source "$(dirname "$0")/sweep.sh"
 out=${1:-results/fig4}
 sweep experiment=planners results_dir="$out" "${@:2}"
-python -m analysis.figures "$out" --out "$out/_figures"
+ipp figures "$out" --out "$out/_figures"
 exit $status

@@ -5,5 +5,5 @@ set -euo pipefail
 source "$(dirname "$0")/sweep.sh"
 out=${1:-results/fig8}
 sweep experiment=airliner results_dir="$out" "${@:2}"
-python -m analysis.figures "$out" --out "$out/_figures" --times 60 120 240
+ipp figures "$out" --out "$out/_figures" --times 60 120 240
 exit $status

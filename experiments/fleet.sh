@@ -29,8 +29,8 @@ for scene in $scenes; do
     # the same budget per UAV: N = 2, 3 with B each (N = 1 with B is the run above)
     sweep experiment_name=fleet scene="$scene" planner="$planners" fleet.size=2,3 budget="$budget" \
         trials="$per_uav_trials" results_dir="$dir" "${@:5}"
-    python -m analysis.figures "$dir" --out "$dir/_figures"
-    python -m analysis.beyond fleet "$dir" --out "$dir/_figures"
-    python -m analysis.claims "$dir" --json "$dir/_figures/claims.json"
+    ipp figures "$dir" --out "$dir/_figures"
+    ipp beyond fleet "$dir" --out "$dir/_figures"
+    ipp claims "$dir" --json "$dir/_figures/claims.json"
 done
 exit $status

@@ -15,7 +15,7 @@ trials=${2:-30}
 truths=${LEARN_TRUTHS:-1.8346483338096222,2.8294145212178408,3.6692966676192444,4.758489056317774,7.338593335238489}
 sweep experiment_name=learn planner=ipp field=gp field.lengthscale="$truths" prior.learn=false,true \
     trials="$trials" results_dir="$out" "${@:3}"
-python -m analysis.figures "$out" --out "$out/_figures"
-python -m analysis.beyond learn "$out" --out "$out/_figures"
-python -m analysis.claims "$out" --json "$out/_figures/claims.json"
+ipp figures "$out" --out "$out/_figures"
+ipp beyond learn "$out" --out "$out/_figures"
+ipp claims "$out" --json "$out/_figures/claims.json"
 exit $status

@@ -12,6 +12,6 @@ here=$(dirname "$0")
 tank="$root/tank"
 sweep experiment=planners experiment_name=tank results_dir="$tank" "${@:2}"
 sweep experiment=priors experiment_name=tank results_dir="$tank" "${@:2}"
-python -m analysis.figures "$tank" --out "$tank/_figures"
+ipp figures "$tank" --out "$tank/_figures"
 allow_failed_trials "$here/fig8_airliner.sh" "$root/fig8" "${@:2}"
 exit $status

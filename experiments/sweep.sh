@@ -3,4 +3,4 @@
 # recipe at once with that code, before anything is drawn.
 status=0
 allow_failed_trials() { "$@" || { local s=$?; [ "$s" -eq 1 ] || exit "$s"; status=1; }; }
-sweep() { allow_failed_trials python -m ipp.sweep "$@"; }
+sweep() { allow_failed_trials ipp sweep "$@"; }  # the ipp command (pip install -e .): works from any folder

@@ -66,8 +66,7 @@ HELPS = [(name,) for name in cli.COMMANDS] + [tuple(pair) for pair in cli.SUBCOM
 @pytest.mark.parametrize("words", HELPS, ids=" ".join)
 def test_every_command_has_help_from_any_folder(words, tmp_path):
     command, _ = cli.resolve(words[0], list(words[1:]))
-    if not _module_exists(command.module):
-        pytest.skip(f"{command.module} is not installed yet (ANALYSIS installs analysis/ as ipp_analysis)")
+    assert _module_exists(command.module), f"{command.module} is not installed (pip install -e . in the repository)"
     done = ipp(*words, "--help", cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "usage" in done.stdout.lower() or "== Configuration groups ==" in done.stdout  # argparse's, or Hydra's page
@@ -163,3 +162,20 @@ def test_python_m_ipp_is_the_same_command(tmp_path):
     done = subprocess.run([sys.executable, "-m", "ipp", "--help"], cwd=tmp_path, capture_output=True, text=True,
                           timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert done.returncode == 0 and done.stdout.strip() == cli.usage()
+
+
+ANALYSIS_CALLS = {"figures": ["{d}", "--out", "{o}"], "claims": ["{d}"], "report": ["{d}", "--out", "{o}"],
+                  "view": ["{d}", "--planner", "ipp", "--trial", "0", "--out", "{o}/trial.html"],
+                  "ablation": ["table", "{d}", "--out", "{o}/ablation.md"], "beyond": ["fleet", "{d}"],
+                  "dispatch": ["{d}", "{d}"]}
+
+
+@pytest.mark.parametrize("name", list(ANALYSIS_CALLS))
+def test_analysis_commands_pass_bad_input_through_as_2_from_any_folder(name, tmp_path):
+    """A well-formed call on a results folder that does not exist: one line naming it, exit 2, nothing written."""
+    missing = tmp_path / "no_results"
+    arguments = [a.format(d=missing, o=tmp_path / "out") for a in ANALYSIS_CALLS[name]]
+    done = ipp(name, *arguments, cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, (done.returncode, done.stderr[-1000:])
+    assert done.stderr.startswith("error: ") and str(missing) in done.stderr
+    assert not list(tmp_path.iterdir())
