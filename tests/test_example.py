@@ -99,14 +99,15 @@ def test_bad_settings_are_one_line_errors(setting):
 
 
 def _section(page: str, heading: str) -> str:
-    match = re.search(rf'<h2 id="{heading.lower()}">{heading}</h2>(.*?)(<h2 |</body>)', page, re.S)
+    slug = heading.lower().replace(" ", "-")
+    match = re.search(rf'<h2 id="{slug}">{heading}</h2>(.*?)(<h2 |</body>)', page, re.S)
     assert match, f"no {heading} section"
     return match.group(1)
 
 
 @pytest.mark.slow
 def test_run_sh_from_a_copy_outside_the_repository(tmp_path):
-    """Slow (about 1-2 min on 2 cores from an empty cache): 9 trials of 60 s on 2 workers, claims and report."""
+    """Slow (about 2 min on 2 busy cores from an empty cache): 9 trials of 60 s on 2 workers, claims, report."""
     assert shutil.which("ipp"), "the ipp command is not installed (pip install -e . in the repository)"
     copy, results, cache = tmp_path / "my_study", tmp_path / "results", tmp_path / "cache"
     shutil.copytree(EXAMPLE, copy, ignore=shutil.ignore_patterns("__pycache__"))
@@ -126,4 +127,4 @@ def test_run_sh_from_a_copy_outside_the_repository(tmp_path):
     assert {frozenset({"ipp", PLANNER}), frozenset({"coverage", PLANNER})} <= pairs
     page = (results / "_report" / "index.html").read_text()
     assert PLANNER in _section(page, "Summary") and re.search(rf"\b{PLANNER}\b", _section(page, "Claims"))
-    assert PLANNER in _section(page, "Trial viewers")
+    assert PLANNER in _section(page, "Trial viewers") and PLANNER in _section(page, "Curves")
