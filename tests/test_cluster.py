@@ -38,7 +38,10 @@ from ipp import plugins, progress
 ROOT = Path(__file__).resolve().parents[1]
 # Names are read from the module at call time: Hydra's plug-in scan executes the module again in place whenever
 # Hydra starts, so a class imported by name before that is not the one the launcher raises.
-SWEEP = ("experiment=smoke", "planner=coverage,random", "trials=3")  # 6 trials of a few seconds each
+# 6 trials of a few seconds each: a built-in planner and the example's plug-in planner (examples/custom_planner,
+# through IPP_PLUGINS), which reaches the workers only through the launcher (they are started without it)
+SWEEP = ("experiment=smoke", "planner=coverage,nearest", "trials=3")
+PLUGINS = ROOT / "examples" / "custom_planner"
 TRIALS = 6
 WALL_COLUMNS = ("plan_s", "learn_s")  # seconds the planner / the learner took: wall times
 WALL_META = ("wall_s",)
@@ -154,11 +157,13 @@ def free_port():
         return probe.getsockname()[1]
 
 
-def child_env(**extra) -> dict:
-    """The environment of every subprocess: this checkout's code first (the workers must run what the sweep
-    command runs; the launcher checks it), and an empty cache per test (set by the caller)."""
-    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH")))),
-            **extra}
+def child_env(sweep: bool = False, **extra) -> dict:
+    """The environment of a subprocess: this checkout's code first (the workers must run what the sweep command
+    runs; the launcher checks it); the example's plug-in folder for a sweep command only."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH")))),
+           **extra}
+    env.pop(plugins.ENV, None)
+    return {**env, plugins.ENV: str(PLUGINS)} if sweep else env
 
 
 class Cluster:
@@ -227,7 +232,8 @@ def sweep_command(results: Path, cache: Path, *launcher: str) -> list[str]:
 
 
 def run(command: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(command, cwd=cwd, env=child_env(), capture_output=True, text=True, timeout=TIMEOUT)
+    return subprocess.run(command, cwd=cwd, env=child_env(sweep=True), capture_output=True, text=True,
+                          timeout=TIMEOUT)
 
 
 def said(done) -> str:
@@ -269,16 +275,23 @@ def reference(tmp_path_factory):
 
 
 def kill_a_busy_worker(cluster: Cluster, sweep: subprocess.Popen, results: Path) -> tuple[str, int]:
-    """Once at least one trial is written and before all are, SIGKILL a worker that is running a job;
-    returns its address and how many trials were written then."""
+    """Once at least one trial is written and before all are, SIGKILL a worker in the middle of a trial: its
+    job started after the newest record was written (so that record is not its own, which a job writes at its
+    very end); returns the worker's address and how many trials were written then."""
+
+    def started(dask_worker) -> list[float]:  # in the worker (Client.run); nested, so it is pickled by value
+        return [task.start_time for task in dask_worker.state.tasks.values() if task.state == "executing"]
+
     deadline = time.monotonic() + TIMEOUT
     with cluster.client() as client:
         while time.monotonic() < deadline:
             assert sweep.poll() is None, "the sweep ended before a worker could be killed"
-            written = len(list(results.glob("*.parquet")))
-            busy = [address for address, keys in client.processing().items() if keys] if written else []
+            written = sorted(path.stat().st_mtime for path in results.glob("*.parquet"))
+            busy = [address for address, times in client.run(started).items()
+                    if written and any(start > written[-1] for start in times)]
             if busy:
-                assert written < TRIALS, "every trial was written before a worker could be killed"
+                assert len(written) < TRIALS, "every trial was written before a worker could be killed"
+                written = len(written)
                 pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
                 (name,) = [name for name, process in cluster.processes.items() if process.pid == pid]
                 os.kill(pid, signal.SIGKILL)
@@ -293,7 +306,7 @@ def interrupted_then_resumed(cluster: Cluster, work: Path, results: Path, cache:
     again (second invocation); returns both outcomes and the trials written by the first."""
     command = sweep_command(results, cache, "hydra/launcher=dask", f"hydra.launcher.scheduler={cluster.address}")
     with open(work / "first.out", "w") as out, open(work / "first.err", "w") as err:
-        sweep = subprocess.Popen(command, cwd=work, env=child_env(), stdout=out, stderr=err, text=True)
+        sweep = subprocess.Popen(command, cwd=work, env=child_env(sweep=True), stdout=out, stderr=err, text=True)
         try:
             victim, written = kill_a_busy_worker(cluster, sweep, results)
             sweep.wait(timeout=TIMEOUT)
@@ -330,11 +343,11 @@ def test_a_killed_worker_is_rescheduled_and_a_rerun_is_a_no_op_with_the_same_rec
     first, recorded, second = interrupted_then_resumed(cluster, work, work / "results", work / "cache")
     assert first.returncode == 0, said(first) + cluster.tail("scheduler")
     assert f"[ipp] sweep of {TRIALS} trials on dask (DaskLauncher)" in first.stdout, said(first)
-    # every trial counted once by its own job (the progress file reached the workers); a trial killed after its
-    # record was renamed into place would count as "already complete" on its second run
-    ran, complete = map(int, re.search(rf"\[ipp\] {TRIALS} trials: (\d+) ran, (\d+) already complete, 0 failed",
-                                       first.stdout).groups())
-    assert ran + complete == TRIALS and ran >= TRIALS - 1, said(first)
+    # every job counted by its own trial (so the progress file reached the workers); a job whose result was lost
+    # with the killed worker before the launcher fetched it (a few ms at its end) runs again and is counted again
+    total, ran, complete = map(int, re.search(r"\[ipp\] (\d+) trials: (\d+) ran, (\d+) already complete, 0 failed",
+                                              first.stdout).groups())
+    assert ran + complete == total and TRIALS <= total <= TRIALS + 1 and ran >= TRIALS - 1, said(first)
     assert recorded == TRIALS
     assert second.returncode == 0, said(second)
     assert f"{TRIALS} trials: 0 ran, {TRIALS} already complete, 0 failed" in second.stdout, said(second)

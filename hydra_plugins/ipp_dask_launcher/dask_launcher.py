@@ -17,12 +17,12 @@ one line per lost job and exits 1. Rerunning the same command runs what is missi
 # where dataclasses cannot resolve string annotations.
 import logging
 import os
+import pickle
 import sys
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
@@ -68,12 +68,13 @@ def apply_env(env: dict[str, str | None]) -> None:
             os.environ[name] = value
 
 
-def run_on_worker(idx: int, overrides: Sequence[str], hydra_context: HydraContext, config: DictConfig,
-                  task_function: TaskFunction, singleton_state: dict[Any, Any],
-                  env: dict[str, str | None]) -> JobReturn:
+def run_on_worker(idx: int, overrides: Sequence[str], payload: bytes, env: dict[str, str | None]) -> JobReturn:
     """One Hydra job in a Dask worker: the launcher's ``env`` (:func:`apply_env`), then the job as the joblib
-    launcher's worker runs it."""
+    launcher's worker runs it. ``payload`` (:meth:`DaskLauncher.run`) is unpickled only after ``env`` is set: the
+    composed config refers to schema classes made for the plug-in folders of ``IPP_PLUGINS`` (``ipp.schema``),
+    which a fresh worker makes on unpickling, from its environment."""
     apply_env(env)
+    hydra_context, config, task_function, singleton_state = pickle.loads(payload)
     setup_globals()
     Singleton.set_state(singleton_state)
     sweep_config = hydra_context.config_loader.load_sweep_config(config, list(overrides))
@@ -187,21 +188,31 @@ class DaskLauncher(Launcher):
     def run(self, client, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> list[JobReturn]:
         """Submit one task per job, wait for all, and return their JobReturns; a job that never finished
         (its workers died, see the module's docstring) is reported in one line each after the others, exit 1."""
+        import cloudpickle
         from distributed import as_completed
 
         env = {name: os.environ.get(name) for name in self.env}
-        state, token = Singleton.get_state(), uuid.uuid4().hex[:8]
-        futures = [client.submit(run_on_worker, initial_job_idx + k, list(overrides), self.hydra_context,
-                                 self.config, self.task_function, state, env, key=f"ipp-job-{initial_job_idx + k}-"
-                                 f"{token}", pure=False, retries=0) for k, overrides in enumerate(job_overrides)]
-        for _ in as_completed(futures, loop=client.loop):  # every job to its end, lost ones included
-            pass
-        lost = [(k, future.exception()) for k, future in enumerate(futures) if future.status != "finished"]
-        for k, error in lost:
+        # pickled once for every job; cloudpickle: the task function is __main__'s under `python -m ipp.sweep`
+        payload = cloudpickle.dumps((self.hydra_context, self.config, self.task_function, Singleton.get_state()))
+        token = uuid.uuid4().hex[:8]
+        futures = [client.submit(run_on_worker, initial_job_idx + k, list(overrides), payload, env,
+                                 key=f"ipp-job-{initial_job_idx + k}-{token}", pure=False, retries=0)
+                   for k, overrides in enumerate(job_overrides)]
+        index = {future.key: k for k, future in enumerate(futures)}
+        returns, lost = {}, {}
+        for future in as_completed(futures, loop=client.loop):  # every job to its end, lost ones included
+            k = index[future.key]
+            if future.status == "finished":
+                returns[k] = future.result()
+            else:
+                lost[k] = future.exception() if future.status == "error" else RuntimeError(future.status)
+            # a result left on its worker would be computed again (the whole trial) if that worker died later
+            future.release()
+        for k, error in sorted(lost.items()):
             print(f"[ipp] job #{initial_job_idx + k} ({' '.join(filter_overrides(job_overrides[k]))}) did not finish "
                   f"on the Dask cluster: {type(error).__name__}: {error}", file=sys.stderr, flush=True)
         if lost:
             print(f"[ipp] {len(lost)} of {len(futures)} jobs lost; the others are recorded: rerun the same command "
                   "to run the lost ones", file=sys.stderr, flush=True)
             raise SystemExit(EXIT_FAILED)
-        return [future.result() for future in futures]
+        return [returns[k] for k in range(len(futures))]
