@@ -3,7 +3,10 @@
 The slow tests start a scheduler and two one-thread workers on 127.0.0.1 as subprocesses (the ``dask scheduler`` /
 ``dask worker`` CLIs, ports chosen by the OS), run a smoke sweep through them, SIGKILL a worker while it runs a
 trial (after at least one trial is written, before all are), and check that rerunning the same command completes
-the sweep with records bit-equal to an uninterrupted run of the default joblib launcher.
+the sweep with records bit-equal to an uninterrupted run of the default joblib launcher. With Dask's defaults
+the killed worker's trial runs again on the other worker and the first invocation completes by itself (the second
+is a no-op); with ``allowed-failures`` 0 the first invocation exits 1 naming the lost jobs and the second runs
+exactly the missing trials. The sweep includes the example's plug-in planner.
 
 What is compared: every Parquet file under results_dir except ``_hydra/`` (Hydra's and the sweep's logs, with
 timestamps), the trial files and every ``_aux/`` file, the same set of names; per file every column bit for bit
@@ -32,12 +35,12 @@ from distributed import Client, LocalCluster
 from hydra import compose, initialize_config_module
 from hydra.utils import instantiate
 
+# Names are read from the module at call time: Hydra's plug-in scan executes the module again in place whenever
+# Hydra starts, so a class imported by name before that is not the one the launcher raises.
 from hydra_plugins.ipp_dask_launcher import dask_launcher as plugin
 from ipp import plugins, progress
 
 ROOT = Path(__file__).resolve().parents[1]
-# Names are read from the module at call time: Hydra's plug-in scan executes the module again in place whenever
-# Hydra starts, so a class imported by name before that is not the one the launcher raises.
 # 6 trials of a few seconds each: a built-in planner and the example's plug-in planner (examples/custom_planner,
 # through IPP_PLUGINS), which reaches the workers only through the launcher (they are started without it)
 SWEEP = ("experiment=smoke", "planner=coverage,nearest", "trials=3")
