@@ -216,8 +216,24 @@ def describe(error: BaseException) -> str | None:
     key = merging.group(1).lstrip("+~") if merging else getattr(cause, "full_key", "") or "?"
     value = _value(merging.group(2)) if merging else getattr(cause, "value", None)
     kind = _CONVERT.search(text)
-    what = expected(_OMEGA_KINDS.get(kind.group(1))) if kind else _flat(text)
+    what = _declared(key) or (expected(_OMEGA_KINDS.get(kind.group(1))) if kind else _flat(text))
     return f"{key}={checks.show(value)}, expected {what}"
+
+
+def _declared(key: str) -> str | None:
+    """What the schema expects at ``key``: the "expected ..." text a field declares (``budget``: "a positive
+    flight time in s"), so a wrong type and a wrong range read alike, else its type's (``planners.ipp.population``:
+    "an integer or null"); None for a key outside the registered schema."""
+    *path, leaf = key.split(".")
+    node = _DYNAMIC.get("Config", Settings)
+    for part in path:
+        node = typing.get_type_hints(node).get(part) if dataclasses.is_dataclass(node) else None
+    if not dataclasses.is_dataclass(node):
+        return None
+    fields = {spec.name: spec for spec in dataclasses.fields(node)}
+    if leaf not in fields:
+        return None
+    return fields[leaf].metadata.get("what") or expected(typing.get_type_hints(node)[leaf])
 
 
 def _flat(text: str) -> str:

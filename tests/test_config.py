@@ -79,10 +79,10 @@ def test_the_schemas_defaults_are_config_yamls_values():
 
 
 @pytest.mark.parametrize(("overrides", "line"), [
-    (["budget=abc"], "error: budget='abc', expected a finite number"),
+    (["budget=abc"], "error: budget='abc', expected a positive flight time in s"),  # the field's declared text
     (["trajectory.coefficients=1.5"], "error: trajectory.coefficients=1.5, expected an integer"),
     (["trajectory.enforce_limits=maybe"], "error: trajectory.enforce_limits='maybe', expected true or false"),
-    (["fleet.size=two"], "error: fleet.size='two', expected an integer"),
+    (["fleet.size=two"], "error: fleet.size='two', expected a positive number of UAVs"),
     (["planner=random", "planners.ipp.iterations=many"], "error: planners.ipp.iterations='many', expected an integer"),
     (["planners.all.max_range=far"], "error: planners.all.max_range='far', expected a finite number"),
     (["planner=random", "planners.ipp.reach=3"], "error: planners.ipp.reach: no such setting of planner option 'ipp', "
@@ -263,3 +263,48 @@ def test_recorded_trials_carry_the_config_schema(tmp_path):
     meta = records.read_metadata(path)
     assert meta["config_schema"] == CONFIG_SCHEMA and "planners" not in meta["config"]
     assert meta["config_hash"] == config_hash(cfg)
+
+
+VALUES = ("abc", "-1", "0", "nan", "inf")  # the pre-flight catalogue's values (tests/test_preflight.py)
+
+
+def _verdict(cfg: DictConfig, override: str, built: dict) -> str:
+    """Pre-flight's verdict on ``cfg`` plus one override applied as Hydra applies it: "ok" or the one-line error
+    (a type error of the typed registry arises while composing, as on the command line)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import ConfigCompositionException
+    from omegaconf import open_dict
+    from omegaconf.errors import ValidationError
+
+    from ipp.preflight import _describe
+
+    (parsed,) = OverridesParser.create().parse_overrides([override])
+    try:
+        OmegaConf.update(cfg, parsed.key_or_group, parsed.value(), merge=True)
+    except ValidationError as error:
+        composing = ConfigCompositionException(f"Error merging override {override}")
+        composing.__cause__ = error
+        return _describe(composing)
+    with open_dict(cfg.hydra):
+        cfg.hydra.overrides.task.append(override)
+    try:
+        preflight(cfg, built=built)
+    except InputError as error:
+        return str(error)
+    return "ok"
+
+
+def test_a_planners_registry_key_gets_the_same_preflight_verdict_as_its_own_key(tmp_path):
+    """The pre-flight catalogue over the new names: ``planners.ipp.KEY=V`` is rejected (in one line naming KEY,
+    as ``planner.KEY``, or its registry name) or accepted exactly when ``planner.KEY=V`` is."""
+    base = ("planner=ipp", "scene.facets=400", "trials=1", "budget=5", f"results_dir={tmp_path}",
+            f"cache_dir={tmp_path / 'cache'}")
+    cfg, built = composed(*base, hydra=True), {}
+    keys = [k for k, v in cfg.planner.items() if k != "_target_" and (v is None or type(v) in (int, float))]
+    assert {"iterations", "sigma", "max_range", "population"} <= set(keys)
+    for key in keys:
+        for value in VALUES:
+            own = _verdict(composed(*base, hydra=True), f"planner.{key}={value}", built)
+            registry = _verdict(composed(*base, hydra=True), f"planners.ipp.{key}={value}", built)
+            assert registry.replace("planners.ipp.", "planner.") == own, (key, value, own, registry)
+            assert own == "ok" or (f"{key}=" in own and "\n" not in own), own

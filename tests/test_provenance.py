@@ -97,7 +97,7 @@ def test_code_modules_follow_imports_transitively_at_any_depth():
     fleet inside a function: covered too (a missed dependency would serve stale entries)."""
     modules = cache.code_modules("ipp.geometry")
     assert {"ipp.geometry", "ipp.scenes", "ipp._airliner", "ipp.cache", "ipp.checks"} <= set(modules)
-    assert "ipp.fleet" in cache.code_modules("ipp.sweep")  # `from ipp.fleet import fly` inside run_trial
+    assert "ipp.fleet" in cache.code_modules("ipp.sweep")  # via ipp.trial: `from ipp.fleet import fly` in run_trial
     assert cache.code_modules("ipp.map") == sorted(cache.code_modules("ipp.map"))
     with pytest.raises(ValueError, match=r"^code_key: name='numpy', expected an ipp module"):
         cache.code_key("numpy")

@@ -489,7 +489,7 @@ CATALOGUE = {
     "config: unknown prior": (_tank(prior="bar"), r"prior=bar, expected one of identity, lbmatern, (\w+, )*mgp, spd"),
     "config: unknown scene": (lambda d: {"scene": "hangar"}, r"scene=hangar, expected one of airliner, cylinder, file"),
     "config: unknown key": (_tank(colour="red"), r"colour: no such setting, expected a key of ipp/conf"),
-    "config: budget zero": (_tank(budget="0"), r"budget=0, expected a positive flight time in s"),
+    "config: budget zero": (_tank(budget="0"), r"budget=0\.0, expected a positive flight time in s"),
     "config: budget negative": (_tank(budget="-5.0"), r"budget=-5\.0, expected a positive flight time in s"),
     "config: budget not a number": (_tank(budget="soon"), r"budget='soon', expected a positive flight time in s"),
     "config: trials zero": (_tank(trials="0"), r"trials=0, expected a positive number of trials per combination"),
@@ -498,8 +498,8 @@ CATALOGUE = {
     "config: min range >= max range": (_tank(**{"sensor.min_range": "8"}), r"Camera: min_range=8\.0 >= "
                                                                            r"max_range=8\.0, expected min_range < "
                                                                            "max_range"),
-    "config: negative speed": (_tank(**{"trajectory.v_max": "-1"}), r"Limits\.v_max=-1, expected a positive finite "
-                                                                    r"number in m/s"),
+    "config: negative speed": (_tank(**{"trajectory.v_max": "-1"}), r"trajectory\.v_max=-1\.0, expected a positive "
+                                                                    r"speed in m/s"),
     "config: planner setting": (_tank(planner="ipp", **{"planner.iterations": "-1"}),
                                 r"ipp planner: iterations=-1, expected >= 0"),
     "config: prior lengthscale": (_tank(**{"prior.lengthscale": "-1"}), r"mgp: lengthscale=-1, expected a positive "
@@ -512,15 +512,15 @@ CATALOGUE = {
                                                             "number"),
     "config: random SPD prior with dof 0": (_tank(prior="spd", **{"prior.dof": "0"}),
                                             r"spd: dof=0, expected a positive integer"),
-    "config: infinite setting": (_tank(**{"trajectory.a_max": "inf"}), r"trajectory\.a_max=inf, expected a finite "
-                                                                       "number"),
+    "config: infinite setting": (_tank(**{"trajectory.a_max": "inf"}), r"trajectory\.a_max=inf, expected a positive "
+                                                                       "acceleration in m/s²"),
     "config: interval sweep": (_tank(budget="interval(5,10)"), r"budget=interval\(5,10\), expected values to sweep"),
     "config: malformed override": (_tank(budget="["), r"cannot parse the override 'budget=\[': .*expected key=value"),
     "results_dir: is a file": ("file", r"results_dir='.*a-file' is a file, expected a folder"),
     "results_dir: inside a file": ("inside-file", r"results_dir='.*a-file/results': '.*a-file' is a file, "
                                                   "expected a folder"),
     "results_dir: read-only folder": ("read-only", r"results_dir='.*read-only/results', expected a writable folder"),
-    "results_dir: exists, bad budget": ("existing", r"budget=-1, expected a positive flight time in s"),
+    "results_dir: exists, bad budget": ("existing", r"budget=-1\.0, expected a positive flight time in s"),
 }
 NOT_ERRORS = {"mesh with a hole": (lambda d: {"scene": "file", "scene.path": str(d / "holed.stl"), "budget": "5"}, "")}
 
@@ -656,7 +656,7 @@ def test_hydra_full_error_shows_the_traceback_too(tmp_path):
     done = run(results, "trials=1", "planner=random", "budget=-2", "scene.facets=300", HYDRA_FULL_ERROR="1")
     assert done.returncode == 2
     assert "Traceback" in done.stderr and "InputError" in done.stderr
-    assert done.stderr.splitlines()[-1] == "error: budget=-2, expected a positive flight time in s"
+    assert done.stderr.splitlines()[-1] == "error: budget=-2.0, expected a positive flight time in s"
     assert not results.exists()
 
 
