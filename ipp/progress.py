@@ -133,6 +133,21 @@ def _show(line: str) -> None:
         print(line, flush=True)
 
 
+def show_progress(workers: int | None = None) -> None:
+    """Show the current progress line of the sweep named by ``$IPP_SWEEP_PROGRESS`` (nothing outside a sweep),
+    for a launcher whose jobs run elsewhere (a cluster: their lines print in the workers' output). ``workers``:
+    how many jobs run at once, written to ``progress.json`` first, so the ETA divides by it."""
+    state = os.environ.get(PROGRESS_ENV)
+    if not state:
+        return
+    state = Path(state)
+    if workers is not None:
+        data = json.loads(state.read_text())
+        data["workers"] = int(workers)
+        records.write_failure(state, data)  # the atomic JSON writer
+    _show(_progress_line(state))
+
+
 def report_progress(outcome: Outcome, seconds: float | None = None, one_off: float = 0.0) -> None:
     """Record a finished job (its outcome; its wall time ``seconds`` and the ``one_off`` seconds of it spent in
     one-off precomputations, for the ETA) and show the progress line."""

@@ -20,7 +20,6 @@ import dataclasses
 import functools
 import inspect
 import math
-import os
 import re
 import types
 import typing
@@ -225,7 +224,7 @@ def _declared(key: str) -> str | None:
     flight time in s"), so a wrong type and a wrong range read alike, else its type's (``planners.ipp.population``:
     "an integer or null"); None for a key outside the registered schema."""
     *path, leaf = key.split(".")
-    node = _DYNAMIC.get("Config", Settings)
+    node = _DYNAMIC.get(f"Config_{_TAG[0]}", Settings)
     for part in path:
         node = typing.get_type_hints(node).get(part) if dataclasses.is_dataclass(node) else None
     if not dataclasses.is_dataclass(node):
@@ -414,16 +413,30 @@ def registry_schema(group: str, folders=()) -> type:
 
 
 _DYNAMIC: dict[str, type] = {}  # the schema classes register() made, by name: module attributes (__getattr__)
+_TAG = ["builtin"]  # the plug-in set the classes being made belong to (register() sets it): part of their names
 
 
 def _dynamic(name: str, specs: list, bases: tuple = ()) -> type:
     """A dataclass made at run time that pickles by reference like a module-level one (a composed config holds
     its schema's classes; joblib's, submitit's or a cluster's workers unpickle it): named ``ipp.schema.<name>``,
     found again by :func:`__getattr__`."""
-    made = dataclasses.make_dataclass(name, specs, bases=bases)
+    made = dataclasses.make_dataclass(f"{name}_{_TAG[0]}", specs, bases=bases)
     made.__module__ = __name__
-    _DYNAMIC[name] = made
+    _DYNAMIC[made.__name__] = made
     return made
+
+
+def _tag(folders) -> str:
+    """A name for a set of plug-in folders and their contents (:func:`ipp.plugins.source_hash`), so the classes of
+    another set (a long-lived cluster worker running sweeps with other plug-ins) have other names."""
+    import hashlib
+
+    from ipp import plugins
+
+    if not folders:
+        return "builtin"
+    text = "\0".join(f"{Path(f).absolute()}:{plugins.source_hash(Path(f))}" for f in folders)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def __getattr__(name: str) -> type:
@@ -464,8 +477,9 @@ def register(folders=None) -> None:
 
     from ipp import plugins
 
-    if folders is None:
-        folders = plugins.validate(plugins.parse(os.environ.get(plugins.ENV, "")))
+    if folders is None:  # a worker process: the IPP_PLUGINS folders, on sys.path (their targets are imported)
+        folders = plugins.activate_from_env()
+    _TAG[0] = _tag(folders)
     registries = {node: registry_schema(group, tuple(folders)) for group, node in REGISTRIES.items()}
     _REGISTERED.update(registries)
     top = _dynamic("Config", [(node, schema, field(default_factory=schema)) for node, schema in registries.items()],

@@ -308,3 +308,20 @@ def test_a_planners_registry_key_gets_the_same_preflight_verdict_as_its_own_key(
             registry = _verdict(composed(*base, hydra=True), f"planners.ipp.{key}={value}", built)
             assert registry.replace("planners.ipp.", "planner.") == own, (key, value, own, registry)
             assert own == "ok" or (f"{key}=" in own and "\n" not in own), own
+
+
+def test_a_composed_config_unpickles_in_a_fresh_process_with_plain_pickle(plugin, tmp_path):
+    """Workers (joblib, submitit, a cluster) unpickle the composed config: its schema classes are found again
+    by name (ipp.schema's module __getattr__ registers them, for the worker's IPP_PLUGINS); a plug-in set has
+    classes of its own names, so a long-lived worker keeps both sets apart."""
+    import pickle
+
+    names = {name for name in schema._DYNAMIC if name.startswith("Config_")}
+    assert "Config_builtin" in names and len(names) >= 2
+    blob = tmp_path / "cfg.pickle"
+    blob.write_bytes(pickle.dumps(composed(f"hydra.searchpath=[file://{plugin}]", "planner=mine",
+                                           "planners.mine.tries=7")))
+    code = f"import pickle; c = pickle.loads(open({str(blob)!r}, 'rb').read()); print(c.planners.mine.tries)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          env={**__import__("os").environ, "IPP_PLUGINS": str(plugin)})
+    assert done.returncode == 0 and done.stdout.strip() == "7", done.stderr[-2000:]

@@ -160,3 +160,16 @@ def test_a_one_off_inside_another_is_counted_once(tmp_path, monkeypatch, capsys)
     spent = cache.one_off_seconds() - before
     assert 0.3 <= spent < 0.45  # 0.2 + 0.1 s once, not 0.2 + 0.3
     assert len(capsys.readouterr().err.splitlines()) == 4  # both announced and timed
+
+
+def test_show_progress_prints_the_line_and_sets_the_workers_for_the_eta(tmp_path, monkeypatch, capsys):
+    """For a launcher whose jobs print elsewhere (ipp.progress.show_progress): the line, and an ETA divided by
+    the workers it says run at once (4 trials left × 10 s / 2 workers = 20 s)."""
+    state = progress_state(tmp_path, ["ok 0 10.000 0.000"], total=5, workers=1)
+    monkeypatch.setenv(progress.PROGRESS_ENV, str(state))
+    progress.show_progress(workers=2)
+    assert json.loads(state.read_text())["workers"] == 2
+    assert capsys.readouterr().out.strip().endswith("ETA 20s")
+    monkeypatch.delenv(progress.PROGRESS_ENV)
+    progress.show_progress(workers=3)  # outside a sweep: nothing
+    assert capsys.readouterr().out == ""
