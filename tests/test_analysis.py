@@ -376,7 +376,7 @@ def test_cli_bad_dir_exit_2(tmp_path, kind):
 
 
 def test_analysis_never_imports_ipp():
-    """analysis reads records: importing it loads no ipp module. Its one import of ipp is load.not_settings'
+    """analysis reads records: importing it loads no ipp module. Its one import of ipp is settings.not_settings'
     fallback for files written before the sweep recorded which keys are not settings."""
     modules = [p.stem for p in (REPO / "analysis").glob("*.py") if p.stem != "__init__"]
     code = ("import sys; " + "; ".join(f"import analysis.{m}" for m in modules)
@@ -385,7 +385,7 @@ def test_analysis_never_imports_ipp():
     assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr
     found = [(p.name, line.strip()) for p in (REPO / "analysis").glob("*.py") for line in p.read_text().splitlines()
              if "import ipp" in line or "from ipp" in line]
-    assert found == [("load.py", "from ipp.sweep import NOT_SETTINGS  # old files only; never at import time")]
+    assert found == [("settings.py", "from ipp.sweep import NOT_SETTINGS  # old files only; never at import time")]
 
 
 # ---------------------------------------------------------------------------------------------------------
