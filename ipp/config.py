@@ -176,7 +176,7 @@ def _task_overrides(cfg: DictConfig) -> list[str]:
 def _option_targets(group: str, plugins_env: str) -> dict[str, str]:
     """``{option: _target_}`` of a group's yaml files (built-in and plug-in folders of IPP_PLUGINS)."""
     from ipp import plugins
-    from ipp.schema import _option_files
+    from ipp.registry import _option_files
 
     folders = plugins.validate(plugins.parse(plugins_env))
     return {name: str(OmegaConf.load(path).get("_target_")) for name, path in _option_files(group, folders).items()}

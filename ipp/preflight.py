@@ -26,7 +26,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
-from ipp import checks, schema
+from ipp import checks, registry, schema
 from ipp.cache import cache_dir
 from ipp.config import component, effective, trial_stem
 from ipp.trial import build, mission_settings, takes_rng, trial_streams
@@ -65,7 +65,7 @@ def _describe(error: BaseException, label: str = "") -> str:
     text = _one_line(error)
     if text.startswith("Could not override '"):  # `foo=1`: no such key
         key = text.split("'")[1]
-        return schema.unknown_registry_key(key) or (f"{key}: no such setting, expected a key of ipp/conf (to add a "
+        return registry.unknown_registry_key(key) or (f"{key}: no such setting, expected a key of ipp/conf (to add a "
                                                     f"new key, write +{key}=...)")
     if isinstance(error, OmegaConfBaseException):
         text = text.split("; full_key:")[0]

@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 from threadpoolctl import threadpool_limits
 
-from ipp import plugins, schema
+from ipp import plugins, registry
 from ipp.cache import one_off_seconds
 from ipp.config import (
     HASH_EXCLUDED,
@@ -96,7 +96,7 @@ def main() -> None:
         sys.argv[1:] = plugins.with_searchpath(sys.argv[1:], folders)  # and their configs on Hydra's search path
     except plugins.PluginError as error:
         abort(error)
-    schema.register(folders)  # the registries with the plug-ins' options (planners.mine.KEY)
+    registry.register(folders)  # the registries with the plug-ins' options (planners.mine.KEY)
     sys.argv[1:], notes = aliases(sys.argv[1:])
     for note in dict.fromkeys(notes):
         print(f"[ipp] note: {note}", file=sys.stderr, flush=True)

@@ -19,7 +19,7 @@ import pytest
 from hydra import compose, initialize_config_module
 from omegaconf import DictConfig, OmegaConf
 
-from ipp import records, schema
+from ipp import records, registry, schema
 from ipp.config import ALIASES, aliases, config_hash, effective, recorded_config
 from ipp.preflight import InputError, preflight
 
@@ -201,9 +201,9 @@ def plugin(tmp_path, monkeypatch):
     (folder / "planner" / "mine.yaml").write_text("_target_: cfg_test_mine.Mine\nreach: 16.0\ntries: 3\n")
     monkeypatch.syspath_prepend(str(folder))
     monkeypatch.setenv("IPP_PLUGINS", str(folder))  # as `ipp sweep --plugins` sets it
-    schema.register([folder])
+    registry.register([folder])
     yield folder
-    schema.register([])
+    registry.register([])
 
 
 def test_a_plugins_settings_are_typed_from_its_signature_without_schema_code(plugin, capsys):
@@ -316,7 +316,7 @@ def test_a_composed_config_unpickles_in_a_fresh_process_with_plain_pickle(plugin
     classes of its own names, so a long-lived worker keeps both sets apart."""
     import pickle
 
-    names = {name for name in schema._DYNAMIC if name.startswith("Config_")}
+    names = {name for name in registry._DYNAMIC if name.startswith("Config_")}
     assert "Config_builtin" in names and len(names) >= 2
     blob = tmp_path / "cfg.pickle"
     blob.write_bytes(pickle.dumps(composed(f"hydra.searchpath=[file://{plugin}]", "planner=mine",

@@ -157,7 +157,7 @@ def _with_override(cfg: DictConfig, override: str) -> DictConfig:
 def _names_the_key(message: str, key: str, value: str) -> bool:
     """``message`` names the setting (its last name, or a list's name for an element) with the value."""
     leaf = [part for part in key.split(".") if not part.isdigit()][-1]
-    return bool(re.search(rf"\b{re.escape(leaf)}=.*{re.escape(value)}", message))
+    return bool(re.search(rf"\b{re.escape(leaf)}(\.\d+)?=.*{re.escape(value)}", message))  # band.1='abc' too
 
 
 RUN_EVERY = 3  # CI time: every 3rd accepted case runs its trial by default, the others in the slow set
