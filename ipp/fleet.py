@@ -61,7 +61,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ipp import mission
+from ipp import mission  # fly looks up mission.run_mission when called (tests/test_sweep.py wraps it)
 from ipp.mission import MIN_PROGRESS, Shot, default_start
 from ipp.planners.base import Planner, World
 from ipp.planners.coverage import CoveragePlanner, coverage_shares
