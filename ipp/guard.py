@@ -8,7 +8,9 @@ The breaches, checked in this order (the first found is the one named):
 1. **mutated map**: the map's :meth:`fingerprint` (CRC-32 of the arrays that define its distribution: the mean and
    the covariance, or the low-rank map's coefficients) differs after ``plan()`` from before;
 2. **global RNG**: numpy's legacy global state (``np.random.get_state()``) or the ``random`` module's state moved
-   during ``plan()`` (randomness must come from the ``rng`` passed in, or trials stop being reproducible);
+   during ``plan()`` (randomness must come from the ``rng`` passed in, or trials stop being reproducible). The
+   ``random`` module is checked only when the process runs one Python thread: in a multi-threaded host (a Dask
+   worker's event loop draws from it for its timing jitter) a move cannot be attributed to the planner;
 3. **malformed plan**: not an :class:`ipp.trajectory.Trajectory`, waypoints not (N, 4) with N >= 2, or NaN/inf in
    its waypoints, segment times, knot derivatives or coefficients, or a non-positive segment time;
 4. **teleport**: the trajectory does not start at the UAV's position (more than :data:`START_ATOL` m from it);
@@ -27,6 +29,7 @@ F = 2190), the flight check (which the mission ran before as well) and one line-
 from __future__ import annotations
 
 import random
+import threading
 
 import numpy as np
 
@@ -48,9 +51,11 @@ def planner_name(planner) -> str:
 
 
 def _global_states() -> tuple:
-    """numpy's legacy global RNG state and the ``random`` module's state, compared by :func:`_moved`."""
+    """numpy's legacy global RNG state and the ``random`` module's state (None with other Python threads running,
+    module docstring), compared by :func:`_moved`."""
     kind, keys, position, has_gauss, gauss = np.random.get_state()  # noqa: NPY002 (reading it is the check)
-    return (kind, keys.copy(), position, has_gauss, gauss), random.getstate()
+    python = random.getstate() if threading.active_count() == 1 else None
+    return (kind, keys.copy(), position, has_gauss, gauss), python
 
 
 def _moved(before: tuple, after: tuple) -> str:
@@ -60,7 +65,7 @@ def _moved(before: tuple, after: tuple) -> str:
     moved = []
     if kind != kind_after or not np.array_equal(keys, keys_after) or rest != rest_after:
         moved.append("numpy's global RNG (np.random)")
-    if python != python_after:
+    if python is not None and python_after is not None and python != python_after:
         moved.append("the random module's RNG")
     return " and ".join(moved)
 

@@ -212,6 +212,32 @@ def test_an_honest_planner_passes_and_the_fingerprints_are_exact(setup):
         assert twin.fingerprint() != gmap.fingerprint()
 
 
+def test_another_threads_draws_from_random_are_not_the_planners(setup):
+    """A host thread drawing from the random module while the planner plans (a Dask worker's event loop does) is no
+    breach: with other threads running the random module is not checked (on the code before this fix every plan of
+    an honest planner failed under the Dask launcher); numpy's global state still is."""
+    import threading
+
+    world, prior, truth = setup
+    stop = threading.Event()
+
+    def jitter():
+        while not stop.is_set():
+            random.random()
+
+    host = threading.Thread(target=jitter, daemon=True)
+    host.start()
+    try:
+        result = run_mission(world, Honest(), prior, truth, 15.0, np.random.default_rng(1), np.random.default_rng(2))
+        assert result.records[-1]["t"] > 5.0
+        with pytest.raises(ProtocolError, match="it drew from numpy's global RNG"):
+            run_mission(world, Breaking(numpy_global), prior, truth, 15.0, np.random.default_rng(1),
+                        np.random.default_rng(2))
+    finally:
+        stop.set()
+        host.join()
+
+
 PLUGIN = '''
 """A plug-in planner that breaks the protocol: the random planner, drawing its viewpoints from numpy's global RNG."""
 from dataclasses import dataclass, field
