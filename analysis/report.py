@@ -195,8 +195,10 @@ def sweep_runs(results_dir: Path) -> pd.DataFrame:
 
 def metadata_section(results_dir: Path, records: pd.DataFrame) -> str:
     meta = load.load_metadata(results_dir)
-    versions = meta["code_version"].fillna(load.UNKNOWN_VERSION).astype(str).str[:12].value_counts()
-    shas = meta["git_sha"].fillna("unknown").astype(str).str[:12].value_counts()
+    def short(column: str, missing: str) -> pd.Series:  # an all-missing column reads as float NaN: no str fill
+        return meta[column].map(lambda v: str(v)[:12] if isinstance(v, str) else missing).value_counts()
+
+    versions, shas = short("code_version", load.UNKNOWN_VERSION), short("git_sha", "unknown")
     packages = meta["meta"].iloc[0].get("versions", {}) if len(meta) else {}
     wall = meta["wall_s"].astype(float)
     labels = records.drop_duplicates(load.GROUP)[load.GROUP].rename(columns={"config": "settings label"})
