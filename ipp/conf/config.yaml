@@ -12,7 +12,7 @@ defaults:
   - planner: ipp
   - protocol: paper         # paper (its text) | authors (their code): every difference, conf/protocol/
   - experiment: null
-  - override hydra/launcher: workers  # joblib, n_jobs processes; or local | slurm | ray_cluster (conf/hydra/launcher/)
+  - override hydra/launcher: workers  # joblib, n_jobs processes; or local | slurm | dask (conf/hydra/launcher/)
   - override hydra/hydra_logging: ipp  # Hydra's job listing into <sweep dir>/hydra.log, not the console
   - override hydra/job_logging: ipp    # jobs' INFO logs into their files; the console gets warnings
 
