@@ -1,7 +1,8 @@
 """Do two result folders of the same sweep, made under two numeric environments, agree? (issue 24, item 1)
 
 ``python -m analysis.dispatch A_DIR B_DIR [--times 30 60 120]`` pairs the trials of A and B by (prior, planner,
-trial) and prints, per (prior, planner):
+settings label, seed, trial) and prints, per (prior, planner, settings label; the label only when a folder holds
+several settings of one planner, e.g. max_range 12 and 16):
 
 - how many trials made **identical decisions**: the same image times, poses within 1e-9 and the same planner notes;
 - the largest difference of any recorded float column over those trials relative to that column's magnitude
@@ -34,15 +35,43 @@ ROUND_OFF = 1e-9
 also the zero-width one of a planner whose path does not depend on the field)."""
 
 
+ALIASES = ("options.",)
+"""Setting keys left out of the labels that pair groups across folders: the deprecated ``options.*`` names that
+records before the typed config (issue 25) carry beside ``planner.*``, and newer records do not."""
+
+
+def _labels(flats: dict[Path, dict[str, str]], groups: dict[Path, tuple[str, str]]) -> dict[Path, str]:
+    """Per trial file, the label of its settings among the trials of its (prior, planner): the settings that differ
+    (:func:`analysis.load.setting_labels`) without :data:`ALIASES`; "" for a single setting."""
+    out = {}
+    for group in set(groups.values()):
+        paths = [p for p in flats if groups[p] == group]
+        distinct = list({load._digest(flats[p]): flats[p] for p in paths}.values())
+        labels = dict(zip((load._digest(f) for f in distinct), load.setting_labels(distinct), strict=True))
+        for p in paths:
+            parts = labels[load._digest(flats[p])].split(", ")
+            out[p] = ", ".join(x for x in parts if x and not x.startswith(ALIASES))
+    return out
+
+
 def trials(folder: Path) -> tuple[dict[tuple, tuple[pd.DataFrame, dict]], str, str]:
-    """``{(prior, planner, trial): (records, metadata)}`` of a folder, with its one code version and numeric
-    environment id (ValueError naming the folder if it has no trials or mixes either)."""
-    found = {}
+    """``{(prior, planner, setting, seed, trial): (records, metadata)}`` of a folder (``setting``: :func:`_labels`, so
+    a folder of ipp at 12 m and at 16 m pairs each with its own), with its one code version and numeric
+    environment id (ValueError naming the folder if it has no trials, mixes either, or holds one key twice)."""
+    read, flats, groups = {}, {}, {}
     for path in load.trial_files(folder):
         records, meta = load.read_trial(path), load.read_metadata(path)
-        found[(str(records.prior.iloc[0]), str(records.planner.iloc[0]), int(records.trial.iloc[0]))] = (records, meta)
-    if not found:
+        read[path], flats[path] = (records, meta), load.settings(meta)
+        groups[path] = (str(records.prior.iloc[0]), str(records.planner.iloc[0]))
+    if not read:
         raise ValueError(f"{folder}: no trial files, expected a sweep's results folder")
+    labels, found, names = _labels(flats, groups), {}, {}
+    for path, (records, meta) in read.items():
+        key = (*groups[path], labels[path], int(records.seed.iloc[0]), int(records.trial.iloc[0]))
+        if key in found:
+            raise ValueError(f"{folder}: {names[key]} and {path.name} are trial {key[-1]} of "
+                             f"{' / '.join(x for x in key[:3] if x)}, expected one file per trial")
+        found[key], names[key] = (records, meta), path.name
     for key in ("code_version", "numeric_env_id"):
         values = {str(meta.get(key)) for _, meta in found.values()}
         if len(values) != 1:
@@ -84,14 +113,14 @@ def value(records: pd.DataFrame, metric: str, t: float) -> float:
 
 
 def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -> tuple[pd.DataFrame, dict]:
-    """One row per (prior, planner, metric, t): n paired trials, identical decisions, the largest relative difference
-    over the identical trials, the mean paired difference A − B and its Student-t half-width; plus the two
-    folders' provenance ``{"A": (code_version, numeric_env_id), "B": ...}``."""
+    """One row per (prior, planner, setting, metric, t): n paired trials, identical decisions, the largest relative
+    difference over the identical trials, the mean paired difference A − B and its Student-t half-width; plus the
+    two folders' provenance ``{"A": (code_version, numeric_env_id), "B": ...}``."""
     a, code_a, env_a = trials(a_dir)
     b, code_b, env_b = trials(b_dir)
     rows = []
-    for group in sorted({key[:2] for key in a}):
-        keys = sorted(key for key in a if key[:2] == group and key in b)
+    for group in sorted({key[:3] for key in a}):
+        keys = sorted(key for key in a if key[:3] == group and key in b)
         same = [same_decisions(a[k][0], b[k][0], a[k][1], b[k][1]) for k in keys]
         identical = [k for k, s in zip(keys, same, strict=True) if s]
         worst = max((largest_relative_difference(a[k][0], b[k][0]) for k in identical), default=np.nan)
@@ -101,9 +130,9 @@ def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -
                 half = stats.ci_halfwidth(d, level) if len(d) > 1 else np.nan
                 level_a = np.mean([abs(value(a[k][0], metric, t)) for k in keys])
                 inside = abs(d.mean()) <= max(half if half > 0 else 0.0, ROUND_OFF * level_a)
-                rows.append({"prior": group[0], "planner": group[1], "metric": metric, "t": t, "n": len(keys),
-                             "identical": int(sum(same)), "max_rel_diff": worst, "mean": float(d.mean()),
-                             "half": half, "zero_inside": bool(inside)})
+                rows.append({"prior": group[0], "planner": group[1], "setting": group[2], "metric": metric, "t": t,
+                             "n": len(keys), "identical": int(sum(same)), "max_rel_diff": worst,
+                             "mean": float(d.mean()), "half": half, "zero_inside": bool(inside)})
     return pd.DataFrame(rows), {"A": (code_a, env_a), "B": (code_b, env_b)}
 
 
@@ -123,10 +152,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{side}: code_version {code[:12]}, numeric environment {env}")
     if provenance["A"][0] != provenance["B"][0]:
         print("warning: the two folders ran different code versions: this is not a comparison of environments")
-    for (prior, planner), group in table.groupby(["prior", "planner"], sort=True):
+    for (prior, planner, setting), group in table.groupby(["prior", "planner", "setting"], sort=True):
         first = group.iloc[0]
-        print(f"{prior} / {planner}: identical decisions in {first.identical} of {first.n} trials; largest relative "
-              f"difference over those {first.max_rel_diff:.1e}")
+        name = f"{prior} / {planner}" + (f" [{setting}]" if setting else "")
+        print(f"{name}: identical decisions in {first.identical} of {first.n} trials; largest relative difference "
+              f"over those {first.max_rel_diff:.1e}")
         for row in group.itertuples():
             inside = "inside" if row.zero_inside else "OUTSIDE"
             print(f"    {row.metric} @{row.t:g} s: A − B = {row.mean:+.4g} ± {row.half:.3g} "

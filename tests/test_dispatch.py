@@ -79,3 +79,39 @@ def test_bad_folders_exit_2_with_one_line(results, tmp_path):
     pq.write_table(table.replace_schema_metadata({b"ipp": json.dumps(meta)}), path)
     with pytest.raises(ValueError, match="2 values of numeric_env_id"):
         dispatch.trials(mixed)
+
+
+def _second_setting(folder, prefix, alias):
+    """Beside every trial of ``folder``, the same trial at another setting (planner.max_range = 99; with ``alias``
+    also the pre-issue-25 alias options.max_range, as old records carry it) whose first pose is 1e-6 m away (another
+    decision), written as ``<prefix><stem>.parquet``."""
+    for path in load.trial_files(folder):
+        table, meta = pq.read_table(path), load.read_metadata(path)
+        meta["config"]["planner"]["max_range"] = 99.0
+        if alias:
+            meta["config"]["options"] = {"max_range": 99.0}
+        x = table["x"].to_numpy() + np.r_[1e-6, np.zeros(len(table) - 1)]
+        table = table.set_column(table.schema.get_field_index("x"), "x", pa.array(x))
+        pq.write_table(table.replace_schema_metadata({b"ipp": json.dumps(meta)}), folder / f"{prefix}{path.name}")
+
+
+def test_a_folder_of_two_settings_per_planner_pairs_each_setting_with_its_own(results, tmp_path):
+    """A sweep over planners.all.max_range=16,99 holds two trials per (prior, planner, trial): each pairs with the
+    trial of its own setting in the other folder, whatever the file names' order and although the older folder's
+    records also carry the options.* alias (the old key (prior, planner, trial) kept the last file of each: here A's
+    99 m trial against B's 16 m one, a decision "differing" in every trial)."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    shutil.copytree(results, a)
+    shutil.copytree(results, b)
+    _second_setting(a, "zz-", alias=True)
+    _second_setting(b, "aa-", alias=False)
+    table, _ = dispatch.compare(a, b, [10.0])
+    assert len(table) == 2 * 2 * 2  # 2 planners × 2 settings × 2 metrics × 1 time
+    assert (table.identical == table.n).all() and (table.n == 1).all() and (table.max_rel_diff == 0).all()
+    assert sorted(set(table.setting)) == ["planner.max_range=16", "planner.max_range=99"]
+    copy = tmp_path / "twice"
+    shutil.copytree(a, copy)
+    (path,) = [p for p in load.trial_files(copy) if p.name.startswith("zz-") and "-ipp-" in p.name]
+    shutil.copy(path, copy / f"zz{path.name}")
+    with pytest.raises(ValueError, match="expected one file per trial"):
+        dispatch.trials(copy)
