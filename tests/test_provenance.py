@@ -82,8 +82,11 @@ def test_an_edit_of_the_esdf_code_misses_the_cache_and_an_unrelated_edit_does_no
     edited = probe()
     assert edited["esdf"] != first["esdf"] and edited["entry"] != first["entry"]
     assert entries() == {first["entry"], edited["entry"]}  # a miss: computed and stored anew
-    # viewpoints, priors and geodesic import geometry (directly or through scenes): their keys move too
-    assert all(edited[name] != first[name] for name in ("library", "yaw", "mgp", "geodesic"))
+    # the keys of the code that imports geometry (directly or through other modules) move too, the others not
+    users = {"library": "ipp.viewpoints", "yaw": "ipp.viewpoints", "mgp": "ipp.priors", "geodesic": "ipp.geodesic"}
+    for name, module in users.items():
+        assert (edited[name] != first[name]) == ("ipp.geometry" in cache.code_modules(module)), name
+    assert edited["library"] != first["library"]  # the viewpoint library is built on the ESDF: it must move
 
     fleet = package / "fleet.py"
     assert "ipp.fleet" not in cache.code_modules("ipp.geometry")
