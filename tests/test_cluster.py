@@ -24,14 +24,14 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import psutil  # a dependency of distributed
 import pyarrow.parquet as pq
 import pytest
-from distributed import Client, LocalCluster
+from distributed import Client
 from hydra import compose, initialize_config_module
 from hydra.utils import instantiate
 
@@ -117,27 +117,46 @@ def test_bad_launcher_settings_end_the_command_in_one_line_with_status_2(tmp_pat
         assert err.startswith(f"error: {expected}") and "\n" not in err
 
 
+def in_python(code: str) -> str:
+    """``code`` run by a fresh Python with this checkout first on the path; its stdout. Dask clients and in-process
+    clusters run here, not in the test process: a failed connection leaves an event-loop thread behind, and a
+    thread that draws from ``random`` would make ipp.guard's check fail in a later test of the same process."""
+    done = subprocess.run([sys.executable, "-c", code], env=child_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, said(done)
+    return done.stdout
+
+
 def test_no_scheduler_at_the_address_is_one_line(free_port):
-    with pytest.raises(plugin.LaunchError, match=rf"^hydra.launcher.scheduler=tcp://127.0.0.1:{free_port}: no Dask "
-                                          "scheduler answered"):
-        plugin.DaskLauncher(connect_timeout_s=1).connect(f"tcp://127.0.0.1:{free_port}")
+    out = in_python(f"""
+from hydra_plugins.ipp_dask_launcher import dask_launcher as plugin
+try:
+    plugin.DaskLauncher(connect_timeout_s=1).connect("tcp://127.0.0.1:{free_port}")
+except plugin.LaunchError as error:
+    print(error)
+""")
+    assert out.startswith(f"hydra.launcher.scheduler=tcp://127.0.0.1:{free_port}: no Dask scheduler answered (")
+    assert out.count("\n") == 1
 
 
-def test_workers_with_several_threads_or_other_ipp_code_are_refused(monkeypatch):
-    """A job sets process-wide state (Hydra's job config, the environment), so two jobs in one worker process
-    would mix their labels; a worker with other ipp code would record results of another code version."""
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
-        with pytest.raises(plugin.LaunchError, match=r"^Dask worker \S+ has 2 threads, expected 1 per worker"):
-            plugin.DaskLauncher(connect_timeout_s=10).connect(cluster.scheduler_address)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        plugin.DaskLauncher(connect_timeout_s=10).connect(cluster.scheduler_address).close()  # the same code: accepted
-        def code_version():  # this command's ipp in the main thread, another in the in-process worker's threads
-            return "a" * 64 if threading.current_thread() is threading.main_thread() else "b" * 64
-
-        monkeypatch.setattr("ipp.provenance.code_version", code_version)
-        with pytest.raises(plugin.LaunchError, match=r"^Dask worker \S+ runs other ipp code \(bbbbbbbbbbbb\) than "
-                                              r"this command \(aaaaaaaaaaaa\)"):
-            plugin.DaskLauncher(connect_timeout_s=10).connect(cluster.scheduler_address)
+def test_workers_with_other_ipp_code_are_refused():
+    """A worker with other ipp code would record results of another code version in the same folder."""
+    out = in_python("""
+import threading
+import ipp.provenance
+from distributed import LocalCluster
+from hydra_plugins.ipp_dask_launcher import dask_launcher as plugin
+with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
+    plugin.DaskLauncher(connect_timeout_s=10).connect(cluster.scheduler_address).close()  # the same code
+    # this command's ipp in the main thread, another one in the (in-process) worker's threads
+    main = threading.main_thread()
+    ipp.provenance.code_version = lambda: "a" * 64 if threading.current_thread() is main else "b" * 64
+    try:
+        plugin.DaskLauncher(connect_timeout_s=10).connect(cluster.scheduler_address)
+    except plugin.LaunchError as error:
+        print(error)
+""")
+    assert re.fullmatch(r"Dask worker \S+ runs other ipp code \(bbbbbbbbbbbb\) than this command \(aaaaaaaaaaaa\): "
+                        r"install the same ipp on every node\n", out), out
 
 
 def test_a_job_gets_the_launchers_environment_and_nothing_left_from_another_sweep(monkeypatch):
@@ -277,6 +296,20 @@ def reference(tmp_path_factory):
     return work
 
 
+def assert_gone(processes, timeout: float = 30) -> None:
+    """Every process ended (a zombie counts: an orphan is reaped by whoever adopted it, maybe never)."""
+    deadline = time.monotonic() + timeout
+    for process in processes:
+        while True:
+            try:
+                if process.status() == psutil.STATUS_ZOMBIE:
+                    break
+            except psutil.NoSuchProcess:
+                break
+            assert time.monotonic() < deadline, f"process {process.pid} outlived its Dask worker"
+            time.sleep(0.1)
+
+
 def kill_a_busy_worker(cluster: Cluster, sweep: subprocess.Popen, results: Path) -> tuple[str, int]:
     """Once at least one trial is written and before all are, SIGKILL a worker in the middle of a trial: its
     job started after the newest record was written (so that record is not its own, which a job writes at its
@@ -297,8 +330,11 @@ def kill_a_busy_worker(cluster: Cluster, sweep: subprocess.Popen, results: Path)
                 written = len(written)
                 pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
                 (name,) = [name for name, process in cluster.processes.items() if process.pid == pid]
+                children = psutil.Process(pid).children()  # the job's child process (ipp_dask_launcher)
+                assert children, "the worker runs its job in no child process"
                 os.kill(pid, signal.SIGKILL)
                 cluster.processes[name].wait(timeout=30)
+                assert_gone(children)  # the trial stops with its worker: no orphan finishes it
                 return busy[0], written
             time.sleep(0.1)
     raise AssertionError("no trial written within the timeout")
@@ -352,6 +388,10 @@ def test_a_killed_worker_is_rescheduled_and_a_rerun_is_a_no_op_with_the_same_rec
                                               first.stdout).groups())
     assert ran + complete == total and TRIALS <= total <= TRIALS + 1 and ran >= TRIALS - 1, said(first)
     assert recorded == TRIALS
+    # the launching terminal shows the progress, its ETA dividing by the two workers there were at the start
+    assert re.search(rf"\[ipp\] {total}/{TRIALS} trials done, 0 failed, .*ETA", first.stdout), said(first)
+    progress_file = sorted((work / "results" / "_hydra").glob("*/progress.json"))[0]
+    assert json.loads(progress_file.read_text())["workers"] == 2
     assert second.returncode == 0, said(second)
     assert f"{TRIALS} trials: 0 ran, {TRIALS} already complete, 0 failed" in second.stdout, said(second)
     assert_bit_equal_to(work / "reference", work / "results")

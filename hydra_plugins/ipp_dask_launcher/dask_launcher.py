@@ -1,10 +1,10 @@
 """A Hydra launcher that runs a sweep's jobs on a Dask distributed cluster (``hydra/launcher=dask``).
 
 ``python -m ipp.sweep hydra/launcher=dask hydra.launcher.scheduler=tcp://head:8786 ...`` connects a
-``distributed.Client`` to the running scheduler and submits one task per Hydra job; a task runs its job with
-Hydra's public :func:`hydra.core.utils.run_job` exactly as the joblib launcher's worker does, so a job is one
-trial (``ipp.sweep``: one BLAS thread, the same records, a complete trial skipped on a rerun). Setup and the
-comparison with SLURM: docs/cluster.md.
+``distributed.Client`` to the running scheduler and submits one task per Hydra job; a task runs its job in a child
+process of the worker with Hydra's public :func:`hydra.core.utils.run_job`, exactly as the joblib launcher's (loky)
+worker process does, so a job is one trial (``ipp.sweep``: one BLAS thread, the same records, a complete trial
+skipped on a rerun). Setup and the comparison with SLURM: docs/cluster.md.
 
 What a lost worker does: the scheduler reschedules the tasks it was running on the other workers (a killed
 trial leaves at most temporaries, which the next sweep removes, never a partial record), so the sweep completes
@@ -16,11 +16,16 @@ one line per lost job and exits 1. Rerunning the same command runs what is missi
 # No `from __future__ import annotations`: Hydra's plug-in scan runs this module before it is in sys.modules,
 # where dataclasses cannot resolve string annotations.
 import logging
+import multiprocessing
 import os
 import pickle
 import sys
+import threading
+import time
 import uuid
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,8 +59,13 @@ class DaskLauncherConf:
 ConfigStore.instance().store(group="hydra/launcher", name="dask_distributed", node=DaskLauncherConf, provider="ipp")
 
 
+_CHILDREN: dict = {}  # in a Dask worker: {"pool": the ProcessPoolExecutor of its jobs' child processes}
+_LOCK = threading.Lock()
+WATCH_S = 0.2  # s between a child's looks at its worker
+
+
 class LaunchError(Exception):
-    """A cluster that cannot run the sweep (no address, unreachable, wrong workers): one line, exit 2."""
+    """A cluster that cannot run the sweep (no address, unreachable, no worker, other code): one line, exit 2."""
 
 
 def apply_env(env: dict[str, str | None]) -> None:
@@ -68,22 +78,68 @@ def apply_env(env: dict[str, str | None]) -> None:
             os.environ[name] = value
 
 
-def run_on_worker(idx: int, overrides: Sequence[str], payload: bytes, env: dict[str, str | None]) -> JobReturn:
-    """One Hydra job in a Dask worker: the launcher's ``env`` (:func:`apply_env`), then the job as the joblib
-    launcher's worker runs it. ``payload`` (:meth:`DaskLauncher.run`) is unpickled only after ``env`` is set: the
+def run_on_worker(idx: int, overrides: Sequence[str], payload: bytes, env: dict[str, str | None]) -> bytes:
+    """One Hydra job, run by a Dask worker in a child process of its own (:func:`run_job_here`), as the joblib
+    launcher runs a job in a loky worker process. So process-wide state is the job's alone (Hydra's job config,
+    the environment, BLAS limits, the global RNGs that ``ipp.guard`` checks: a worker's event loop thread draws
+    from ``random``). One child per worker thread, spawned on the first job and reused; a child dies with its
+    worker (:func:`_exit_with`); a child that dies fails its job (``BrokenProcessPool``) and is replaced. Returns
+    the pickled JobReturn: only the launcher unpickles it (the worker lacks the jobs' environment, see below)."""
+    with _LOCK:
+        if "pool" not in _CHILDREN:
+            from distributed import get_worker
+
+            _CHILDREN["pool"] = ProcessPoolExecutor(max_workers=get_worker().state.nthreads,
+                                                    mp_context=multiprocessing.get_context("spawn"),
+                                                    initializer=_exit_with, initargs=(os.getpid(),))
+        pool = _CHILDREN["pool"]
+    try:
+        return pool.submit(run_job_here, idx, list(overrides), payload, env).result()
+    except BrokenProcessPool:
+        with _LOCK:
+            if _CHILDREN.get("pool") is pool:
+                del _CHILDREN["pool"]
+        raise
+
+
+def run_job_here(idx: int, overrides: list[str], payload: bytes, env: dict[str, str | None]) -> bytes:
+    """The job in this process, as the joblib launcher's worker runs it, after the launcher's ``env``
+    (:func:`apply_env`). ``payload`` (:meth:`DaskLauncher.run`) is unpickled only after ``env`` is set: the
     composed config refers to schema classes made for the plug-in folders of ``IPP_PLUGINS`` (``ipp.schema``),
-    which a fresh worker makes on unpickling, from its environment."""
+    which a fresh process makes on unpickling, from its environment. Returns the pickled JobReturn."""
     apply_env(env)
     hydra_context, config, task_function, singleton_state = pickle.loads(payload)
     setup_globals()
     Singleton.set_state(singleton_state)
-    sweep_config = hydra_context.config_loader.load_sweep_config(config, list(overrides))
+    sweep_config = hydra_context.config_loader.load_sweep_config(config, overrides)
     with open_dict(sweep_config):
         sweep_config.hydra.job.id = f"{sweep_config.hydra.job.name}_{idx}"
         sweep_config.hydra.job.num = idx
     HydraConfig.instance().set_config(sweep_config)
-    return run_job(hydra_context=hydra_context, config=sweep_config, task_function=task_function,
-                   job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir")
+    import cloudpickle  # a dependency of distributed (imported here: Hydra imports this module at every start)
+
+    return cloudpickle.dumps(run_job(hydra_context=hydra_context, config=sweep_config, task_function=task_function,
+                                     job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir"))
+
+
+def _exit_with(worker: int) -> None:
+    """In a child (the pool's initializer): exit at once when its Dask worker is gone. A SIGKILLed worker cannot
+    stop its children, and an orphan would go on with a trial that the scheduler runs again elsewhere."""
+
+    def watch() -> None:
+        while os.getppid() == worker:
+            time.sleep(WATCH_S)
+        os._exit(EXIT_FAILED)
+
+    threading.Thread(target=watch, name="ipp-exit-with-worker", daemon=True).start()
+
+
+def show_progress(workers: int | None = None) -> None:
+    """The sweep's progress line on the launching terminal (:func:`ipp.progress.show_progress`; the jobs print
+    theirs in the workers' output), with ``workers`` jobs at a time for the ETA."""
+    from ipp.progress import show_progress
+
+    show_progress(workers)
 
 
 def ipp_code_version() -> str:
@@ -148,8 +204,8 @@ class DaskLauncher(Launcher):
                                   "worker sees (a worker resolves a relative one against its own working folder)")
 
     def connect(self, address: str):
-        """A client of the scheduler at ``address`` with at least one worker, every worker one thread running
-        this process's ipp code (else :class:`LaunchError`)."""
+        """A client of the scheduler at ``address`` with at least one worker, every worker running this
+        process's ipp code (else :class:`LaunchError`)."""
         from distributed import Client
 
         try:
@@ -165,19 +221,13 @@ class DaskLauncher(Launcher):
         return client
 
     def check_workers(self, client, address: str) -> None:
-        """Every worker present must run one thread (a job sets process-wide state: Hydra's job config, the
-        environment, BLAS limits) and this process's ipp code (trials record the code that ran them)."""
+        """Every worker present must run this process's ipp code (trials record the code that ran them; a worker
+        joining later is not checked)."""
         try:
             client.wait_for_workers(1, timeout=self.connect_timeout_s)
         except TimeoutError:
             raise LaunchError(f"hydra.launcher.scheduler={address}: no Dask worker joined within "
                               f"{self.connect_timeout_s:g} s (hydra.launcher.connect_timeout_s)") from None
-        threads = client.nthreads()
-        threaded = sorted(name for name, count in threads.items() if count != 1)
-        if threaded:
-            raise LaunchError(f"Dask worker {threaded[0]} has {threads[threaded[0]]} threads, expected 1 "
-                              f"per worker process: start workers with `dask worker {address} --nthreads 1 "
-                              f"--nworkers N`")
         mine = ipp_code_version()
         other = {name: code for name, code in client.run(ipp_code_version).items() if code != mine}
         if other:
@@ -195,6 +245,7 @@ class DaskLauncher(Launcher):
         # pickled once for every job; cloudpickle: the task function is __main__'s under `python -m ipp.sweep`
         payload = cloudpickle.dumps((self.hydra_context, self.config, self.task_function, Singleton.get_state()))
         token = uuid.uuid4().hex[:8]
+        show_progress(workers=sum(client.nthreads().values()))
         futures = [client.submit(run_on_worker, initial_job_idx + k, list(overrides), payload, env,
                                  key=f"ipp-job-{initial_job_idx + k}-{token}", pure=False, retries=0)
                    for k, overrides in enumerate(job_overrides)]
@@ -203,11 +254,12 @@ class DaskLauncher(Launcher):
         for future in as_completed(futures, loop=client.loop):  # every job to its end, lost ones included
             k = index[future.key]
             if future.status == "finished":
-                returns[k] = future.result()
+                returns[k] = pickle.loads(future.result())
             else:
                 lost[k] = future.exception() if future.status == "error" else RuntimeError(future.status)
             # a result left on its worker would be computed again (the whole trial) if that worker died later
             future.release()
+            show_progress()
         for k, error in sorted(lost.items()):
             print(f"[ipp] job #{initial_job_idx + k} ({' '.join(filter_overrides(job_overrides[k]))}) did not finish "
                   f"on the Dask cluster: {type(error).__name__}: {error}", file=sys.stderr, flush=True)
