@@ -173,9 +173,20 @@ PSD_TOLERANCE = 1e-9  # the final covariance's min eigenvalue must stay >= -PSD_
 
 
 def fingerprint(*arrays: np.ndarray) -> tuple:
-    """(shape, dtype, CRC-32 of the bytes) of each array: cheap and exact, a map's state before and after a planner
-    read it compare equal only if no byte changed (ipp.guard; ~30 ms for a 2190 × 2190 float64 covariance)."""
-    return tuple((a.shape, a.dtype.str, zlib.crc32(np.ascontiguousarray(a))) for a in arrays)
+    """(shape, dtype, digest) of each array, for ipp.guard's check that a planner left a map unchanged.
+
+    Digest: the CRC-32 of the bytes of a 1-D array; of a 2-D array (F × F, the expensive one) the CRC-32 of the sums
+    of its bit patterns (as uint64, wrapping) along each axis, F + F numbers. Integer sums are exact and order-free,
+    so an unchanged array always gives the same digest; a change of any one entry, or of several that do not cancel
+    in every row and column sum mod 2^64, changes it. ~3× cheaper than a CRC-32 of the F² bytes."""
+    def digest(a: np.ndarray) -> int:
+        a = np.ascontiguousarray(a)
+        if a.ndim != 2 or a.dtype.itemsize != 8:
+            return zlib.crc32(a)
+        bits = a.view(np.uint64)
+        return zlib.crc32(np.concatenate([bits.sum(axis=0), bits.sum(axis=1)]))
+
+    return tuple((a.shape, a.dtype.str, digest(a)) for a in arrays)
 
 
 def covariance_health(cov: np.ndarray) -> dict:
