@@ -22,8 +22,10 @@ The breaches, checked in this order (the first found is the one named):
    no library viewpoint (other than the end itself) is in line of sight of it with the UAV radius
    (:func:`ipp.geometry.line_of_sight_many`, as :meth:`World.reachable` without its range limit).
 
-Costs per replan: two fingerprints (for the dense tank map two CRC-32 passes over the F×F covariance, ~30 ms each at
-F = 2190), the flight check (which the mission ran before as well) and one line-of-sight query to the library.
+Costs per replan: two fingerprints (:func:`ipp.map.dense.fingerprint`: for the dense map two integer passes over
+the F×F covariance), the flight check (which the mission ran before as well) and one line-of-sight query to the
+library. Measured on the 2224-facet tank (one BLAS thread, a loaded 2-core machine): fingerprint 19 ms, reach 7 ms,
+the rest < 0.1 ms, i.e. ~45 ms per replan against 60 ms for one random-planner plan and ~1 s for an ipp plan.
 """
 
 from __future__ import annotations
