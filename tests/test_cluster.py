@@ -159,6 +159,27 @@ with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_
                         r"install the same ipp on every node\n", out), out
 
 
+def test_daemonic_workers_are_refused_in_one_line():
+    """A nanny starts its worker as a daemonic process by default, and multiprocessing refuses children to those
+    (the trials' child processes); Dask's distributed.worker.daemon=False makes them ordinary."""
+    out = in_python("""
+import dask
+from distributed import LocalCluster
+from hydra_plugins.ipp_dask_launcher import dask_launcher as plugin
+for daemon in (True, False):
+    with dask.config.set({"distributed.worker.daemon": daemon}):
+        with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+            try:
+                plugin.DaskLauncher(connect_timeout_s=60).connect(cluster.scheduler_address).close()
+                print("accepted")
+            except plugin.LaunchError as error:
+                print(error)
+""").splitlines()
+    assert len(out) == 2 and out[1] == "accepted", out
+    assert re.fullmatch(r"Dask worker \S+ is a daemonic process \(a nanny's default\), which cannot start the trials' "
+                        r"child processes: start the workers with DASK_DISTRIBUTED__WORKER__DAEMON=False .*", out[0])
+
+
 def test_a_job_gets_the_launchers_environment_and_nothing_left_from_another_sweep(monkeypatch):
     monkeypatch.setenv("IPP_TEST_LEFT_OVER", "from a previous sweep")
     monkeypatch.delenv("IPP_TEST_SET", raising=False)

@@ -65,7 +65,8 @@ WATCH_S = 0.2  # s between a child's looks at its worker
 
 
 class LaunchError(Exception):
-    """A cluster that cannot run the sweep (no address, unreachable, no worker, other code): one line, exit 2."""
+    """A cluster that cannot run the sweep (no address, unreachable, no worker, a daemonic worker, other code): one
+    line, exit 2."""
 
 
 def apply_env(env: dict[str, str | None]) -> None:
@@ -140,6 +141,11 @@ def show_progress(workers: int | None = None) -> None:
     from ipp.progress import show_progress
 
     show_progress(workers)
+
+
+def is_daemonic() -> bool:
+    """Whether this process is daemonic (multiprocessing refuses children to those: a nanny's worker by default)."""
+    return multiprocessing.current_process().daemon
 
 
 def ipp_code_version() -> str:
@@ -221,13 +227,18 @@ class DaskLauncher(Launcher):
         return client
 
     def check_workers(self, client, address: str) -> None:
-        """Every worker present must run this process's ipp code (trials record the code that ran them; a worker
-        joining later is not checked)."""
+        """Every worker present must be able to start child processes (not daemonic) and run this process's ipp
+        code (trials record the code that ran them). A worker joining later is not checked."""
         try:
             client.wait_for_workers(1, timeout=self.connect_timeout_s)
         except TimeoutError:
             raise LaunchError(f"hydra.launcher.scheduler={address}: no Dask worker joined within "
                               f"{self.connect_timeout_s:g} s (hydra.launcher.connect_timeout_s)") from None
+        daemonic = sorted(name for name, flag in client.run(is_daemonic).items() if flag)
+        if daemonic:
+            raise LaunchError(f"Dask worker {daemonic[0]} is a daemonic process (a nanny's default), which cannot "
+                              "start the trials' child processes: start the workers with "
+                              "DASK_DISTRIBUTED__WORKER__DAEMON=False (Dask's distributed.worker.daemon setting)")
         mine = ipp_code_version()
         other = {name: code for name, code in client.run(ipp_code_version).items() if code != mine}
         if other:

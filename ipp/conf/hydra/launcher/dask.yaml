@@ -1,7 +1,7 @@
 # Dask distributed: the sweep's jobs on the workers of a running Dask scheduler, one trial per task
 # (hydra_plugins/ipp_dask_launcher; `pip install '.[cluster]'`; set-up and SLURM comparison: docs/cluster.md).
 #   dask scheduler                                          # on the head node: tcp://head:8786
-#   dask worker tcp://head:8786 --nthreads N   # on every node, in ipp's environment: N trials at once
+#   DASK_DISTRIBUTED__WORKER__DAEMON=False dask worker tcp://head:8786 --nthreads N  # every node: N trials at once
 #   python -m ipp.sweep hydra/launcher=dask hydra.launcher.scheduler=tcp://head:8786 \
 #       results_dir=/shared/results cache_dir=/shared/cache planner=ipp,coverage,random
 # results_dir and cache_dir: absolute paths on storage every worker sees, under the same path. A worker that dies
