@@ -502,7 +502,7 @@ CATALOGUE = {
                                                                     r"speed in m/s"),
     "config: planner setting": (_tank(planner="ipp", **{"planner.iterations": "-1"}),
                                 r"ipp planner: iterations=-1, expected >= 0"),
-    "config: prior lengthscale": (_tank(**{"prior.lengthscale": "-1"}), r"mgp: lengthscale=-1, expected a positive "
+    "config: prior lengthscale": (_tank(**{"prior.lengthscale": "-1"}), r"mgp: lengthscale=-1\.0, expected a positive "
                                                                         "number"),
     # issue 12: each passed the pre-flight, then failed every trial or said nothing of the key; the rest of
     # the settings × (string, negative, 0, nan, inf) is checked in-process by tests/test_preflight.py
