@@ -9,6 +9,7 @@ import random
 import subprocess
 import sys
 import textwrap
+import threading
 
 import numpy as np
 import pytest
@@ -129,9 +130,12 @@ class Breaking:
 
 
 @pytest.mark.parametrize("breach", list(BREACHES), ids=[b.__name__ for b in BREACHES])
-def test_each_breach_is_caught_in_one_line_and_never_flown(setup, breach):
+def test_each_breach_is_caught_in_one_line_and_never_flown(setup, breach, monkeypatch):
     """On the code before the guard none of these raise ProtocolError (it did not exist; the mission repaired the
-    colliding plan, flew the others or failed with a multi-line numpy error)."""
+    colliding plan, flew the others or failed with a multi-line numpy error). The process is taken as the
+    one-thread host the random module's check needs (a pytest-xdist worker runs execnet's thread beside the
+    tests); test_another_threads_draws_from_random_are_not_the_planners tests the rule for other threads."""
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
     world, prior, truth = setup
     planner = Breaking(breach)
     with pytest.raises(ProtocolError) as caught:
@@ -216,7 +220,6 @@ def test_another_threads_draws_from_random_are_not_the_planners(setup):
     """A host thread drawing from the random module while the planner plans (a Dask worker's event loop does) is no
     breach: with other threads running the random module is not checked (on the code before this fix every plan of
     an honest planner failed under the Dask launcher); numpy's global state still is."""
-    import threading
 
     world, prior, truth = setup
     stop = threading.Event()
