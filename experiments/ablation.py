@@ -16,7 +16,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 
-from analysis import ablation
+from ipp_analysis import ablation  # the installed analysis (works from any folder)
 
 
 def protocol_switches() -> list:
@@ -74,7 +74,7 @@ def main(argv: Sequence[str] | None = None, switches: Callable[[], list] = proto
             failed.append(f"{run.label} (exit {code})")
     wall = time.perf_counter() - started
     print(f"[ablation] {len(runs)} sweeps in {wall / 60:.1f} min wall time; table: "
-          f"python -m analysis.ablation table {shlex.quote(results_dir)}", flush=True)
+          f"ipp ablation table {shlex.quote(results_dir)}", flush=True)
     if failed:
         print(f"[ablation] {len(failed)} sweeps had failed trials: {', '.join(failed)}", file=sys.stderr)
         return 1
