@@ -205,26 +205,29 @@ def test_the_refit_uses_the_configured_geodesic_method(small_tank, tmp_path):
 def test_the_learning_recipe_runs_truths_on_and_midway_between_grid_values(tmp_path):
     """Issue 24 item 5: experiments/learn.sh sweeps the truth's l at 0.5×, 1×, 2× the prior's (on the learner's
     grid) and at 2^(∓3/8)× (midway, in log, between two grid values: 3/8 of an octave is 1.5 grid steps), both
-    fixed and learned; ``LEARN_TRUTHS`` runs a subset. Run on a stand-in ``python`` that logs its arguments."""
+    fixed and learned; ``LEARN_TRUTHS`` runs a subset. Run on stand-ins for ``ipp`` and ``python`` that log their
+    arguments."""
     import os
     import subprocess
     from pathlib import Path
 
-    fake = tmp_path / "bin" / "python"
-    fake.parent.mkdir()
-    fake.write_text('#!/usr/bin/env bash\nprintf "%s\\n" "$*" >> "$FAKE_LOG"\n')
-    fake.chmod(0o755)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for command in ("ipp", "python"):  # the recipe calls `ipp sweep` / `ipp figures ...`
+        fake = bin_dir / command
+        fake.write_text('#!/usr/bin/env bash\nprintf "%s\\n" "$*" >> "$FAKE_LOG"\n')
+        fake.chmod(0o755)
     recipe = Path(__file__).resolve().parents[1] / "experiments" / "learn.sh"
 
     def sweep_call(**env) -> list[str]:
         log = tmp_path / "calls.log"
         log.unlink(missing_ok=True)
         subprocess.run(["bash", str(recipe), str(tmp_path / "out"), "3"], check=True, timeout=60,
-                       env=dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", FAKE_LOG=str(log), **env))
+                       env=dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}", FAKE_LOG=str(log), **env))
         return log.read_text().splitlines()[0].split()
 
     call = sweep_call()
-    assert call[:2] == ["-m", "ipp.sweep"] and "prior.learn=false,true" in call and "trials=3" in call
+    assert call[0] == "sweep" and "prior.learn=false,true" in call and "trials=3" in call
     truths = [float(v) for v in next(a for a in call if a.startswith("field.lengthscale=")).split("=")[1].split(",")]
     np.testing.assert_allclose(truths, LENGTHSCALE * 2.0 ** np.array([-1, -3 / 8, 0, 3 / 8, 1]), rtol=1e-15)
     grid = lengthscale_grid()
