@@ -2,7 +2,8 @@
 the smoke tank (≈400 facets), 10 s budget, on 2 worker processes, with a coarse best-yaw table so that its cold
 one-off precomputations stay a few seconds; then one failed trial's record is added to it (as a trial that raised
 writes it) and its report is built with ``python -m analysis.report``. Built once per test run, also across
-pytest-xdist workers (a lock file in the run's shared temporary folder)."""
+pytest-xdist workers (a lock file in the run's shared temporary folder). Its cache folder is its own and empty, so
+its one-offs are cold whatever other tests computed before (tests/test_cli.py's sweeps share its settings)."""
 
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ def tiny_sweep(tmp_path_factory) -> Path:
     with open(root / "lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (root / "done").exists():
-            done = subprocess.run([sys.executable, "-m", "ipp.sweep", f"results_dir={root / 'results'}", *OVERRIDES],
+            done = subprocess.run([sys.executable, "-m", "ipp.sweep", f"results_dir={root / 'results'}",
+                                   f"cache_dir={root / 'cache'}", *OVERRIDES],
                                   cwd=root, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
                                   text=True, timeout=600)
             (root / "stdout.txt").write_text(done.stdout)
