@@ -6,13 +6,20 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import cma
 import numpy as np
 
 from ipp import ties
 from ipp.map import SurfaceMap
 from ipp.planners.base import Evaluation, Objective, World, short_route_note, stranded
 from ipp.trajectory import Trajectory
+
+def _pycma():
+    """pycma, imported on first use: it imports matplotlib.pyplot and scipy.stats (about 1.5 s), which every process
+    that only composes configs, analyses results or flies coverage and random would otherwise pay."""
+    import cma
+
+    return cma
+
 
 GREEDY_TIMES = ("nfabian", "authors")
 """The greedy's TIME(c_prev, c) (Alg. 1): ``nfabian`` max(the world's rest-to-rest segment time, 1/f);
@@ -71,6 +78,7 @@ class InformativePlanner:
             raise ValueError(f"ipp planner: iterations={self.iterations!r}, expected >= 0")
         if self.population is not None and not self.population >= 2:  # 0 would silently mean pycma's default
             raise ValueError(f"ipp planner: population={self.population!r}, expected null or at least 2")
+        _pycma()  # import it here, not inside the first replan: its time is not the planner's
         if not self.collision_weight >= 0:
             raise ValueError(f"ipp planner: collision_weight={self.collision_weight!r}, expected >= 0")
 
@@ -155,7 +163,7 @@ class InformativePlanner:
         }
         if self.population:
             options["popsize"] = self.population
-        strategy = cma.CMAEvolutionStrategy(x0, self.sigma, options)
+        strategy = _pycma().CMAEvolutionStrategy(x0, self.sigma, options)
         best_x, best_eval, evaluations = None, None, 0
         while not strategy.stop():
             candidates = strategy.ask()
