@@ -98,6 +98,21 @@ _one_off = {"seconds": 0.0, "depth": 0}  # this process's time in one-off precom
 # depth: one-offs in progress (the mGP prior computes the geodesics inside its own miss: counted once)
 
 
+_lookups: dict[str, dict[str, int]] = {}  # this process's look-ups of cached(), per kind (see cache_lookups)
+LOOKUPS = ("hit", "computed", "waited")
+
+
+def cache_lookups() -> dict[str, dict[str, int]]:
+    """This process's look-ups of :func:`cached` so far, ``{kind: {"hit": n, "computed": n, "waited": n}}``: read
+    from disk, a miss computed here, a miss that another process computed while this one waited for it. A copy:
+    the difference of two is what happened in between (a trial's cache state, :func:`ipp.provenance.cache_use`)."""
+    return {kind: dict(counts) for kind, counts in _lookups.items()}
+
+
+def _count(kind: str, outcome: str) -> None:
+    _lookups.setdefault(kind, dict.fromkeys(LOOKUPS, 0))[outcome] += 1
+
+
 def one_off_seconds() -> float:
     """Seconds this process has spent in one-off precomputations so far (cache misses of :data:`ONE_OFFS`
     kinds, including waits for another process computing the same entry)."""
@@ -305,13 +320,16 @@ def cached(
     path = folder / f"{key}.npz"
     arrays = _load(path, keys)
     if arrays is not None:
+        _count(kind, "hit")
         return arrays
     one_off = ONE_OFFS.get(f"{kind}:{variant}") or ONE_OFFS.get(kind)
     started, cpu = time.perf_counter(), time.process_time()
     what = one_off.what.format(size=size if size is not None else "?", rank=rank) if one_off else kind
     _one_off["depth"] += bool(one_off)
     try:
-        arrays = _compute_locked(folder, path, key, keys, compute, one_off, what, size, workers, rank, started, cpu)
+        arrays, outcome = _compute_locked(folder, path, key, keys, compute, one_off, what, size, workers, rank,
+                                          started, cpu)
+        _count(kind, outcome)
     finally:
         _one_off["depth"] -= bool(one_off)
     if one_off and _one_off["depth"] == 0:
@@ -320,9 +338,10 @@ def cached(
 
 
 def _compute_locked(folder: Path, path: Path, key: str, keys, compute, one_off: OneOff | None, what: str,
-                    size: int | None, workers: int, rank: int, started: float, cpu: float) -> dict[str, np.ndarray]:
-    """:func:`cached`'s miss: under the entry's lock, read what another process wrote or compute and store it,
-    announcing a one-off."""
+                    size: int | None, workers: int, rank: int, started: float,
+                    cpu: float) -> tuple[dict[str, np.ndarray], str]:
+    """:func:`cached`'s miss: under the entry's lock, read what another process wrote (``"waited"``) or compute
+    and store it (``"computed"``), announcing a one-off; returns the arrays and which of the two it was."""
     with open(folder / f"{key}.lock", "w") as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -331,6 +350,7 @@ def _compute_locked(folder: Path, path: Path, key: str, keys, compute, one_off: 
                 _say(f"waiting for another process computing the {what}")
             fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, also if this process dies
         arrays = _load(path, keys, quiet=True)  # another process may have finished it
+        outcome = "waited" if arrays is not None else "computed"
         if arrays is None:
             for stale in _temporaries(path):  # only the lock holder writes this entry: these are orphans
                 stale.unlink(missing_ok=True)
@@ -344,4 +364,4 @@ def _compute_locked(folder: Path, path: Path, key: str, keys, compute, one_off: 
             if one_off:
                 _say(f"one-off done: {what} in {format_seconds(time.perf_counter() - started)} "
                      f"({format_seconds(time.process_time() - cpu)} CPU in this process)")
-    return arrays
+    return arrays, outcome

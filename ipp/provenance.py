@@ -4,8 +4,10 @@ Each trial records (:func:`provenance`) its code version (:func:`code_version`, 
 ``.py`` files, and ``git_sha``, the commit when there is one), the code version of every plug-in folder
 (``plugin_versions``: :func:`ipp.plugins.code_versions`), the package versions (:data:`PACKAGES`) and the
 numeric environment (``numeric_env``, ``numeric_env_id``: :func:`numeric_env`), since the last bits of a
-result depend on numpy's SIMD dispatch and the BLAS kernel. None of this is part of the configuration hash
-(an edit that changes no result must not rerun a sweep): a resumed sweep compares the code version itself.
+result depend on numpy's SIMD dispatch and the BLAS kernel; the sweep's ``command`` line as typed
+(:data:`COMMAND_ENV`) and the trial's cache state (``cache``: :func:`cache_use`). None of this is part of the
+configuration hash (an edit that changes no result must not rerun a sweep): a resumed sweep compares the code
+version itself.
 """
 
 from __future__ import annotations
@@ -25,6 +27,12 @@ PACKAGES = ("ipp", "numpy", "scipy", "threadpoolctl", "trimesh", "embreex", "rtr
 """Every package whose version can change a result (the imports of ipp/: numerics, meshes and their ray casting,
 proximity, normals repair and booleans, geodesics, the Laplacian, CMA-ES, config composition, records), recorded per
 trial as ``versions``."""
+
+
+COMMAND_ENV = "IPP_SWEEP_COMMAND"
+"""The sweep's command line as typed (``ipp sweep experiment=planners results_dir=R``), set by :func:`ipp.sweep.main`
+and inherited by the launcher's worker processes (joblib's, submitit's; the Dask launcher forwards it); a trial
+records it as ``command`` (None when no sweep set it: a trial run by hand)."""
 
 
 def git_sha() -> str:
@@ -102,10 +110,31 @@ def numeric_provenance() -> dict:
     return {"numeric_env": env, "numeric_env_id": numeric_env_id(env)}
 
 
+def cache_use(lookups_before: dict[str, dict[str, int]], one_off_before: float) -> dict:
+    """The cache state of a trial: what this process's cache look-ups (:func:`ipp.cache.cache_lookups`) and one-off
+    seconds (:func:`ipp.cache.one_off_seconds`) added since ``lookups_before`` and ``one_off_before`` (taken as
+    the trial started). ``state``: ``"warm"`` every look-up read an entry from disk, ``"cold"`` some entry was
+    missing (computed here, or by another process while this one waited), ``"none"`` no look-up;
+    ``lookups``: ``{kind: {"hit": n, "computed": n, "waited": n}}`` of the kinds looked up; ``one_off_s``: the
+    seconds spent in one-off precomputations (or waiting for them)."""
+    from ipp.cache import LOOKUPS, cache_lookups, one_off_seconds
+
+    now, used = cache_lookups(), {}
+    for kind, counts in now.items():
+        before = lookups_before.get(kind, {})
+        delta = {outcome: counts[outcome] - before.get(outcome, 0) for outcome in LOOKUPS}
+        if any(delta.values()):
+            used[kind] = delta
+    missed = any(counts["computed"] or counts["waited"] for counts in used.values())
+    return {"state": "cold" if missed else "warm" if used else "none", "lookups": dict(sorted(used.items())),
+            "one_off_s": one_off_seconds() - one_off_before}
+
+
 def provenance(version: str) -> dict:
     """A trial's provenance metadata: ``code_version`` (``version``, :func:`code_version` as the trial read it
-    before running), ``git_sha``, ``plugin_versions``, ``versions`` and the numeric environment now."""
+    before running), ``git_sha``, ``plugin_versions``, ``versions``, the numeric environment now and the sweep's
+    ``command`` (:data:`COMMAND_ENV`)."""
     from ipp import plugins
 
     return {"code_version": version, "git_sha": git_sha(), "plugin_versions": plugins.code_versions(),
-            "versions": versions(), **numeric_provenance()}
+            "versions": versions(), **numeric_provenance(), "command": os.environ.get(COMMAND_ENV)}

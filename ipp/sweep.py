@@ -16,6 +16,8 @@ Exit status: 0 every trial complete; 1 some trial failed (recorded in ``_failed/
 
 from __future__ import annotations
 
+import os
+import shlex
 import sys
 import time
 
@@ -42,7 +44,7 @@ from ipp.config import (
 )
 from ipp.preflight import abort
 from ipp.progress import EXIT_FAILED, PROGRESS_ENV, report_progress
-from ipp.provenance import PACKAGES, code_version, source_hash
+from ipp.provenance import COMMAND_ENV, PACKAGES, code_version, source_hash
 from ipp.trial import STATUSES, STREAMS, Outcome, _call, build_world, mission_settings, run_trial, trial_streams
 
 __all__ = ["main", "run_trial",  # this module's, then the names scripts imported from here before issue 25's split
@@ -80,6 +82,13 @@ def _compose_or_abort(overrides: list[str], multirun: bool) -> None:
         abort(error)
 
 
+def command_line(argv: list[str]) -> str:
+    """The sweep's command line as the user typed it, shell-quoted: ``ipp sweep ...`` (the ``ipp`` command sets
+    ``argv[0]`` so) or ``python -m ipp.sweep ...``."""
+    program = argv[0] if argv and argv[0].startswith("ipp ") else "python -m ipp.sweep"
+    return " ".join([program, *map(shlex.quote, argv[1:])])
+
+
 def main() -> None:
     """``python -m ipp.sweep``: the Hydra app, with bad input reported as one line and exit status 2.
 
@@ -91,6 +100,7 @@ def main() -> None:
     that keep Hydra's own reporting. With Hydra's own flags other than -m/--multirun (--help, --cfg,
     --config-dir, ...) Hydra does all the reporting.
     """
+    os.environ[COMMAND_ENV] = command_line(sys.argv)  # recorded by every trial (ipp.provenance)
     try:
         folders = plugins.activate_from_env()  # IPP_PLUGINS: the user's modules importable, here and in workers
         sys.argv[1:] = plugins.with_searchpath(sys.argv[1:], folders)  # and their configs on Hydra's search path

@@ -22,10 +22,11 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from ipp import plugins, records
-from ipp.cache import kill_point
+from ipp.cache import cache_lookups, kill_point, one_off_seconds
 from ipp.config import (
     CONFIG_SCHEMA,
     NOT_SETTINGS,
+    _task_overrides,
     component,
     config_hash,
     effective,
@@ -35,7 +36,7 @@ from ipp.config import (
 )
 from ipp.frames import frame_cap
 from ipp.map import build_prior
-from ipp.provenance import code_version, provenance
+from ipp.provenance import cache_use, code_version, provenance
 
 STREAMS = ("field", "prior", "noise", "planner")
 """Named random streams of a trial, spawned from SeedSequence([seed, trial]): every planner and prior sees
@@ -172,7 +173,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
             return kept
         if not cfg.get("rerun_stale", False):
             return kept._replace(status="stale")
-    started = time.perf_counter()
+    started, lookups, one_off = time.perf_counter(), cache_lookups(), one_off_seconds()
     try:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
         # flight box: the camera's range beyond the mesh
@@ -197,7 +198,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
                   f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
         table = records.trial_table(result.records, labels(cfg, scene.name, digest))
         meta = {"config": recorded_config(cfg), "config_hash": digest, "config_schema": CONFIG_SCHEMA,
-                **provenance(version),
+                **provenance(version), "job_overrides": _task_overrides(cfg), "cache": cache_use(lookups, one_off),
                 "not_settings": list(NOT_SETTINGS), "prior_min_eigenvalue": prior.min_eigenvalue,
                 "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
                 "status": "ok", "budget": float(cfg.budget),
