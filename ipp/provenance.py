@@ -4,7 +4,7 @@ Each trial records (:func:`provenance`) its code version (:func:`code_version`, 
 ``.py`` files, and ``git_sha``, the commit when there is one), the code version of every plug-in folder
 (``plugin_versions``: :func:`ipp.plugins.code_versions`), the package versions (:data:`PACKAGES`) and the
 numeric environment (``numeric_env``, ``numeric_env_id``: :func:`numeric_env`), since the last bits of a
-result depend on numpy's SIMD dispatch and the BLAS kernel; the sweep's ``command`` line as typed
+result depend on numpy's SIMD dispatch and the BLAS kernel; the ``machine``; the sweep's ``command`` line as typed
 (:data:`COMMAND_ENV`) and the trial's cache state (``cache``: :func:`cache_use`). None of this is part of the
 configuration hash (an edit that changes no result must not rerun a sweep): a resumed sweep compares the code
 version itself.
@@ -110,6 +110,27 @@ def numeric_provenance() -> dict:
     return {"numeric_env": env, "numeric_env_id": numeric_env_id(env)}
 
 
+def machine() -> dict:
+    """The machine that ran a trial, JSON-able: ``cpu`` (the processor's model name: Linux's /proc/cpuinfo, else
+    ``platform.processor()``), ``cpus`` (logical CPUs this process may use), ``memory_gb`` (physical memory, or
+    None where the OS does not say), ``system`` (``platform.platform()``) and ``python`` (its version)."""
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        models = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text(errors="replace").splitlines()
+                  if line.startswith("model name")]
+        cpu = models[0] if models else cpu
+    try:
+        memory = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 1e9, 1)
+    except (ValueError, OSError, AttributeError):  # no such sysconf name on this OS
+        memory = None
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpu": cpu, "cpus": cpus, "memory_gb": memory, "system": platform.platform(),
+            "python": platform.python_version()}
+
+
 def cache_use(lookups_before: dict[str, dict[str, int]], one_off_before: float) -> dict:
     """The cache state of a trial: what this process's cache look-ups (:func:`ipp.cache.cache_lookups`) and one-off
     seconds (:func:`ipp.cache.one_off_seconds`) added since ``lookups_before`` and ``one_off_before`` (taken as
@@ -132,9 +153,10 @@ def cache_use(lookups_before: dict[str, dict[str, int]], one_off_before: float) 
 
 def provenance(version: str) -> dict:
     """A trial's provenance metadata: ``code_version`` (``version``, :func:`code_version` as the trial read it
-    before running), ``git_sha``, ``plugin_versions``, ``versions``, the numeric environment now and the sweep's
-    ``command`` (:data:`COMMAND_ENV`)."""
+    before running), ``git_sha``, ``plugin_versions``, ``versions``, the numeric environment now, the
+    :func:`machine` and the sweep's ``command`` (:data:`COMMAND_ENV`)."""
     from ipp import plugins
 
     return {"code_version": version, "git_sha": git_sha(), "plugin_versions": plugins.code_versions(),
-            "versions": versions(), **numeric_provenance(), "command": os.environ.get(COMMAND_ENV)}
+            "versions": versions(), **numeric_provenance(), "machine": machine(),
+            "command": os.environ.get(COMMAND_ENV)}

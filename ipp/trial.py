@@ -9,6 +9,7 @@ printed with it.
 
 from __future__ import annotations
 
+import datetime
 import inspect
 import math
 import sys
@@ -174,6 +175,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
         if not cfg.get("rerun_stale", False):
             return kept._replace(status="stale")
     started, lookups, one_off = time.perf_counter(), cache_lookups(), one_off_seconds()
+    started_utc = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")  # a sweep: first start to last end
     try:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
         # flight box: the camera's range beyond the mesh
@@ -204,7 +206,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
                 "status": "ok", "budget": float(cfg.budget),
                 "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
                 "fallbacks": fallbacks, **health, **getattr(result, "meta", {}),  # ipp.fleet: starts, learned
-                "wall_s": time.perf_counter() - started}
+                "started_utc": started_utc, "wall_s": time.perf_counter() - started}
         _write_aux(results_dir, stem, scene, truth, result,
                    frame_cap(cfg.records.frames, cfg.records.frames_mb, scene.n_facets))
         records.write_table(target, table, meta)  # last: its presence means the trial is complete
