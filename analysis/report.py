@@ -1,23 +1,25 @@
-"""One-page sweep report: `python -m analysis.report RESULTS_DIR --out DIR` writes DIR/index.html.
+"""One-page sweep report a reviewer can print: `ipp report RESULTS_DIR --out DIR` writes DIR/index.html.
 
-The page holds: the run's metadata (trials, host, wall time, code and package versions, the settings that differ
-between groups), the summary table (`analysis.stats.summary_table`: mean ± t CI, and the robust statistics:
-interquartile mean, stratified bootstrap CI, probability of improvement), the claims report
-(`analysis.claims`), interactive Tr(P) / RMSE curves with their confidence bands per group and the paired
-differences of every pair of planners over time (plotly), fallbacks and minimum clearance per planner, the failed
-trials with their errors (`_failed/*.json`), and a link to the viewer (`analysis.view`) of trial 0 of every group.
+In order: the failed trials, skipped files and provenance warnings (a red box; green when there is none); the
+exact commands that reproduce the folder (the recorded commit, each sweep's recorded overrides:
+:mod:`analysis.report_run`); the claims with coloured verdicts (`analysis.claims`); a static PNG per scene of one
+trial — mesh, flown path, map (:mod:`analysis.report_scene`); the summary (`analysis.stats.summary_table`: mean ±
+t CI, paired differences, robust statistics); interactive Tr(P) / RMSE curves with their confidence bands and the
+paired differences of every pair of planners over time (plotly); fallbacks and minimum clearance; a link to the
+viewer (`analysis.view`) of trial 0 of every group; the run's metadata. Groups are collapsible (<details>);
+every number follows the rule of :mod:`analysis.numbers`; one stylesheet (``report.css``, inlined) with a print
+layout.
 
-Offline and self-contained as one folder: DIR holds index.html, one viewer-*.html per group and a single
-plotly.min.js they all load (copy the folder anywhere; no network needed).
+Offline and self-contained as one folder: DIR holds index.html, the scene PNGs, one viewer-*.html per group and a
+single plotly.min.js they all load (copy the folder anywhere; no network needed).
 """
 
 from __future__ import annotations
 
 import html
-import json
-import re
 import sys
 from collections.abc import Sequence
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +28,8 @@ import plotly.graph_objects as go
 from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
 
-from . import arms, claims, cli, figures, load, stats, view
+from . import arms, claims, cli, figures, load, report_run, report_scene, stats, view
+from . import report_tables as tables
 
 PLOTLY_JS = "plotly.min.js"
 PALETTE = ["31,119,180", "255,127,14", "44,160,44", "214,39,40", "148,103,189", "140,86,75", "227,119,194",
@@ -35,39 +38,6 @@ PALETTE = ["31,119,180", "255,127,14", "44,160,44", "214,39,40", "148,103,189", 
 DASHES = ["solid", "dash", "dot", "dashdot"]  # curves of one planner/prior with different settings (figures'
 #                                               LINESTYLES)
 DIFF_STEP = 5.0  # s between the times of the paired-difference curves
-
-
-# --- markdown tables (analysis.stats / analysis.claims write them) as HTML ------------------------------------
-
-
-def markdown_html(text: str) -> str:
-    """The subset of markdown that summary_markdown / claims.markdown write: ### headings, pipe tables, lines."""
-    out, table = [], []
-
-    def flush():
-        if table:
-            rows = [[html.escape(c.strip()) for c in line.strip().strip("|").split("|")] for line in table
-                    if not re.fullmatch(r"\|?(\s*:?-+:?\s*\|)+\s*:?-*:?\s*", line.strip())]
-            head, body = rows[0], rows[1:]
-            out.append("<table><thead><tr>" + "".join(f"<th>{c}</th>" for c in head) + "</tr></thead><tbody>"
-                       + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in body)
-                       + "</tbody></table>")
-            table.clear()
-
-    for line in text.splitlines():
-        if line.lstrip().startswith("|"):
-            table.append(line)
-            continue
-        flush()
-        if line.startswith("#"):
-            level = min(6, len(line) - len(line.lstrip("#")) + 1)
-            out.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
-        elif line.strip().startswith("```"):
-            continue
-        elif line.strip():
-            out.append(f"<p>{html.escape(line)}</p>")
-    flush()
-    return "\n".join(out)
 
 
 # --- interactive curves ---------------------------------------------------------------------------------------
@@ -147,10 +117,6 @@ def difference_figure(records: pd.DataFrame, key: dict, reference: str | None = 
 # --- tables ---------------------------------------------------------------------------------------------------
 
 
-def _table(df: pd.DataFrame) -> str:
-    return df.to_html(index=False, escape=True, border=0, na_rep="–", float_format=lambda x: f"{x:.4g}")
-
-
 def safety_table(records: pd.DataFrame) -> pd.DataFrame:
     """Per group: trials, fallbacks (`stats.fallback_counts`) and the minimum clearance (m) over its trials, with
     the median of the per-trial minima."""
@@ -160,68 +126,6 @@ def safety_table(records: pd.DataFrame) -> pd.DataFrame:
     if "fallbacks" in records:
         out = out.merge(stats.fallback_counts(records), on=load.GROUP, how="left")
     return out
-
-
-CHOICE_NODES = ("experiment_name", "scene.", "field.", "prior.", "planner.", "options.")
-"""Settings that follow from the config-group choices (a planner's own keys): the group columns show those."""
-
-
-def differing_settings(meta: pd.DataFrame) -> pd.DataFrame:
-    """The settings (`load.settings`, dotted keys) whose value differs between the trials, beyond those that
-    follow from the config-group choices (:data:`CHOICE_NODES`), with their values."""
-    flats = [load.settings(m) for m in meta["meta"]]
-    keys = sorted({k for f in flats for k in f if not k.startswith(CHOICE_NODES)})
-    rows = []
-    for key in keys:
-        values = sorted({f.get(key, "(unset)") for f in flats})
-        if len(values) > 1:
-            rows.append({"setting": key, "values": ", ".join(v[:60] for v in values[:8])})
-    return pd.DataFrame(rows, columns=["setting", "values"])
-
-
-def sweep_runs(results_dir: Path) -> pd.DataFrame:
-    """The sweeps that wrote into results_dir (their `_hydra/*/progress.json`): host, start, wall time, trials."""
-    rows = []
-    for state in sorted((results_dir / "_hydra").glob("*/progress.json")):
-        try:
-            s = json.loads(state.read_text())
-        except (OSError, ValueError):
-            continue
-        wall = s.get("finished", np.nan) - s.get("started", np.nan) if "finished" in s else np.nan
-        rows.append({"sweep": state.parent.name, "host": s.get("host", "not recorded"), "trials": s.get("total"),
-                     "wall_min": wall / 60, "one_off_s": s.get("one_off_s", np.nan)})
-    return pd.DataFrame(rows, columns=["sweep", "host", "trials", "wall_min", "one_off_s"])
-
-
-def metadata_section(results_dir: Path, records: pd.DataFrame) -> str:
-    meta = load.load_metadata(results_dir)
-    def short(column: str, missing: str) -> pd.Series:  # an all-missing column reads as float NaN: no str fill
-        return meta[column].map(lambda v: str(v)[:12] if isinstance(v, str) else missing).value_counts()
-
-    versions, shas = short("code_version", load.UNKNOWN_VERSION), short("git_sha", "unknown")
-    packages = meta["meta"].iloc[0].get("versions", {}) if len(meta) else {}
-    wall = meta["wall_s"].astype(float)
-    labels = records.drop_duplicates(load.GROUP)[load.GROUP].rename(columns={"config": "settings label"})
-    parts = [f"<p>{len(meta)} trial files, {records['stem'].nunique()} loaded; trial wall time: total "
-             f"{wall.sum() / 60:.1f} min (CPU-serial), median {wall.median():.1f} s, max {wall.max():.1f} s.</p>",
-             "<h3>Sweeps</h3>", _table(sweep_runs(results_dir)),
-             "<h3>Code versions</h3><p>ipp source hash: " + ", ".join(f"{k} ({v} trials)" for k, v in
-                                                                      versions.items())
-             + "; git: " + ", ".join(f"{k} ({v})" for k, v in shas.items()) + "</p>",
-             "<p>packages: " + html.escape(", ".join(f"{k} {v}" for k, v in packages.items())) + "</p>",
-             "<h3>Groups and the settings that differ</h3><p>Groups (the loader's settings label, `analysis.load`); "
-             "then the settings that differ between trials beyond the config-group choices (none: one setting).</p>",
-             _table(labels), _table(differing_settings(meta))]
-    return "\n".join(parts)
-
-
-def failed_section(results_dir: Path) -> str:
-    failed = load.failed_trials(results_dir)
-    if not failed:
-        return "<p>No failed trials (<code>_failed/</code> is empty).</p>"
-    items = [f"<details><summary><b>{html.escape(f['stem'])}</b>: {html.escape(str(f.get('error', '?')))}"
-             f"</summary><pre>{html.escape(str(f.get('traceback', ''))[-4000:])}</pre></details>" for f in failed]
-    return f"<p>{len(failed)} failed trial(s), not in the statistics:</p>" + "\n".join(items)
 
 
 # --- the page -------------------------------------------------------------------------------------------------
@@ -243,56 +147,92 @@ def viewers(results_dir: Path, records: pd.DataFrame, out: Path) -> list[tuple[d
     return done
 
 
-STYLE = """body{font-family:sans-serif;margin:1em 2em;max-width:1400px} table{border-collapse:collapse;
-font-size:0.85em;margin:0.5em 0} th,td{border:1px solid #ccc;padding:2px 6px;text-align:left} th{background:#eee}
-h2{border-bottom:2px solid #ddd;margin-top:1.5em} .warning{background:#fff3cd;padding:2px 6px}
-pre{font-size:0.8em;background:#f6f6f6;padding:0.5em}"""
+CSS = "report.css"
+"""The report's one stylesheet (package data next to this module), inlined: index.html reads and prints alone."""
+OPEN_TO_PRINT = ("<script>addEventListener('beforeprint', () => document.querySelectorAll('details')"
+                 ".forEach(d => { d.open = true; }));</script>")
+"""Printing opens every collapsed group: paper has no click."""
+
+
+def stylesheet() -> str:
+    return (resources.files(__package__) / CSS).read_text(encoding="utf-8")
+
+
+def curve_groups(records: pd.DataFrame, level: float, reference: str | None,
+                 baselines: Sequence[str] | None) -> str:
+    """One open group per comparison (by planner, by prior: `figures.comparison_groups`): its curves and, by
+    planner, the paired differences."""
+    bands = stats.band(stats.resample(records), level=level)
+    parts = []
+    for by in ("planner", "prior"):
+        for key, values in figures.comparison_groups(records, by):
+            mask = np.logical_and.reduce([bands[c] == v for c, v in key.items()]) & bands[by].isin(values)
+            title = f"by {by}: " + " · ".join(str(v) for v in key.values())
+            plots = [curve_figure(bands[mask], title, by)]
+            rivals = None if baselines is None else [b for b in baselines if b in values]
+            if by == "planner" and (reference is None or reference in values) and rivals != []:
+                diff = difference_figure(records, key, reference, rivals, level)
+                plots += [diff] if diff is not None else []
+            html_ = "\n".join(p.to_html(full_html=False, include_plotlyjs=False) for p in plots)
+            parts.append(tables.group(title, f'<div class="plots">{html_}</div>', count=", ".join(values)))
+    return (f"<p>Mean and {level:.0%} Student-t band per group; zoom and hover (the static pictures are under "
+            "Scenes).</p>" + "\n".join(parts))
+
+
+def viewer_links(results_dir: Path, records: pd.DataFrame, out: Path) -> str:
+    links = "".join(f"<li>{html.escape(' · '.join(str(v) for v in g.values() if v))}: "
+                    + (f'<a href="{name}">{note}</a>' if name else html.escape(note)) + "</li>"
+                    for g, name, note in viewers(results_dir, records, out))
+    return ("<p>Interactive 3D viewer of trial 0 of each group (the map image by image; needs WebGL).</p>"
+            f"<ul>{links}</ul>")
+
+
+def warning_lines(notes: Sequence[str]) -> str:
+    return "".join(f'<p class="warning"><b>warning:</b> {html.escape(note)}</p>' for note in notes)
+
+
+def page(title: str, subtitle: str, sections: Sequence[tuple[str, str]]) -> str:
+    """The HTML document: the stylesheet inlined, plotly.js from the folder, a table of contents."""
+    nav = "".join(f'<a href="#{figures.slug(name).lower()}">{html.escape(name)}</a>' for name, _ in sections)
+    body = "\n".join(f'<h2 id="{figures.slug(name).lower()}">{html.escape(name)}</h2>\n{content}'
+                     for name, content in sections)
+    return (f'<!doctype html><html lang="en"><head><meta charset="utf-8">'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1"><title>{html.escape(title)}'
+            f'</title><style>{stylesheet()}</style><script src="{PLOTLY_JS}"></script>{OPEN_TO_PRINT}</head>'
+            f'<body><h1>{html.escape(title)}</h1><p class="subtitle">{html.escape(subtitle)}</p><nav>{nav}</nav>'
+            f"{body}</body></html>")
 
 
 def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = stats.DEFAULT_TIMES,
           level: float = 0.95, reference: str | None = None, baselines: Sequence[str] | None = None) -> Path:
     """Write the report folder; returns the index.html path. Every pair of planners is compared (summary, claims,
-    difference curves) unless ``reference`` / ``baselines`` restrict the summary's and the curves' pairs."""
+    difference curves) unless ``reference`` / ``baselines`` restrict the summary's and the curves' pairs.
+
+    Order: what went wrong (failed, skipped, warnings), how to reproduce, the claims, the scenes, the summary, the
+    curves, safety, the viewers, the run's metadata."""
     results_dir, out = Path(results_dir), Path(out)
     records = load.load_results(results_dir)
+    meta = load.load_metadata(results_dir)
     out.mkdir(parents=True, exist_ok=True)
     view.write_text(out / PLOTLY_JS, get_plotlyjs())
     summary = stats.summary_table(records, times, level, reference, baselines)
-    table, undefined = claims.evaluate(records, times, level)
-    bands = stats.band(stats.resample(records), level=level)
-    plots = []
-    for by in ("planner", "prior"):
-        for key, values in figures.comparison_groups(records, by):
-            mask = np.logical_and.reduce([bands[c] == v for c, v in key.items()]) & bands[by].isin(values)
-            title = f"by {by}: " + " · ".join(str(v) for v in key.values())
-            plots.append(curve_figure(bands[mask], title, by))
-            rivals = None if baselines is None else [b for b in baselines if b in values]
-            if by == "planner" and (reference is None or reference in values) and rivals != []:
-                diff = difference_figure(records, key, reference, rivals, level)
-                if diff is not None:
-                    plots.append(diff)
-    curves = "\n".join(p.to_html(full_html=False, include_plotlyjs=False) for p in plots)
-    links = "".join(f"<li>{html.escape(' · '.join(str(v) for v in g.values() if v))}: "
-                    + (f'<a href="{name}">{note}</a>' if name else html.escape(note)) + "</li>"
-                    for g, name, note in viewers(results_dir, records, out))
+    claim_table, undefined = claims.evaluate(records, times, level)
     notes = load.notes(records)
-    warnings = "".join(f'<p class="warning"><b>warning:</b> {html.escape(note)}</p>' for note in notes)
     sections = [
-        ("Run", warnings + metadata_section(results_dir, records)),
-        ("Summary", markdown_html(stats.summary_markdown(summary, notes))),
-        ("Claims", markdown_html(claims.markdown(table, undefined, notes))),
-        ("Curves", f"<p>Mean and {level:.0%} Student-t band per group; zoom and hover.</p>{curves}"),
-        ("Fallbacks and minimum clearance", _table(safety_table(records))),
-        ("Failed trials", failed_section(results_dir)),
-        ("Trial viewers", f"<ul>{links}</ul>"),
+        ("Failed and skipped files", report_run.problems_html(results_dir, records, len(meta))),
+        ("Reproduce", report_run.reproduce_html(results_dir, meta, out)),
+        ("Claims", warning_lines(notes) + tables.claims_html(claim_table, undefined)),
+        ("Scenes", report_scene.scenes_html(report_scene.write_scene_pictures(results_dir, records, out))),
+        ("Summary", warning_lines(notes) + tables.summary_html(summary, level)),
+        ("Curves", curve_groups(records, level, reference, baselines)),
+        ("Fallbacks and minimum clearance", tables.safety_html(safety_table(records))),
+        ("Trial viewers", viewer_links(results_dir, records, out)),
+        ("Run", report_run.metadata_html(results_dir, records, meta)),
     ]
-    body = "\n".join(f'<h2 id="{figures.slug(name).lower()}">{name}</h2>\n{content}' for name, content in sections)
-    page = (f'<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Sweep report: '
-            f'{html.escape(results_dir.name)}</title><style>{STYLE}</style>'
-            f'<script src="{PLOTLY_JS}"></script></head><body><h1>Sweep report: {html.escape(str(results_dir))}</h1>'
-            f"{body}</body></html>")
+    subtitle = (f"{results_dir} · {records['stem'].nunique()} trials loaded · numbers: a mean to three significant "
+                "digits, its interval at the same decimal place (analysis.numbers)")
     index = out / "index.html"
-    view.write_text(index, page)
+    view.write_text(index, page(f"Sweep report: {results_dir.name}", subtitle, sections))
     return index
 
 

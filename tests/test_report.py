@@ -1,16 +1,22 @@
-"""The sweep report (python -m analysis.report) on a real tiny sweep: one offline folder (index.html, a viewer per
-group, one plotly.min.js), its sections, and its numbers against analysis.stats / the records; a failed trial is
-listed with its error. The report is the one tests/_tiny_sweep.py builds with `python -m analysis.report`."""
+"""The sweep report (python -m analysis.report) on a real tiny sweep: one offline folder (index.html, a scene PNG,
+a viewer per group, one plotly.min.js), its sections in the reviewer's order, and its numbers against
+analysis.stats / the records by the rule of analysis.numbers; the commands to reproduce against the sweep's own
+command line; a failed trial is listed with its error at the top. The report is the one tests/_tiny_sweep.py
+builds with `python -m analysis.report`."""
 
 from __future__ import annotations
 
+import html
 import json
 import re
+import shlex
 
 import pytest
-from _tiny_sweep import FAILED, FAILURE, tiny_sweep
+from _tiny_sweep import FAILED, FAILURE, OVERRIDES, tiny_sweep
+from matplotlib.image import imread
 
-from analysis import load, report, stats
+from analysis import claims, load, report, stats
+from analysis.numbers import format_mean_ci, format_number
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +31,8 @@ def test_the_folder_is_offline_and_self_contained(built):
     assert "index.html" in files and files.count("plotly.min.js") == 1
     viewers = [f for f in files if f.startswith("viewer-")]
     assert len(viewers) == 2 and all(f'href="{v}"' in page for v in viewers)  # trial 0 of each group
+    assert files.count("scene-cylinder.png") == 1 and '<img src="scene-cylinder.png"' in page
+    assert "<link" not in page and "@media print" in page  # the one stylesheet inlined, with its print layout
     for text in [page, *((out / v).read_text() for v in viewers)]:
         sources = re.findall(r'<script[^>]+src="([^"]+)"', text)
         assert sources and set(sources) == {"plotly.min.js"}
@@ -34,9 +42,10 @@ def test_the_folder_is_offline_and_self_contained(built):
 
 def test_sections_and_numbers(built):
     results, _, page = built
-    for section in ("Run", "Summary", "Claims", "Curves", "Fallbacks and minimum clearance", "Failed trials",
-                    "Trial viewers"):
-        assert f">{section}</h2>" in page
+    sections = ("Failed and skipped files", "Reproduce", "Claims", "Scenes", "Summary", "Curves",
+                "Fallbacks and minimum clearance", "Trial viewers", "Run")
+    at = [page.index(f">{section}</h2>") for section in sections]
+    assert at == sorted(at)  # what went wrong and how to reproduce on top, then the claims first
     records = load.load_results(results)
     summary = stats.summary_table(records)
     row = summary[(summary["planner"] == "ipp") & (summary["baseline"] == "random") & (summary["stat"] == "area")
@@ -45,14 +54,52 @@ def test_sections_and_numbers(built):
     safety = report.safety_table(records).set_index("planner")
     for planner, trial in records.groupby("planner"):
         assert safety.loc[planner, "min_clearance_m"] == pytest.approx(trial["clearance"].min())
-    assert f"{safety.loc['ipp', 'min_clearance_m']:.4g}" in page
-    assert f"{FAILED}</b>: {FAILURE['error']}" in page and "1 failed trial(s)" in page
+    assert f"<td>{format_number(safety.loc['ipp', 'min_clearance_m'])}</td>" in page
+    top = page[:page.index(">Claims</h2>")]
+    assert f"{FAILED}: {html.escape(FAILURE['error'])}" in top and "1 failed trial(s)" in top
     meta = load.load_metadata(results)
     assert meta["code_version"].iloc[0][:12] in page
     (state,) = (results / "_hydra").glob("*/progress.json")
     sweep = json.loads(state.read_text())
     assert f"<td>{sweep['host']}</td>" in page and sweep["one_off_s"] > 0  # the tiny sweep's cold caches
-    assert f"{(sweep['finished'] - sweep['started']) / 60:.4g}" in page
+    assert f'<td class="num">{format_number((sweep["finished"] - sweep["started"]) / 60)}</td>' in page
+
+
+def test_every_number_follows_the_rule(built):
+    """The summary's and the claims' cells are analysis.numbers' strings of the tables' values; nowhere an exponent
+    or a long tail of digits (-0.001595)."""
+    results, _, page = built
+    records = load.load_results(results)
+    summary = stats.summary_table(records)
+    for _, row in summary[summary["baseline"] == ""].iterrows():
+        assert f"<td>{format_mean_ci(row['mean'], row['half'])}</td>" in page
+    table, _ = claims.evaluate(records)
+    assert len(table) and all(f"<td>{format_mean_ci(r['mean'], r['half'])}</td>" in page for _, r in table.iterrows())
+    assert page.count('<span class="verdict ') == len(table) + 4  # a badge per claim, four in the overview
+    text = re.sub(r"<script.*?</script>|<style.*?</style>|<[^>]+>", " ", page, flags=re.S)
+    assert not re.search(r"\d[eE][+-]\d", text)
+    assert not re.search(r"\d\.\d{5,}", text)  # no unrounded float (a sha or hash has no decimal point)
+
+
+def test_reproduce_names_the_recorded_commit_and_the_sweeps_own_command(built):
+    results, out, page = built
+    block = html.unescape(page[page.index('<pre class="commands">'):].split("</pre>")[0])
+    meta = load.load_metadata(results)
+    (sha,) = set(meta["git_sha"])
+    assert f"git checkout {sha}" in block
+    (command,) = [line for line in block.splitlines() if line.startswith("ipp sweep ")]
+    words = shlex.split(command.split("   #")[0])
+    assert words[:2] == ["ipp", "sweep"] and set(OVERRIDES) <= set(words[2:])
+    assert f"results_dir={results}" in words
+    assert f"ipp report {results} --out {out}" in block
+
+
+def test_the_scene_picture_shows_the_mesh(built):
+    _, out, _ = built
+    image = imread(out / "scene-cylinder.png")[..., :3]
+    assert image.shape[1] >= 800  # prints sharp at a page's width
+    spread = image.max(axis=-1) - image.min(axis=-1)
+    assert (spread > 0.25).mean() > 0.05  # the colour-mapped mesh, not a blank canvas
 
 
 def test_report_of_a_missing_folder_is_one_line(tmp_path, capsys):
