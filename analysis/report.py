@@ -1,7 +1,7 @@
 """One-page sweep report a reviewer can print: `ipp report RESULTS_DIR --out DIR` writes DIR/index.html.
 
 In order: the failed trials, skipped files and provenance warnings (a red box; green when there is none); the
-exact commands that reproduce the folder (the recorded commit, each sweep's recorded overrides:
+exact commands that reproduce the folder (the recorded commit, the sweep command lines the trials recorded:
 :mod:`analysis.report_run`); the claims with coloured verdicts (`analysis.claims`); a static PNG per scene of one
 trial — mesh, flown path, map (:mod:`analysis.report_scene`); the summary (`analysis.stats.summary_table`: mean ±
 t CI, paired differences, robust statistics); interactive Tr(P) / RMSE curves with their confidence bands and the
@@ -220,7 +220,7 @@ def build(results_dir: str | Path, out: str | Path, times: Sequence[float] = sta
     notes = load.notes(records)
     sections = [
         ("Failed and skipped files", report_run.problems_html(results_dir, records, len(meta))),
-        ("Reproduce", report_run.reproduce_html(results_dir, meta, out)),
+        ("Reproduce", report_run.reproduce_html(results_dir, meta, out, records)),
         ("Claims", warning_lines(notes) + tables.claims_html(claim_table, undefined)),
         ("Scenes", report_scene.scenes_html(report_scene.write_scene_pictures(results_dir, records, out))),
         ("Summary", warning_lines(notes) + tables.summary_html(summary, level)),

@@ -1,7 +1,7 @@
 """The sweep report's run sections, from the records: the exact commands that reproduce the folder (the git
-commit every trial recorded, each sweep's own command line), the problems a reader must see first (failed
-trials, skipped files, mixed provenance), and the run's metadata (sweeps, code and package versions, the
-settings that differ between groups)."""
+commit and the sweep command line every trial recorded, each trial's own overrides), the problems a reader
+must see first (failed trials, skipped files, mixed provenance), and the run's metadata (sweeps, code and
+package versions, the settings that differ between groups)."""
 
 from __future__ import annotations
 
@@ -26,8 +26,9 @@ CHOICE_NODES = ("experiment_name", "scene.", "field.", "prior.", "planner.", "op
 
 
 def sweep_commands(results_dir: Path) -> list[tuple[str, str]]:
-    """[(sweep folder, command)] of each sweep that wrote into results_dir: ``ipp sweep`` with the overrides Hydra
-    recorded in its ``_hydra/<sweep>/multirun.yaml`` (launcher choices too), shell-quoted."""
+    """[(sweep folder, command)] of each sweep that wrote into results_dir, rebuilt from the overrides Hydra
+    recorded in its ``_hydra/<sweep>/multirun.yaml`` (launcher choices too), shell-quoted: the fallback for trials
+    recorded before the records carried their sweep's ``command`` (commit e4f944a)."""
     out = []
     for path in sorted((results_dir / "_hydra").glob("*/multirun.yaml")):
         overrides = OmegaConf.to_container(OmegaConf.load(path).hydra.overrides)
@@ -36,9 +37,32 @@ def sweep_commands(results_dir: Path) -> list[tuple[str, str]]:
     return out
 
 
-def reproduce_html(results_dir: Path, meta: pd.DataFrame, out: Path) -> str:
-    """The commands, in order: check out the recorded commit(s), install, run each recorded sweep, build this
-    report. A missing record is said, not guessed."""
+def recorded_commands(meta: pd.DataFrame) -> tuple[pd.Series, int]:
+    """The sweep command lines the trials recorded (``command``: :data:`ipp.provenance.COMMAND_ENV`) with their
+    trial counts, in first-seen order; and the number of trials that recorded none."""
+    commands = meta["meta"].map(lambda m: m.get("command") if isinstance(m.get("command"), str) else None)
+    return commands.dropna().value_counts(sort=False), int(commands.isna().sum())
+
+
+def trial_commands(meta: pd.DataFrame, records: pd.DataFrame) -> list[tuple[str, str]]:
+    """[(group, command)] that reruns trial 0 of each group alone: ``python -m ipp.sweep`` with the trial's own
+    recorded Hydra overrides (``job_overrides``); groups whose trial recorded none are left out."""
+    firsts = records.sort_values(["trial", "seed"]).drop_duplicates(load.GROUP).sort_values(load.GROUP)
+    by_stem = dict(zip(meta["stem"], meta["meta"], strict=True))
+    out = []
+    for _, r in firsts.iterrows():
+        words = by_stem.get(r["stem"], {}).get("job_overrides")
+        if words:
+            label = " · ".join(str(r[c]) for c in load.GROUP if r[c])
+            out.append((label, "python -m ipp.sweep " + " ".join(shlex.quote(str(w)) for w in words)))
+    return out
+
+
+def reproduce_html(results_dir: Path, meta: pd.DataFrame, out: Path, records: pd.DataFrame | None = None) -> str:
+    """The commands, in order: check out the recorded commit(s), install, run each sweep as the trials recorded
+    its command line (``command``; rebuilt from ``_hydra/*/multirun.yaml`` for trials that recorded none, said and
+    counted), build this report; then, collapsed, the command of trial 0 of each group alone (its
+    ``job_overrides``). A missing record is said, not guessed."""
     shas = meta["git_sha"].map(lambda v: v if isinstance(v, str) and v else None).value_counts()
     versions = meta["code_version"].map(lambda v: str(v)[:12] if isinstance(v, str) else "unknown").value_counts()
     lines = []
@@ -48,14 +72,24 @@ def reproduce_html(results_dir: Path, meta: pd.DataFrame, out: Path) -> str:
         lines.append("# no git commit recorded in the trials: check out the code whose ipp source hash is "
                      + ", ".join(versions.index))
     lines.append("pip install -e '.[test]'")
-    sweeps = sweep_commands(results_dir)
-    lines += [f"{command}   # sweep {name}" for name, command in sweeps] or \
-        ["# no sweep command recorded (no _hydra/*/multirun.yaml in the results folder)"]
+    commands, unrecorded = recorded_commands(meta)
+    lines += [f"{command}   # recorded by {n} trials" for command, n in commands.items()]
+    if unrecorded:
+        sweeps = sweep_commands(results_dir)
+        lines.append(f"# {unrecorded} trials recorded no sweep command; rebuilt from _hydra/*/multirun.yaml:")
+        lines += [f"{command}   # sweep {name}" for name, command in sweeps] or \
+            ["# no sweep command recorded (no _hydra/*/multirun.yaml in the results folder)"]
     lines.append(f"ipp report {shlex.quote(str(results_dir))} --out {shlex.quote(str(out))}")
-    note = (f"<p>From the records: the commit every trial file names (git), the overrides each sweep recorded "
-            f"(<code>_hydra/*/multirun.yaml</code>), and this report's own command. ipp source hash: "
+    note = (f"<p>From the records: the commit every trial file names (git), the sweep command line each trial "
+            f"recorded (<code>command</code>), and this report's own command. ipp source hash: "
             f"{esc(', '.join(f'{v} ({n} trials)' for v, n in versions.items()))}.</p>")
-    return note + f'<pre class="commands">{html.escape(chr(10).join(lines))}</pre>'
+    one = trial_commands(meta, records) if records is not None else []
+    single = group("One trial alone: its own recorded overrides (job_overrides)",
+                   "<p>A finished trial in the same results folder is kept, not rerun: point "
+                   "<code>results_dir=</code> at a new folder to run it again.</p>"
+                   f'<pre class="commands">{html.escape(chr(10).join(f"{c}   # {g}" for g, c in one))}</pre>',
+                   open_=False) if one else ""
+    return note + f'<pre class="commands">{html.escape(chr(10).join(lines))}</pre>' + single
 
 
 # --- problems -------------------------------------------------------------------------------------------------

@@ -82,16 +82,29 @@ def test_every_number_follows_the_rule(built):
 
 
 def test_reproduce_names_the_recorded_commit_and_the_sweeps_own_command(built):
+    """The commands block: the commit every trial recorded, the sweep's command line as the trials recorded it (the
+    tiny sweep's own argv), this report's command; then trial 0 of each group alone by its job_overrides."""
     results, out, page = built
-    block = html.unescape(page[page.index('<pre class="commands">'):].split("</pre>")[0])
+    blocks = [html.unescape(b.split("</pre>")[0]) for b in page.split('<pre class="commands">')[1:]]
+    assert len(blocks) == 2
+    block, single = blocks
     meta = load.load_metadata(results)
     (sha,) = set(meta["git_sha"])
-    assert f"git checkout {sha}" in block
-    (command,) = [line for line in block.splitlines() if line.startswith("ipp sweep ")]
-    words = shlex.split(command.split("   #")[0])
-    assert words[:2] == ["ipp", "sweep"] and set(OVERRIDES) <= set(words[2:])
-    assert f"results_dir={results}" in words
+    assert f"git checkout {sha}   # recorded by 2 of 2 trials" in block.splitlines()
+    (command,) = {m["command"] for m in meta["meta"]}
+    assert f"{command}   # recorded by 2 trials" in block.splitlines()
+    words = shlex.split(command)
+    assert words[:3] == ["python", "-m", "ipp.sweep"] and words[3:] == [f"results_dir={results}",
+                                                                        f"cache_dir={results.parent / 'cache'}",
+                                                                        *OVERRIDES]
     assert f"ipp report {results} --out {out}" in block
+    assert "multirun.yaml:" not in block  # every trial recorded its command: no fallback
+    lines = single.splitlines()
+    assert len(lines) == 2
+    for m in meta["meta"]:
+        (planner,) = [w.split("=", 1)[1] for w in m["job_overrides"] if w.startswith("planner=")]
+        rerun = "python -m ipp.sweep " + " ".join(shlex.quote(w) for w in m["job_overrides"])
+        assert sum(line.startswith(rerun + "   # ") and line.endswith(f" · {planner}") for line in lines) == 1
 
 
 def test_the_scene_picture_shows_the_mesh(built):
