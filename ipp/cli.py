@@ -35,6 +35,8 @@ COMMANDS: dict[str, Command] = {
                                                  "authors' code"),
     "beyond": Command("ipp_analysis.beyond", "tables and figures of the fleet and learning experiments"),
     "dispatch": Command("ipp_analysis.dispatch", "do two results folders of one sweep agree (numeric environments)?"),
+    "docs-results": Command("ipp_analysis.docs_results", "docs results pages (and the README's Fig. 4 table) from "
+                                                         "result folders"),
     "bench": Command("ipp.bench.cli", "benchmarks: quick timings (--full: the scale curve); "
                                       "'ipp bench lowrank' the low-rank map's targets"),
     "golden": Command("ipp.golden", "golden digest of a small cold-cache sweep: --check FILE or --write FILE"),

@@ -1,0 +1,114 @@
+"""How a result folder's run was made, as its results page says it (:mod:`analysis.docs_results`): from the trials'
+metadata (:mod:`ipp.provenance`), each field once when every trial agrees, else every value with its count."""
+
+from __future__ import annotations
+
+import statistics
+from collections import Counter
+from collections.abc import Sequence
+from datetime import datetime, timedelta
+
+from .numbers import format_number
+
+
+def _counted(values: Sequence, unit: str = "trials") -> str:
+    """``a`` when all trials agree, else ``a (3 trials); b (1 trial)``, most common first."""
+    counts = Counter(values).most_common()
+    if len(counts) == 1:
+        return str(counts[0][0])
+    return "; ".join(f"{value} ({count} {unit if count != 1 else unit.rstrip('s')})" for value, count in counts)
+
+
+def _code(text: str) -> str:
+    return f"`{text}`"
+
+
+def _duration(seconds: float) -> str:
+    """``950 s (15.8 min)``: seconds to 3 significant digits (:func:`format_number`), minutes beside them."""
+    text = f"{format_number(seconds)} s"
+    return text + (f" ({format_number(seconds / 60)} min)" if seconds >= 60 else "")
+
+
+def wall_times(metas: Sequence[dict]) -> str:
+    """Trials' own wall time (sum and median) and the sweep's span, first start to last end (``started_utc``)."""
+    walls = [float(meta["wall_s"]) for meta in metas if isinstance(meta.get("wall_s"), int | float)]
+    text = (f"{_duration(sum(walls))} in {len(walls)} trials (median {_duration(statistics.median(walls))})"
+            if walls else "not recorded")
+    spans = [(datetime.fromisoformat(meta["started_utc"]), float(meta["wall_s"])) for meta in metas
+             if meta.get("started_utc") and isinstance(meta.get("wall_s"), int | float)]
+    if spans:
+        first = min(start for start, _ in spans)
+        last = max(start + timedelta(seconds=wall) for start, wall in spans)
+        text += (f"; the sweep's span {_duration((last - first).total_seconds())}, from {first:%Y-%m-%d %H:%M} UTC"
+                 f"{'' if len(spans) == len(metas) else f' ({len(spans)} of {len(metas)} trials record a start)'}")
+    return text
+
+
+def _machine(machine: dict | None) -> str:
+    if not machine:
+        return "not recorded"
+    memory = f", {machine['memory_gb']} GB" if machine.get("memory_gb") is not None else ""
+    return f"{machine['cpu']}, {machine['cpus']} CPUs{memory}, {machine['system']}, Python {machine['python']}"
+
+
+def cache_state(metas: Sequence[dict]) -> str:
+    """``cold in 2 of 90 trials (computed: geodesic ×1, prior ×1; waited: ...), warm in 88; one-off time 75 s``."""
+    states = Counter((meta.get("cache") or {}).get("state", "not recorded") for meta in metas)
+    outcomes: dict[str, Counter] = {"computed": Counter(), "waited": Counter()}
+    for meta in metas:
+        for kind, counts in ((meta.get("cache") or {}).get("lookups") or {}).items():
+            for outcome, tally in outcomes.items():
+                tally[kind] += counts.get(outcome, 0)
+    parts = []
+    for state in ("cold", "warm", "none", "not recorded"):
+        if states[state]:
+            detail = ""
+            if state == "cold":
+                detail = "; ".join(f"{outcome}: " + ", ".join(f"{kind} ×{n}" for kind, n in sorted(tally.items()) if n)
+                                   for outcome, tally in outcomes.items() if sum(tally.values()))
+                detail = f" ({detail})" if detail else ""
+            label = {"none": "no cache look-up", "not recorded": "cache state not recorded"}.get(state, state)
+            parts.append(f"{label} in {states[state]} of {len(metas)} trials{detail}")
+    one_off = sum(float((meta.get("cache") or {}).get("one_off_s") or 0.0) for meta in metas)
+    return ", ".join(parts) + (f"; one-off precomputations {_duration(one_off)}" if one_off else "")
+
+
+def mixing_warnings(metas: Sequence[dict]) -> list[str]:
+    """One sentence per way the folder's trials differ where a result's last digits can: numeric environments
+    (``numeric_env_id``) and package versions (``versions``: each package recorded in more than one version). The
+    tables pool such trials (a summary group holds one code version and one configuration, not one numeric
+    environment), so the page says so first, loudly."""
+    found = []
+    environments = [_code(meta.get("numeric_env_id") or "unrecorded") for meta in metas]
+    if len(set(environments)) > 1:
+        found.append(f"{len(set(environments))} numeric environments: {_counted(environments)}")
+    packages: dict[str, list[str]] = {}
+    for meta in metas:
+        for package, version in sorted((meta.get("versions") or {}).items()):
+            packages.setdefault(package, []).append(version)
+    for package, found_versions in sorted(packages.items()):
+        missing = len(metas) - len(found_versions)
+        found_versions = found_versions + ["not recorded"] * missing
+        if len(set(found_versions)) > 1:
+            found.append(f"{len(set(found_versions))} versions of {package}: {_counted(found_versions)}")
+    return [f"The {len(metas)} trials mix {text}; the tables pool them, and their last digits may differ by "
+            "environment (`ipp dispatch` compares two folders)." for text in found]
+
+
+def provenance_lines(metas: Sequence[dict]) -> list[str]:
+    """The "How it was made" list of a page: every field from the trials' metadata, with counts where they differ."""
+    commands = [meta.get("command") or "not recorded" for meta in metas]
+    numeric = [_code(meta.get("numeric_env_id") or "unrecorded") for meta in metas]
+    packages: dict[str, list[str]] = {}
+    for meta in metas:
+        for package, version in (meta.get("versions") or {}).items():
+            packages.setdefault(package, []).append(version)
+    return [f"- **Command**: {_counted([_code(c) if c != 'not recorded' else c for c in commands])}",
+            f"- **Commit**: {_counted([_code(meta.get('git_sha') or 'unknown') for meta in metas])}",
+            f"- **Code version**: {_code(metas[0].get('code_version') or 'unrecorded')} (hash of the ipp package's "
+            "source)",
+            f"- **Machine**: {_counted([_machine(meta.get('machine')) for meta in metas])}",
+            f"- **Wall time**: {wall_times(metas)}",
+            f"- **Numeric environment**: {_counted(numeric)}",
+            f"- **Cache**: {cache_state(metas)}",
+            "- **Packages**: " + ", ".join(f"{name} {_counted(found)}" for name, found in sorted(packages.items()))]
