@@ -95,6 +95,21 @@ def mixing_warnings(metas: Sequence[dict]) -> list[str]:
             "environment (`ipp dispatch` compares two folders)." for text in found]
 
 
+def _short_machine(machine: dict | None) -> str:
+    return f"{machine['cpu']} ({machine['cpus']} CPUs)" if machine else "a machine not recorded"
+
+
+def run_line(metas: Sequence[dict], name: str) -> str:
+    """One line on the run beside a headline table: the folder's trials, commit, machine, wall time and span, cache
+    states (their details, like everything else, on the page)."""
+    commits = sorted({(meta.get("git_sha") or "unknown")[:12] for meta in metas})
+    states = Counter((meta.get("cache") or {}).get("state", "not recorded") for meta in metas)
+    cache = ", ".join(f"{state} in {n}" for state, n in sorted(states.items()))
+    return (f"Run: the {len(metas)} trials of `{name}` at commit {', '.join(map(_code, commits))} on "
+            f"{_counted([_short_machine(meta.get('machine')) for meta in metas])}; wall time {wall_times(metas)}; "
+            f"cache {cache}.")
+
+
 def provenance_lines(metas: Sequence[dict]) -> list[str]:
     """The "How it was made" list of a page: every field from the trials' metadata, with counts where they differ."""
     commands = [meta.get("command") or "not recorded" for meta in metas]

@@ -1,23 +1,27 @@
-"""Results pages that write themselves: ``ipp docs-results RESULTS_ROOT [--out docs/results] [--readme README.md]``.
+"""Results pages that write themselves: ``ipp docs-results RESULTS_ROOT... [--out docs/results] [--readme README.md]``.
 
-Every result folder under RESULTS_ROOT (a folder holding trial Parquet files, as ``ipp sweep`` writes them; RESULTS_ROOT
-itself when it is one) becomes one MyST page ``OUT/<name>.md``, ``<name>`` its path under RESULTS_ROOT with ``/`` as
-``-``. A page holds, all read from the folder and nothing typed by hand:
+Every result folder under each RESULTS_ROOT (a folder holding trial Parquet files, as ``ipp sweep`` writes them;
+RESULTS_ROOT itself when it is one) becomes one MyST page ``OUT/<name>.md``, ``<name>`` its path under its RESULTS_ROOT
+with ``/`` as ``-`` (a RESULTS_ROOT that is a result folder: its own name). A page holds, all read from the folder
+and nothing typed by hand:
 
 - how the run was made, from the trials' metadata (:mod:`ipp.provenance`): the sweep's command, commit, code
   version, packages, machine, wall time (the trials' own and the sweep's span), numeric environment and cache state
   (cold: some cache entry was computed during the trial; warm: every look-up read one from disk), failed trials;
 - the claims from ``_figures/claims.json`` (``ipp claims DIR --json DIR/_figures/claims.json``);
-- the Fig. 4 tables (each planner comparison: one prior, several planners), the Fig. 6 tables (one planner, several
-  priors) and every summary table from
-  ``_figures/summary.csv`` (``ipp figures DIR``), every mean ± CI cell by :func:`analysis.numbers.format_mean_ci`;
+- the Fig. 4 tables (each planner comparison: one prior, several planners; each with a line on the run), the Fig. 6
+  tables (one planner, several priors) and every summary table from ``_figures/summary.csv`` (``ipp figures DIR``),
+  every mean ± CI cell by :func:`analysis.numbers.format_mean_ci`;
 - the figures: each ``_figures/*.png`` copied to ``OUT/<name>/`` (one over :data:`MAX_FIGURE_BYTES` is downscaled).
 
-``OUT/index.md`` lists the pages and every experiment of :data:`EXPERIMENTS` that no folder holds, with the command
-that makes it and "not yet generated on this code". With ``--readme`` the README's headline Fig. 4 table, between
-:data:`FIG4_START` and :data:`FIG4_END`, is replaced by the headline page's (``--headline NAME``, default: the one
-page with a Fig. 4 table). Pages never pool code versions (a folder of several stops the command: one line, exit 2),
-and configurations stay apart as summary.csv keeps them (its groups include the settings label ``config``).
+``OUT/index.md`` lists the pages and every experiment of :data:`EXPERIMENTS`, with its page or the command that makes
+it and "not yet generated on this code". With ``--readme`` the README's headline Fig. 4 table, between
+:data:`FIG4_START` and :data:`FIG4_END`, is replaced by the headline page's (:func:`headline_name`).
+
+Pages never pool code versions (a folder of several stops the command: one line, exit 2); configurations stay apart
+as summary.csv keeps them (its groups include the settings label ``config``); trials of several numeric environments
+or package versions, which a summary group does pool, get a warning at the top of the page, in its Fig. 4 table (so
+in the README too) and on the index (:func:`analysis.docs_provenance.mixing_warnings`).
 
 Nothing is half-written: every page, figure and the README are built in memory and checked first, then each file
 is published with an atomic rename; pages this command wrote before whose folder is gone are removed.
@@ -38,7 +42,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import arms, claims, cli, load, stats
-from .docs_provenance import mixing_warnings, provenance_lines
+from .docs_provenance import mixing_warnings, provenance_lines, run_line
 from .numbers import format_mean_ci
 from .tables import _column, _fallback_cell  # one home for the summary's column labels and fallback cells
 
@@ -275,9 +279,9 @@ def page(folder: Folder) -> tuple[str, dict[str, bytes]]:
             f"Generated from the result folder `{folder.name}` by `ipp docs-results`; regenerate, never edit.", "",
             *(["```{warning}", *mixing_warnings(folder.metas), "```", ""] if mixing_warnings(folder.metas) else []),
             "## How it was made", "", *run_lines(folder), "", "## Claims", "", *claims_lines(folder.claims)]
-    warned = [f"**Warning**: {line}" for line in mixing_warnings(folder.metas)]
+    after = [run_line(folder.metas, folder.name), *(f"**Warning**: {line}" for line in mixing_warnings(folder.metas))]
     for block in comparison_blocks(folder.summary, folder.name, "Fig. 4"):  # the README shows one: marked
-        text += ["", "## Fig. 4 table", "", FIG4_START, *block, *(["", *warned] if warned else []), FIG4_END]
+        text += ["", "## Fig. 4 table", "", FIG4_START, *block, "", *after, FIG4_END]
     for block in comparison_blocks(folder.summary, folder.name, "Fig. 6"):
         text += ["", "## Fig. 6 table", "", *block]
     level = float(folder.summary["level"].iloc[0])
@@ -370,9 +374,21 @@ def headline_name(folders: Sequence[Folder], pages: dict[str, str], headline: st
     return headline
 
 
-def build(root: Path, out: Path, readme: Path | None, headline: str | None) -> dict[Path, bytes]:
+def all_folders(roots: Sequence[Path]) -> list[Folder]:
+    """The result folders under every RESULTS_ROOT, read and checked (:func:`read_folder`); two of one page name are
+    refused."""
+    named = [(path, page_name(path, root)) for root in roots for path in result_folders(root)]
+    names = Counter(name for _, name in named)
+    twice = sorted(name for name, count in names.items() if count > 1)
+    if twice:
+        raise DocsError(f"page name {twice[0]} twice: {', '.join(str(p) for p, n in named if n == twice[0])}, "
+                        "expected one result folder per name (pass RESULTS_ROOTs whose folders differ by name)")
+    return [read_folder(path, name) for path, name in named]
+
+
+def build(roots: Sequence[Path], out: Path, readme: Path | None, headline: str | None) -> dict[Path, bytes]:
     """Every file the command writes, ``{path: bytes}``, built and checked before any is written."""
-    folders = [read_folder(path, page_name(path, root)) for path in result_folders(root)]
+    folders = all_folders(roots)
     files: dict[Path, bytes] = {out / "index.md": index_page(folders).encode()}
     pages = {}
     for folder in folders:
@@ -397,7 +413,8 @@ def stale_pages(out: Path, files: dict[Path, bytes]) -> list[Path]:
 
 def parse_args(argv: Sequence[str] | None):
     p = cli.Parser(prog=cli.prog("docs_results"), description=__doc__.splitlines()[0])
-    p.add_argument("results_root", type=Path, help="a folder of result folders (or one result folder)")
+    p.add_argument("results_root", type=Path, nargs="+", help="a folder of result folders (or one result folder); "
+                                                               "several: the pages of all")
     p.add_argument("--out", type=Path, default=Path("docs/results"), help="pages folder (default docs/results)")
     p.add_argument("--readme", type=Path, default=None, help="also rewrite this README's Fig. 4 table")
     p.add_argument("--headline", default=None, help="the page whose Fig. 4 table the README shows (default: the "

@@ -248,6 +248,28 @@ def test_readme_changes_only_between_markers_and_stale_pages_go(sweep, tmp_path)
     assert {p: p.read_bytes() for p in [readme, *out.rglob("*.*")]} == snapshot
 
 
+def test_several_roots_and_the_headline(sweep, tmp_path, capsys):
+    folder = _copy(sweep, tmp_path)
+    shutil.copytree(folder, tmp_path / "other" / "tank")
+    out, readme = tmp_path / "out", tmp_path / "README.md"
+    assert docs_results.main([str(tmp_path / "root"), str(tmp_path / "other"), "--out", str(out)]) == 2
+    assert "page name tank twice" in capsys.readouterr().err and not out.exists()
+    (tmp_path / "other" / "tank").rename(tmp_path / "other" / "fig4")
+    readme.write_text(f"{FIG4_START}\n{FIG4_END}\n")
+    argv = [str(tmp_path / "root"), str(tmp_path / "other"), "--out", str(out), "--readme", str(readme)]
+    assert docs_results.main(argv) == 2  # two pages of one Fig. 4 table each, neither the Fig. 4 experiment's
+    assert "--headline (none given): expected the page of one Fig. 4 table, one of tank, fig4" in (
+        capsys.readouterr().err)
+    for path in sorted((tmp_path / "other" / "fig4").glob("*.parquet")):  # as experiments/fig4_planners.sh runs it
+        _set_metadata(path, job_overrides=[*read_metadata(path)["job_overrides"], "experiment=planners"])
+    assert docs_results.main(argv) == 0
+    assert "(out/fig4.md)." in readme.read_text() and sorted(p.name for p in out.glob("*.md")) == [
+        "fig4.md", "index.md", "tank.md"]
+    rows = _table(_section((out / "index.md").read_text(), "## Experiments")).set_index("experiment")
+    assert rows.loc["Fig. 4, 5: planners on the tank", "page"] == "[fig4](fig4.md)"
+    assert docs_results.main([*argv, "--headline", "tank"]) == 0 and "(out/tank.md)." in readme.read_text()
+
+
 def test_mean_ci_cells_follow_the_number_rule():
     values = [1.0, 2.0, 4.5]
     half = float(sps.t.ppf(0.975, 2) * np.std(values, ddof=1) / math.sqrt(3))
@@ -290,3 +312,7 @@ def test_provenance_by_hand():
     assert len(warned) == 2 and "2 numeric environments: `a` (2 trials); `b` (1 trial)" in warned[0]
     assert "2 versions of numpy: 2.0 (2 trials); 2.1 (1 trial)" in warned[1]
     assert docs_provenance.mixing_warnings(metas[:2]) == []
+    assert docs_provenance.run_line(metas[1:], "x") == (
+        "Run: the 2 trials of `x` at commit `unknown` on a machine not recorded; wall time 120 s (2.00 min) in 2 "
+        "trials (median 60.0 s (1.00 min)); the sweep's span 140 s (2.33 min), from 2026-01-01 12:00 UTC; cache warm "
+        "in 2.")
