@@ -147,6 +147,9 @@ def sweep_runs(results_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["sweep", "host", "trials", "wall_min", "one_off_s"])
 
 
+SWEEP_HEADS = {"wall_min": "wall [min]", "one_off_s": "one-offs [s]"}
+
+
 def metadata_html(results_dir: Path, records: pd.DataFrame, meta: pd.DataFrame) -> str:
     """Trial counts and wall times, the sweeps, code and package versions, the groups and differing settings."""
     def short(column: str, missing: str) -> pd.Series:  # an all-missing column reads as float NaN: no str fill
@@ -159,7 +162,7 @@ def metadata_html(results_dir: Path, records: pd.DataFrame, meta: pd.DataFrame) 
     parts = [f"<p>{len(meta)} trial files, {records['stem'].nunique()} loaded; trial wall time: total "
              f"{format_number(wall.sum() / 60)} min (CPU-serial), median {format_number(wall.median())} s, max "
              f"{format_number(wall.max())} s.</p>",
-             "<h3>Sweeps</h3>", table(sweep_runs(results_dir)),
+             "<h3>Sweeps</h3>", table(sweep_runs(results_dir).rename(columns=SWEEP_HEADS)),
              "<h3>Code versions</h3><p>ipp source hash: " + esc(", ".join(f"{k} ({v} trials)" for k, v in
                                                                           versions.items()))
              + "; git: " + esc(", ".join(f"{k} ({v})" for k, v in shas.items())) + "</p>",

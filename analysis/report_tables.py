@@ -39,13 +39,18 @@ def cell(value) -> str:
     return str(value)
 
 
-def table(df: pd.DataFrame, classes: str = "") -> str:
-    """Any DataFrame as an HTML table, cells by :func:`cell` (numbers right-aligned)."""
+def is_number(value) -> bool:
+    return isinstance(value, int | float | np.number) and not isinstance(value, bool | np.bool_)
+
+
+def table(df: pd.DataFrame, classes: str = "", numeric: Sequence[str] = ()) -> str:
+    """Any DataFrame as an HTML table, cells by :func:`cell`; numbers, and the cells of the ``numeric`` columns
+    (numbers already formatted as text), right-aligned."""
     head = "".join(f"<th>{esc(c)}</th>" for c in df.columns)
     rows = []
     for values in df.itertuples(index=False):
-        tds = [f'<td class="num">{esc(cell(v))}</td>' if isinstance(v, int | float | np.number)
-               and not isinstance(v, bool | np.bool_) else f"<td>{esc(cell(v))}</td>" for v in values]
+        tds = [f'<td class="num">{esc(cell(v))}</td>' if is_number(v) or column in numeric
+               else f"<td>{esc(cell(v))}</td>" for column, v in zip(df.columns, values, strict=True)]
         rows.append("<tr>" + "".join(tds) + "</tr>")
     return f'<table class="{classes}"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
 
@@ -70,6 +75,10 @@ def verdict_counts(table_: pd.DataFrame) -> str:
                     if v in claims.VERDICTS or counts.get(v, 0))
 
 
+CLAIM_NUMBERS = ("Δ mean ± CI", "CI [lo, hi]", "n")
+"""The claims table's number columns (right-aligned)."""
+
+
 def claims_rows(part: pd.DataFrame) -> str:
     head = ["verdict", "claim", "metric", "stat", "Δ mean ± CI", "CI [lo, hi]", "n", "group"]
     rows = []
@@ -78,7 +87,8 @@ def claims_rows(part: pd.DataFrame) -> str:
                   esc(claims.stat_label(r["stat"], r["t"])), esc(format_mean_ci(r["mean"], r["half"])),
                   esc(format_interval(r["mean"], r["lo"], r["hi"])), esc(r["n"]), esc(claims.group_label(r))]
         rows.append(f'<tr class="{VERDICT_CLASS.get(r["verdict"], "")}">'
-                    + "".join(f"<td>{v}</td>" for v in values) + "</tr>")
+                    + "".join(f'<td class="num">{v}</td>' if head[i] in CLAIM_NUMBERS else f"<td>{v}</td>"
+                              for i, v in enumerate(values)) + "</tr>")
     return ('<table class="claims"><thead><tr>' + "".join(f"<th>{h}</th>" for h in head) + "</tr></thead><tbody>"
             + "".join(rows) + "</tbody></table>")
 
@@ -169,12 +179,21 @@ def summary_html(summary: pd.DataFrame, level: float) -> str:
     return "\n".join(parts)
 
 
+SAFETY_HEADS = {"trials": "trials", "fallbacks": "fallbacks", "fallback_trials": "trials with fallbacks",
+                "min_clearance_m": "min clearance [m]", "median_trial_min_m": "median of trial minima [m]"}
+"""The safety table's number columns and their headings."""
+
+
 def safety_html(safety: pd.DataFrame, names: Sequence[str] = ("min_clearance_m", "median_trial_min_m")) -> str:
-    """The safety table (report.safety_table): clearances in m by the number rule, counts as integers."""
+    """The safety table (report.safety_table): clearances in m by the number rule, counts as integers; a settings
+    label column only where some group has one."""
     out = safety.copy()
+    if "config" in out and not (out["config"].fillna("").astype(str) != "").any():
+        out = out.drop(columns="config")
     for col in out.columns:
         if col in ("trials", "fallbacks", "fallback_trials"):
             out[col] = [MISSING if not np.isfinite(v) else str(int(v)) for v in out[col].astype(float)]
         elif col in names:
             out[col] = [format_number(v) for v in out[col]]
-    return table(out, "safety")
+    out = out.rename(columns=SAFETY_HEADS)
+    return table(out, "safety", numeric=[SAFETY_HEADS[c] for c in safety.columns if c in SAFETY_HEADS])

@@ -54,7 +54,8 @@ def test_sections_and_numbers(built):
     safety = report.safety_table(records).set_index("planner")
     for planner, trial in records.groupby("planner"):
         assert safety.loc[planner, "min_clearance_m"] == pytest.approx(trial["clearance"].min())
-    assert f"<td>{format_number(safety.loc['ipp', 'min_clearance_m'])}</td>" in page
+    assert f'<td class="num">{format_number(safety.loc["ipp", "min_clearance_m"])}</td>' in page
+    assert "<th>min clearance [m]</th>" in page
     top = page[:page.index(">Claims</h2>")]
     assert f"{FAILED}: {html.escape(FAILURE['error'])}" in top and "1 failed trial(s)" in top
     meta = load.load_metadata(results)
@@ -74,7 +75,8 @@ def test_every_number_follows_the_rule(built):
     for _, row in summary[summary["baseline"] == ""].iterrows():
         assert f"<td>{format_mean_ci(row['mean'], row['half'])}</td>" in page
     table, _ = claims.evaluate(records)
-    assert len(table) and all(f"<td>{format_mean_ci(r['mean'], r['half'])}</td>" in page for _, r in table.iterrows())
+    assert len(table) and all(f'<td class="num">{format_mean_ci(r["mean"], r["half"])}</td>' in page
+                              for _, r in table.iterrows())
     assert page.count('<span class="verdict ') == len(table) + 4  # a badge per claim, four in the overview
     text = re.sub(r"<script.*?</script>|<style.*?</style>|<[^>]+>", " ", page, flags=re.S)
     assert not re.search(r"\d[eE][+-]\d", text)
