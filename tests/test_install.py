@@ -80,5 +80,6 @@ def test_wheel_holds_ipp_analysis_and_every_config_without_packaging_warnings(tm
     (wheel,) = (tmp_path / "whl").glob("ipp-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {f"ipp_analysis/{p.name}" for p in (REPO / "analysis").glob("*.py")}
+    expected |= {f"ipp_analysis/{p.name}" for p in (REPO / "analysis").glob("*.css")}  # the report's stylesheet
     expected |= {str(p.relative_to(REPO)) for p in (REPO / "ipp" / "conf").rglob("*.yaml")}
     assert expected <= names and not any(n.startswith("analysis/") for n in names)
