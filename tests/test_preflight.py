@@ -161,9 +161,14 @@ def _names_the_key(message: str, key: str, value: str) -> bool:
 
 
 RUN_EVERY = 3  # CI time: every 3rd accepted case runs its trial by default, the others in the slow set
+SLOW_OPTIONS = ("scene=airliner",)  # its cases build the airliner (uncached with scene.cache=0): the slow set
 
 
-@pytest.mark.parametrize("case", CASES, ids=_id)
+def _marked(case) -> pytest.param:
+    return pytest.param(case, id=_id(case), marks=pytest.mark.slow if case[0] in SLOW_OPTIONS else ())
+
+
+@pytest.mark.parametrize("case", [_marked(case) for case in CASES])
 def test_every_setting_is_rejected_in_one_line_or_a_trial_runs_with_it(case, workspace, monkeypatch):
     _rejected_or_runs(case, workspace, monkeypatch, run=CASES.index(case) % RUN_EVERY == 0)
 
