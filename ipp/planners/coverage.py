@@ -170,7 +170,7 @@ class CoveragePlanner:
     again from where it ended. ``order="auto"``: the spiral for ``ring`` (the authors'), else the tour.
 
     Default ``budgeted``: the lowest mean Tr(P) and RMSE over the budget of the three on the tank (120 s) and
-    the airliner (240 s; it has no ring), 30 trials each (README, "Coverage variants").
+    the airliner (240 s; it has no ring), 30 trials each (docs/design/measured-paper.md, "Fair baselines").
 
     ``budgeted`` needs the mission budget B: it is ``elapsed + remaining`` of :meth:`plan` (the same at
     every call; at the first, elapsed = 0 and B = remaining), so the set has ⌊B·f⌋ viewpoints (f the
