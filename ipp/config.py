@@ -35,8 +35,8 @@ editing the file changes the configuration hash (its trials rerun) and the setti
 STEM_PARTS = ("experiment_name", "scene", "field", "prior", "planner")
 """What a trial's file name is made of (:func:`trial_stem`), besides seed, trial and hash: each is checked to be one
 plain name (:func:`ipp.checks.file_part`), so nothing is written outside results_dir."""
-SWEEP_KEYS = {"field": ("fixed",), "prior": ("learn", "learn_every", "learn_variance", "learn_lengthscale",
-                                             "learn_per_octave")}
+SWEEP_KEYS = {"scene": ("facet_center",), "field": ("fixed",),
+              "prior": ("learn", "learn_every", "learn_variance", "learn_lengthscale", "learn_per_octave")}
 """Keys of a group's node that the sweep reads itself and its ``_target_`` does not take (``field.fixed``: one
 field for every trial); :func:`component` removes them before instantiating. The one list of such keys."""
 ALIASES = {"options.max_range": "planners.all.max_range", "options.greedy_time": "planners.ipp.greedy_time",
@@ -112,6 +112,16 @@ def component(cfg: DictConfig, group: str) -> DictConfig:
         plain["cache"] = cfg.cache_dir
     return OmegaConf.create(plain)
 
+
+
+def build_scene(cfg: DictConfig):
+    """The trial's :class:`ipp.scenes.Scene`: ``cfg.scene`` (:func:`component`) with its flight box grown by the
+    camera's range, then the facet rules ``scene.facet_center`` and ``geodesic.facet_distance`` applied
+    (:meth:`ipp.scenes.Scene.with_rules`; the defaults return the scene as built)."""
+    from hydra.utils import instantiate
+
+    scene = instantiate(component(cfg, "scene"), margin=cfg.sensor.max_range)
+    return scene.with_rules(cfg.scene.facet_center, cfg.geodesic.facet_distance)
 
 
 def group_choices(cfg: DictConfig | None = None) -> dict[str, str]:

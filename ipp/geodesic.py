@@ -36,6 +36,18 @@ Methods (``geodesic.method`` in the config, the ``method`` argument here):
   ~F^2.6 (58 min at 8k facets, 7 h at 16k) for distances a Matérn kernel of 3.7 m length scale barely
   distinguishes from 1 %-accurate ones.
 
+Facet distance rules (``geodesic.facet_distance``, kept on the scene: ``Scene.facet_distance``):
+
+- ``centroid`` (default): the geodesic between the two facets' centroids, as above (whatever
+  ``scene.facet_center``: the distance's name says which point it joins, and its cache entry is shared).
+- ``vertex_paths``: the authors' rule (hai-zhu/mGP_planner, pre_processing/compute_face_geodesic_distance.m):
+  exact geodesics g between mesh *vertices*; for facets i ≠ j the vertex pair (a of i, b of j) of least g
+  (ties to the last pair in the order of the facets' vertex lists, i's outer), then
+  d(i, j) = g(a, b) + ‖c_i − a‖ + ‖c_j − b‖ with c the scene's facet centres (``scene.facet_center``); computed
+  for i < j and mirrored, d(i, i) = 0 (:func:`vertex_path_rule`). It is not a shortest path through the legs
+  (the pair is chosen by g alone), so it is at least the centre-to-centre geodesic only approximately: on the
+  tank it is longer on average. Cost: one propagation per vertex (~F/2) on the unrefined mesh.
+
 A full F×F matrix needs 8·F² bytes: :func:`facet_distances` refuses more than
 :data:`MATRIX_MAX_FACETS` facets; :func:`distances_from` (rows from a few landmark facets) has no such
 limit.
@@ -53,7 +65,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ipp.cache import available_cpus, cached, code_key, content_hash
-from ipp.scenes import Scene
+from ipp.scenes import Scene, facet_centers
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +73,8 @@ ALGORITHM = "mmp-centroid-" + code_key(__name__)
 """Part of the exact method's cache key: its name and its code (ipp.cache.code_key), so stale entries are not reused."""
 HEAT_ALGORITHM = "heat-potpourri3d-robust-centroid-" + code_key(__name__)
 """The heat method's part of the cache key (as :data:`ALGORITHM` for the exact one)."""
+VERTEX_PATHS_ALGORITHM = "vertex-paths-" + code_key(__name__)
+"""``facet_distance=vertex_paths``'s part of the cache key (with the method and the facet-centre rule)."""
 METHODS = ("exact", "heat", "auto")
 AUTO_EXACT_MAX_FACETS = 4000
 """``method="auto"``: exact MMP up to this many facets (the paper's tank, 2224, and airliner, 3616, keep their
@@ -88,10 +102,15 @@ def resolve_method(method: str, n_facets: int) -> str:
 
 
 def geodesic_key(scene: Scene, method: str = "auto") -> str:
-    """Cache key of the scene's geodesic distances: its geometry (``Scene.geometry_key``) and the resolved
-    method's algorithm (:data:`ALGORITHM` for exact MMP, :data:`HEAT_ALGORITHM` for the heat method)."""
-    algorithm = ALGORITHM if resolve_method(method, scene.n_facets) == "exact" else HEAT_ALGORITHM
-    return content_hash(scene.geometry_key, algorithm)
+    """Cache key of the scene's geodesic distances: its surface (vertices and faces), the resolved method's
+    algorithm (:data:`ALGORITHM` for exact MMP, :data:`HEAT_ALGORITHM` for the heat method) and, for
+    ``facet_distance=vertex_paths``, that rule and the facet-centre rule its legs start from. The default rule's
+    key is what it was before the rules existed (and does not depend on ``facet_center``: centroids either way)."""
+    resolved = resolve_method(method, scene.n_facets)
+    surface = content_hash(scene.vertices, scene.faces)  # Scene.geometry_key of the default centre rule
+    if scene.facet_distance == "vertex_paths":
+        return content_hash(surface, VERTEX_PATHS_ALGORITHM, resolved, f"facet_center={scene.facet_center}")
+    return content_hash(surface, ALGORITHM if resolved == "exact" else HEAT_ALGORITHM)
 
 
 def facet_distances(scene: Scene, cache: str | os.PathLike | None = None, n_jobs: int | None = None,
@@ -133,6 +152,7 @@ def distances_from(scene: Scene, sources: np.ndarray, n_jobs: int = 1, method: s
         ``sources[i]``); ``np.inf`` for facets in another connected component.
     """
     method = resolve_method(method, scene.n_facets)
+    rule = (scene.facet_distance, scene.facet_center)
     sources = np.asarray(sources, dtype=np.int64).reshape(-1)
     if len(sources) and not (sources.min() >= 0 and sources.max() < scene.n_facets):
         bad = sources[(sources < 0) | (sources >= scene.n_facets)][0]
@@ -145,14 +165,17 @@ def distances_from(scene: Scene, sources: np.ndarray, n_jobs: int = 1, method: s
         # otherwise fall back to threads, which these GIL-holding solvers cannot use.
         chunks = np.array_split(sources, min(len(sources), (4 if method == "exact" else 1) * n_jobs))
         rows = Parallel(n_jobs=n_jobs, backend="loky")(
-            delayed(_distances_from)(scene.vertices, scene.faces, chunk, method) for chunk in chunks)
+            delayed(_distances_from)(scene.vertices, scene.faces, chunk, method, rule) for chunk in chunks)
         return np.vstack(rows)
-    return _distances_from(scene.vertices, scene.faces, sources, method)
+    return _distances_from(scene.vertices, scene.faces, sources, method, rule)
 
 
 def _distances_from(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray,
-                    method: str = "exact") -> np.ndarray:
-    """:func:`distances_from` in this process, from the mesh arrays (cheap to send to a worker)."""
+                    method: str = "exact", rule: tuple[str, str] = ("centroid", "centroid")) -> np.ndarray:
+    """:func:`distances_from` in this process, from the mesh arrays (cheap to send to a worker); ``rule`` is
+    (facet_distance, facet_center)."""
+    if rule[0] == "vertex_paths":
+        return vertex_path_rule(vertices, faces, facet_centers(vertices, faces, rule[1]), sources, method)
     n_facets = len(faces)
     rows = np.full((len(sources), n_facets), np.inf)
     for facets in _components(faces, len(vertices)):
@@ -194,13 +217,72 @@ def _compute(scene: Scene, n_jobs: int = 1, method: str = "exact") -> dict[str, 
     with np.errstate(invalid="ignore"):  # inf - inf between components; masked out below
         gap = np.abs(distances - distances.T)
     asymmetry = float(np.max(gap, where=np.isfinite(distances), initial=0.0))
-    distances = 0.5 * (distances + distances.T)
+    if scene.facet_distance == "vertex_paths":  # the authors compute i < j and mirror (ties make it asymmetric)
+        distances = np.triu(distances, 1)
+        distances = distances + distances.T
+    else:
+        distances = 0.5 * (distances + distances.T)
     np.fill_diagonal(distances, 0.0)
     log.info("%s geodesic distances for %d facets in %.1f s on %d processes (max |D - D^T| = %.2e m)",
              method, scene.n_facets, time.perf_counter() - start, n_jobs, asymmetry)
     if method == "heat":
         distances = distances.astype(np.float32)
     return {"distances": distances, "max_asymmetry": np.float64(asymmetry)}
+
+
+def vertex_path_rule(vertices: np.ndarray, faces: np.ndarray, centres: np.ndarray, sources: np.ndarray,
+                     method: str = "exact", chunk: int = 128) -> np.ndarray:
+    """(S, F) ``facet_distance=vertex_paths`` rows (module docstring) from facets ``sources`` to every facet:
+    the vertex pair of least vertex geodesic g (ties to the last of the 9 pairs, source corner outer), plus the
+    legs from the facets' ``centres`` (F, 3) to that pair; 0 from a facet to itself, ``np.inf`` across
+    connected components. ``method``: ``exact`` (MMP) or ``heat`` for g."""
+    sources = np.asarray(sources, dtype=np.int64).reshape(-1)
+    g = _vertex_rows(vertices, faces, np.unique(faces[sources]), method)  # {vertex: (V,) row}
+    legs = np.linalg.norm(centres[:, None, :] - vertices[faces], axis=2)  # (F, 3): centre to each corner
+    rows = np.empty((len(sources), len(faces)))
+    for start in range(0, len(sources), chunk):
+        block = sources[start:start + chunk]
+        from_corners = np.stack([g[v] for v in faces[block].ravel()]).reshape(len(block), 3, -1)  # (B, 3, V)
+        pairs = from_corners[:, :, faces].transpose(0, 2, 1, 3).reshape(len(block), len(faces), 9)  # (B, F, 9)
+        last = 8 - np.argmin(pairs[:, :, ::-1], axis=2)  # the authors' `<=`: the last least pair wins
+        least = np.take_along_axis(pairs, last[:, :, None], axis=2)[:, :, 0]
+        corner_i, corner_j = np.divmod(last, 3)
+        rows[start:start + len(block)] = (least + legs[block[:, None], corner_i]
+                                          + legs[np.arange(len(faces))[None, :], corner_j])
+    rows[np.arange(len(sources)), sources] = 0.0
+    return rows
+
+
+def _vertex_rows(vertices: np.ndarray, faces: np.ndarray, sources: np.ndarray, method: str) -> dict[int, np.ndarray]:
+    """{vertex: (V,) geodesic distances from it to every vertex} for the vertices ``sources`` of ``faces``
+    (``np.inf`` to vertices of another connected component and to unreferenced ones)."""
+    rows = {}
+    for facets in _components(faces, len(vertices)):
+        used, local = np.unique(faces[facets], return_inverse=True)
+        local = local.reshape(-1, 3).astype(np.int32)
+        mine = sources[np.isin(sources, used)]
+        if len(mine) == 0:
+            continue
+        if method == "exact":
+            solver = pygeodesic.PyGeodesicAlgorithmExact(vertices[used], local)
+        else:
+            import potpourri3d
+
+            solver = potpourri3d.MeshHeatMethodDistanceSolver(vertices[used], local)
+        targets = np.arange(len(used), dtype=np.int32)
+        for vertex in mine:
+            source = np.searchsorted(used, vertex)
+            if method == "exact":
+                found, _ = solver.geodesicDistances(np.array([source], dtype=np.int32), targets)
+                if found is None or np.any(np.asarray(found) >= _UNREACHED):
+                    raise GeodesicError(f"exact vertex geodesics did not reach every vertex from vertex {vertex}")
+            else:
+                found = np.maximum(solver.compute_distance(int(source)), 0.0)
+                found[source] = 0.0
+            row = np.full(len(vertices), np.inf)
+            row[used] = found
+            rows[int(vertex)] = row
+    return rows
 
 
 def _components(faces: np.ndarray, n_vertices: int) -> list[np.ndarray]:
@@ -225,7 +307,7 @@ def refine_at_centroids(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.nda
 
     Returns:
         vertices (V' + F, 3), faces (3F, 3) int32 with the parent's orientation, and centre_ids (F,) int32:
-        the refined vertex index of face f's centroid (the same point as ``Scene.centers[f]``).
+        the refined vertex index of face f's centroid (``Scene.centers[f]`` under ``scene.facet_center=centroid``).
     """
     used, local = np.unique(faces, return_inverse=True)  # pygeodesic needs vertices numbered 0..n-1, all used
     local = local.reshape(faces.shape)

@@ -93,10 +93,14 @@ class Layout(NamedTuple):
 
 
 @lru_cache(maxsize=64)
-def layout(coefficients: int, derivative: int, n_segments: int) -> Layout:
+def layout(coefficients: int, derivative: int, n_segments: int, end_free_from: int | None = None) -> Layout:
+    """Which knot derivatives are free: orders 1…m−1 at interior knots, and at the two ends the orders from
+    ``end_free_from`` up (None: none, every end derivative 1…m−1 is fixed to 0)."""
     m, n = coefficients // 2, n_segments + 1
     is_free = np.zeros((n, m), dtype=bool)
     is_free[1:-1, 1:] = True
+    if end_free_from is not None:
+        is_free[[0, -1], max(end_free_from, 1):] = True
     order = np.concatenate([np.flatnonzero(is_free.ravel()), np.flatnonzero(~is_free.ravel())])
     knot_slot = np.empty(n * m, dtype=np.intp)
     knot_slot[order] = np.arange(n * m)
@@ -112,13 +116,15 @@ def layout(coefficients: int, derivative: int, n_segments: int) -> Layout:
     return Layout(n_free, flat, exponent, knot_slot, position_slot, orders)
 
 
-def solve_knot_derivatives(values: np.ndarray, times: np.ndarray, coefficients: int, derivative: int) -> np.ndarray:
+def solve_knot_derivatives(values: np.ndarray, times: np.ndarray, coefficients: int, derivative: int,
+                           end_free_from: int | None = None) -> np.ndarray:
     """Knot derivatives (N, m, D) minimising Σ_s ∫ ‖p⁽ʳ⁾‖² through ``values`` (N, D), at rest at both
     ends, for segment durations ``times`` (S,) — the unconstrained QP of Richter et al.
-    (2016): ``d_P* = −R_PP⁻¹ R_PF d_F``."""
+    (2016): ``d_P* = −R_PP⁻¹ R_PF d_F``. ``end_free_from``: the end derivatives of that order and above are
+    free too (:func:`layout`; None: all fixed to 0)."""
     m = coefficients // 2
     n_knots, dims = values.shape
-    lay = layout(coefficients, derivative, len(times))
+    lay = layout(coefficients, derivative, len(times), end_free_from)
     h = cost_matrix(coefficients, derivative)
     blocks = h * times[:, None, None] ** lay.exponent  # (S, 2m, 2m)
     nm = n_knots * m

@@ -28,7 +28,7 @@ from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
 from ipp import checks, registry, schema
 from ipp.cache import cache_dir
-from ipp.config import component, effective, trial_stem
+from ipp.config import build_scene, component, effective, trial_stem
 from ipp.trial import build, mission_settings, takes_rng, trial_streams
 
 EXIT_BAD_INPUT = 2  # bad input found before any job ran; nothing was written
@@ -170,7 +170,7 @@ def _check_settings(cfg: DictConfig) -> None:
 
 
 def _check_trajectory(cfg: DictConfig) -> None:
-    from ipp.trajectory import Limits, Trajectory
+    from ipp.trajectory import EndConstraints, Limits, Trajectory
 
     t = cfg.trajectory
     limits = Limits(v_max=t.v_max, a_max=t.a_max,
@@ -179,7 +179,8 @@ def _check_trajectory(cfg: DictConfig) -> None:
     if not isinstance(t.enforce_limits, bool):
         raise InputError(f"trajectory.enforce_limits={checks.show(t.enforce_limits)}, expected true or false")
     Trajectory.through(np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]), limits, coefficients=t.coefficients,
-                       derivative=t.derivative, rule=t.time_rule, enforce_limits=t.enforce_limits)
+                       derivative=t.derivative, rule=t.time_rule, enforce_limits=t.enforce_limits,
+                       end_constraints=EndConstraints(**t.end_constraints))
 
 
 class _SceneTouched(BaseException):  # not an Exception: no `except Exception` in a prior can swallow it
@@ -242,16 +243,19 @@ def _check_job(cfg: DictConfig, built: dict) -> None:
         step("trajectory", lambda: _check_trajectory(cfg))
         step("planner", lambda: instantiate(cfg.planner))
         step("map", lambda: instantiate(cfg.map))  # ipp.map.MapSettings checks kind, rank, planning
+        if cfg.planner.get("objective_gain_facets") == "authors" and cfg.map.kind != "dense":
+            raise InputError(f"planner.objective_gain_facets=authors needs map=dense (the gain over facets other "
+                             f"than the mapped ones reads the F×F covariance), got map={cfg.map.kind}")
 
         step("mission", lambda: mission_settings(cfg))  # mission.clock, mission.yaw, metrics.trace
         for name, folder in (("results_dir", cfg.results_dir), ("cache_dir", cache_dir(cfg.cache_dir))):
             if ("folder", name, str(folder)) not in built:
                 built[("folder", name, str(folder))] = step(name, lambda n=name, f=folder: _check_writable(n, f))
-        scene_key = OmegaConf.to_yaml(cfg.scene) + f"margin: {cfg.sensor.max_range}"  # the box grows by the range
+        scene_key = (OmegaConf.to_yaml(cfg.scene) + f"margin: {cfg.sensor.max_range}"  # the box grows by the range
+                     + f"\nfacet_distance: {cfg.geodesic.facet_distance}")  # a rule of the built scene
         if ("scene", scene_key) not in built:
 
-            built[("scene", scene_key)] = step("scene", lambda: instantiate(component(cfg, "scene"),
-                                                                            margin=cfg.sensor.max_range))
+            built[("scene", scene_key)] = step("scene", lambda: build_scene(cfg))
         scene = built[("scene", scene_key)]
         from ipp.planners.base import require_ring
 

@@ -7,6 +7,7 @@ Boeing-747-like airliner; :func:`from_file` brings a user's CAD export.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Mapping
@@ -31,6 +32,14 @@ by which a flight box grows beyond the mesh; the sweep passes its camera's ``sen
 DOME_HEADROOM = 0.8  # m above ``margin`` over the tank's dome: the paper's box top, 30 m = 21.2 + 8 + 0.8
 FLOOR_CLEARANCE = 2.0  # m above the lowest mesh point: the flight box floor of a file scene (tank: z >= 2)
 DEGENERATE_AREA = 1e-12  # m², faces below this area count as degenerate
+FACET_CENTERS = ("centroid", "incenter")
+"""``scene.facet_center``: the point of a facet that stands for it in range, incidence, noise, visibility and
+the field value (:attr:`Scene.centers`). ``centroid`` (the paper's "centre"), ``incenter`` (the authors' code:
+MATLAB ``incenter(TR)``, the centre of the inscribed circle, in every script that reads facet centres)."""
+FACET_DISTANCES = ("centroid", "vertex_paths")
+"""``geodesic.facet_distance``: how the prior's d_g between two facets is measured (:mod:`ipp.geodesic`).
+``centroid``: the exact geodesic between the facets' centroids (whatever ``facet_center``), ``vertex_paths``:
+the authors' rule, through the facets' nearest vertices (:func:`ipp.geodesic.vertex_path_rule`)."""
 
 
 class SceneError(ValueError):
@@ -49,6 +58,11 @@ class Scene:
         box: (2, 3) float64, flight box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``.
         watertight: whether the mesh is closed; if not, ESDF sign and occlusion are approximate.
         start: (4,) default start pose ``[x, y, z, yaw]`` of a mission, or None to derive one.
+        facet_center: :data:`FACET_CENTERS`, which point of a facet :attr:`centers` holds.
+        facet_distance: :data:`FACET_DISTANCES`, how :mod:`ipp.geodesic` measures d_g between facets.
+
+    The two rules are settings of the trial (``scene.facet_center``, ``geodesic.facet_distance``), applied to the
+    built scene with :meth:`with_rules`; the default rules leave every key as it was before they existed.
     """
 
     name: str
@@ -59,6 +73,22 @@ class Scene:
     watertight: bool = True
     start: np.ndarray | None = None
     info: dict = field(default_factory=dict)
+    facet_center: str = "centroid"
+    facet_distance: str = "centroid"
+
+    def __post_init__(self) -> None:
+        for name, value, options in (("scene.facet_center", self.facet_center, FACET_CENTERS),
+                                     ("geodesic.facet_distance", self.facet_distance, FACET_DISTANCES)):
+            if value not in options:
+                raise SceneError(f"{name}={value!r}, expected one of {', '.join(options)}")
+
+    def with_rules(self, facet_center: str = "centroid", facet_distance: str = "centroid") -> Scene:
+        """This scene with its facets' centre and distance rules (:data:`FACET_CENTERS`,
+        :data:`FACET_DISTANCES`); a new object, so no cached centre of the old rule is kept (this one if the rules
+        are its own)."""
+        if (facet_center, facet_distance) == (self.facet_center, self.facet_distance):
+            return self
+        return dataclasses.replace(self, facet_center=facet_center, facet_distance=facet_distance)
 
     @cached_property
     def mesh(self) -> trimesh.Trimesh:
@@ -67,8 +97,9 @@ class Scene:
 
     @cached_property
     def centers(self) -> np.ndarray:
-        """(F, 3) facet centroids: the field value of a facet is that of its centre (paper §IV-B)."""
-        return self.vertices[self.faces].mean(axis=1)
+        """(F, 3) facet centres by :attr:`facet_center` (:func:`facet_centers`): the field value of a facet is
+        that of its centre (paper §IV-B), and range, incidence and visibility are measured to it."""
+        return facet_centers(self.vertices, self.faces, self.facet_center)
 
     @cached_property
     def normals(self) -> np.ndarray:
@@ -86,17 +117,38 @@ class Scene:
 
     @cached_property
     def geometry_key(self) -> str:
-        """Content hash of the surface alone (vertices and faces): the cache key of what depends only on
-        the geometry (geodesics, priors from them, the ESDF with its box), so that changing which facets
-        are mapped (e.g. ``unmapped_below``) or the flight box reuses them."""
-        return content_hash(self.vertices, self.faces)
+        """Content hash of the surface alone (vertices and faces) and, where it is not the default, the
+        facet-centre rule (priors read :attr:`centers`): the cache key of what depends only on the geometry
+        (priors from geodesics, the ESDF with its box), so that changing which facets are mapped (e.g.
+        ``unmapped_below``) or the flight box reuses them."""
+        return content_hash(self.vertices, self.faces, *self._center_part)
+
+    @property
+    def _center_part(self) -> tuple:
+        """What a key adds for the facet-centre rule: nothing for the default (keys as before the rule)."""
+        return () if self.facet_center == "centroid" else (f"facet_center={self.facet_center}",)
 
     @cached_property
     def key(self) -> str:
         """Content hash of the geometry and the mapped mask: the key of what also depends on which facets
         are mapped (the viewpoint library and best-yaw table count mapped facets); it names the scene in
         records. Caches add the flight box where it matters."""
-        return content_hash(self.vertices, self.faces, self.mapped)
+        return content_hash(self.vertices, self.faces, self.mapped, *self._center_part)
+
+
+def facet_centers(vertices: np.ndarray, faces: np.ndarray, rule: str = "centroid") -> np.ndarray:
+    """(F, 3) centres of the triangles ``vertices[faces]`` by ``rule`` (:data:`FACET_CENTERS`): the centroid
+    (A + B + C) / 3, or the incenter (a A + b B + c C) / (a + b + c) with a = |BC|, b = |CA|, c = |AB| (MATLAB's
+    ``incenter(TR)``). A degenerate facet (zero perimeter) has its one point as its incenter."""
+    corners = vertices[faces]  # (F, 3 corners, 3)
+    if rule == "centroid":
+        return corners.mean(axis=1)
+    if rule != "incenter":
+        raise SceneError(f"scene.facet_center={rule!r}, expected one of {', '.join(FACET_CENTERS)}")
+    opposite = np.linalg.norm(np.roll(corners, -1, axis=1) - np.roll(corners, -2, axis=1), axis=2)  # (F, 3)
+    perimeter = opposite.sum(axis=1, keepdims=True)
+    weights = np.divide(opposite, perimeter, out=np.full_like(opposite, 1.0 / 3.0), where=perimeter > 0)
+    return np.einsum("fk,fkd->fd", weights, corners)
 
 
 LATTICE_KEYS = ("center", "radius", "azimuths", "heights")

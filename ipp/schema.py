@@ -35,7 +35,8 @@ from ipp.geodesic import METHODS
 from ipp.imaging import CLOCKS, YAWS
 from ipp.mission import TRACES
 from ipp.planners.base import LIBRARY_KINDS
-from ipp.trajectory import RULES
+from ipp.scenes import FACET_CENTERS, FACET_DISTANCES
+from ipp.trajectory import END_DERIVATIVES, MIN_SEGMENT_TIME, RULES
 
 SCHEMA = "ipp_schema"
 """Name of the top-level schema in Hydra's ConfigStore; conf/config.yaml lists it first in its defaults."""
@@ -69,6 +70,15 @@ class Library:
 
 
 @dataclass
+class EndConstraints:
+    """How a trajectory meets its ends and the yaw-rate limit (:class:`ipp.trajectory.EndConstraints`; issue 27
+    row 5: the authors' code ``up_to_snap``, ``false``, 0.01 s)."""
+    fixed_derivatives: str = setting("all", choices=END_DERIVATIVES)
+    yaw_rate_limit: bool = True
+    min_segment_time: float = setting(MIN_SEGMENT_TIME, "a non-negative time in s", low=0)
+
+
+@dataclass
 class Trajectory:
     """§IV-D.1 polynomial trajectories (:class:`ipp.trajectory.Trajectory`, :class:`ipp.trajectory.Limits`)."""
     coefficients: int = setting(12, low=2)
@@ -78,6 +88,7 @@ class Trajectory:
     v_max: float = setting(4.0, "a positive speed in m/s", above=0)
     a_max: float = setting(3.0, "a positive acceleration in m/s²", above=0)
     yaw_rate_max_deg: float = setting(90.0, "a positive yaw rate in °/s", above=0)
+    end_constraints: EndConstraints = field(default_factory=EndConstraints)
 
 
 @dataclass
@@ -95,6 +106,7 @@ class Metrics:
 @dataclass
 class Geodesic:
     method: str = setting("auto", choices=METHODS)
+    facet_distance: str = setting("centroid", choices=FACET_DISTANCES)
 
 
 @dataclass
@@ -116,6 +128,12 @@ class Records:
 
 
 @dataclass
+class SceneKeys:
+    """Keys of the scene node the sweep reads itself (``Scene.with_rules``)."""
+    facet_center: str = setting("centroid", choices=FACET_CENTERS)
+
+
+@dataclass
 class FieldKeys:
     """Keys of the field node the sweep reads itself (:data:`ipp.config.SWEEP_KEYS`)."""
     fixed: bool = False
@@ -131,7 +149,7 @@ class PriorKeys:
     learn_per_octave: int = setting(4, "a positive integer", low=1)
 
 
-SWEEP_SCHEMAS = {"field": FieldKeys, "prior": PriorKeys}
+SWEEP_SCHEMAS = {"scene": SceneKeys, "field": FieldKeys, "prior": PriorKeys}
 
 
 @dataclass
@@ -279,7 +297,10 @@ def check_values(node, schema, prefix: str) -> None:
     elements too). Raises :class:`RangeError` naming ``prefix + key``."""
     hints = typing.get_type_hints(schema)
     for spec in dataclasses.fields(schema):
-        if spec.name not in node or dataclasses.is_dataclass(hints[spec.name]):
+        if spec.name not in node:
+            continue
+        if dataclasses.is_dataclass(hints[spec.name]):  # a nested node (trajectory.end_constraints)
+            check_values(node[spec.name], hints[spec.name], f"{prefix}{spec.name}.")
             continue
         value, hint = node[spec.name], hints[spec.name]
         items = list(value) if isinstance(value, (ListConfig, list)) else [value]

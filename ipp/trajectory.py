@@ -25,6 +25,10 @@ and acceleration as shown in Richter et al." This module implements that constru
   segment times by the same factor, which scales every rate by exactly 1/c (the solution for times c·T is
   ``p(t / c)``), so the limit holds by construction.
 
+* **End constraints** (:class:`EndConstraints`, ``trajectory.end_constraints.*``): ours fix derivatives
+  1…m−1 to 0 at both ends, floor and stretch times for the yaw-rate limit and give every segment ≥ 0.1 s; the
+  authors' code (issue 27 row 5) fixes only 1…4 (the 5th is free), has no yaw-rate limit, and a 0.01 s minimum.
+
 The paper states minimum snap (``derivative=4``, the default); the authors' code minimises acceleration
 (``derivative=2``). The constant matrices, the solve and the peak-rate search are in :mod:`ipp.polynomials`.
 
@@ -52,7 +56,9 @@ from ipp.polynomials import (
 )
 
 __all__ = [
+    "END_DERIVATIVES",
     "RULES",
+    "EndConstraints",
     "Limits",
     "Trajectory",
     "TrajectorySample",
@@ -68,6 +74,42 @@ MAGIC_FABIAN_CONSTANT = 6.5
 
 MIN_SEGMENT_TIME = 0.1
 """Default floor (s) on a segment's duration, for zero-length segments without yaw change."""
+
+END_DERIVATIVES = ("all", "up_to_snap")
+"""``trajectory.end_constraints.fixed_derivatives``: which derivatives are 0 at the trajectory's two ends. ``all``:
+1…m−1 (at rest to the highest knot derivative; m = k/2 = 6 for k = 12); ``up_to_snap`` (the authors' code): 1…4,
+the 5th and higher left to the optimisation (free knot variables, like an interior knot's)."""
+SNAP = 4
+"""Derivative order of snap: ``up_to_snap`` fixes the end derivatives up to it."""
+
+
+@dataclass(frozen=True)
+class EndConstraints:
+    """How a trajectory meets its ends and its limits (``trajectory.end_constraints.*``; issue 27 row 5).
+
+    ``fixed_derivatives`` (:data:`END_DERIVATIVES`): ``all`` (ours) or ``up_to_snap`` (the authors').
+    ``yaw_rate_limit``: True (ours) floors each segment time at |Δψ| / yaw_rate_max and stretches segments whose
+    peak yaw rate exceeds it; False (the authors') does neither (the yaw may turn faster than yaw_rate_max).
+    ``min_segment_time`` (s, ≥ 0): every segment lasts at least this long (ours :data:`MIN_SEGMENT_TIME`, the
+    authors' 0.01 s)."""
+
+    fixed_derivatives: str = "all"
+    yaw_rate_limit: bool = True
+    min_segment_time: float = MIN_SEGMENT_TIME
+
+    def __post_init__(self) -> None:
+        if self.fixed_derivatives not in END_DERIVATIVES:
+            raise ValueError(f"trajectory.end_constraints.fixed_derivatives={self.fixed_derivatives!r}, expected "
+                             f"one of {', '.join(END_DERIVATIVES)}")
+        if not isinstance(self.yaw_rate_limit, bool):
+            raise ValueError(f"trajectory.end_constraints.yaw_rate_limit={self.yaw_rate_limit!r}, expected true or "
+                             "false")
+        checks.non_negative("trajectory.end_constraints.min_segment_time", self.min_segment_time, "s")
+
+    @property
+    def end_free_from(self) -> int | None:
+        """The lowest end derivative left free (:func:`ipp.polynomials.layout`), None when all are fixed."""
+        return SNAP + 1 if self.fixed_derivatives == "up_to_snap" else None
 
 ENFORCE_LIMITS = True
 """Default of ``enforce_limits`` (:meth:`Trajectory.through`, ``World``, ``trajectory.enforce_limits`` in
@@ -230,8 +272,9 @@ class Trajectory:
         derivative: int = 4,
         rule: str = "authors",
         *,
-        min_segment_time: float = MIN_SEGMENT_TIME,
+        min_segment_time: float | None = None,
         enforce_limits: bool = ENFORCE_LIMITS,
+        end_constraints: EndConstraints | None = None,
     ) -> Trajectory:
         """The minimum-``derivative`` trajectory through ``waypoints`` (N, 4) [x, y, z, yaw], at rest at
         both ends, with segment times from ``rule`` (see :func:`segment_times`) and the yaw-rate limit
@@ -244,7 +287,13 @@ class Trajectory:
         authors' code, which ``False`` reproduces) stretches all times by the smallest common factor that
         brings the peaks, found on a grid of 8k points per segment, to the limits to within ~0.2 % (like
         mav_trajectory_generation's ``scaleSegmentTimesToMeetConstraints``).
+
+        ``end_constraints`` (:class:`EndConstraints`, default ours): the end derivatives fixed, the yaw-rate limit
+        and the minimum segment time; ``min_segment_time`` (s), when given, overrides the latter.
         """
+        ends = EndConstraints() if end_constraints is None else end_constraints
+        if min_segment_time is not None:
+            ends = EndConstraints(ends.fixed_derivatives, ends.yaw_rate_limit, min_segment_time)
         limits = Limits() if limits is None else limits
         if not isinstance(limits, Limits):
             raise ValueError(f"limits must be a Limits instance, got {limits!r}")
@@ -255,15 +304,17 @@ class Trajectory:
         dpsi = wrap_angle(np.diff(w[:, 3]))  # shortest angular direction
         values[1:, 3] = w[0, 3] + np.cumsum(dpsi)
         dist = np.sqrt((np.diff(w[:, :3], axis=0) ** 2).sum(axis=1))
-        times = segment_times(dist, limits, rule, yaw_changes=dpsi, min_time=min_segment_time)
-        kd = solve_knot_derivatives(values, times, k, r)
-        if np.any(dpsi != 0):
+        times = segment_times(dist, limits, rule, yaw_changes=dpsi if ends.yaw_rate_limit else None,
+                              min_time=ends.min_segment_time)
+        free = ends.end_free_from
+        kd = solve_knot_derivatives(values, times, k, r, free)
+        if ends.yaw_rate_limit and np.any(dpsi != 0):
             # Yaw-rate limit: stretch offending segments once and re-solve, then remove any residual
             # excess with a uniform stretch (exact: the solution for times c·T is p(t/c)).
             ratio = cls._yaw_rate_ratio(kd, times, k, limits)
             if np.any(ratio > 1.0):
                 times = times * np.maximum(ratio, 1.0)
-                kd = solve_knot_derivatives(values, times, k, r)
+                kd = solve_knot_derivatives(values, times, k, r, free)
                 ratio = cls._yaw_rate_ratio(kd, times, k, limits)
                 c = float(ratio.max())
                 if c > 1.0:

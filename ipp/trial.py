@@ -28,6 +28,7 @@ from ipp.config import (
     CONFIG_SCHEMA,
     NOT_SETTINGS,
     _task_overrides,
+    build_scene,
     component,
     config_hash,
     effective,
@@ -90,7 +91,7 @@ _call = build  # its name before issue 25 (tests/test_priors.py, tests/test_swee
 
 def build_world(cfg: DictConfig, scene):
     from ipp.planners import World
-    from ipp.trajectory import Limits
+    from ipp.trajectory import EndConstraints, Limits
 
     t = cfg.trajectory
     limits = Limits(v_max=t.v_max, a_max=t.a_max, yaw_rate_max=math.radians(t.yaw_rate_max_deg))
@@ -99,7 +100,7 @@ def build_world(cfg: DictConfig, scene):
     return World.build(scene, instantiate(cfg.sensor), cache=cfg.cache_dir, library=library, imaging=imaging,
                        yaw_spacing=cfg.library.yaw_spacing, library_kind=cfg.library.kind, limits=limits,
                        coefficients=t.coefficients, derivative=t.derivative, time_rule=t.time_rule,
-                       enforce_limits=t.enforce_limits)
+                       enforce_limits=t.enforce_limits, end_constraints=EndConstraints(**t.end_constraints))
 
 
 def _write_aux(results_dir: Path, stem: str, scene, truth, result, frames_cap: int | None = None) -> None:
@@ -178,8 +179,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
     started_utc = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")  # a sweep: first start to last end
     try:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
-        # flight box: the camera's range beyond the mesh
-        scene = instantiate(component(cfg, "scene"), margin=cfg.sensor.max_range)
+        scene = build_scene(cfg)  # flight box: the camera's range beyond the mesh; the facet rules
         truth = build(component(cfg, "field"), streams["field"], scene=scene)
         map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
         prior = build_prior(map_settings, scene, lambda: build(component(cfg, "prior"), streams["prior"], scene=scene,

@@ -87,7 +87,8 @@ def test_the_schemas_defaults_are_config_yamls_values():
     (["planners.all.max_range=far"], "error: planners.all.max_range='far', expected a finite number"),
     (["planner=random", "planners.ipp.reach=3"], "error: planners.ipp.reach: no such setting of planner option 'ipp', "
      "expected one of waypoints, max_range, iterations, sigma, population, optimize_yaw, collision_weight, optimize, "
-     "greedy_time, name, report"),
+     "greedy_time, revisit_current, flown, objective_period_floor, objective_collision, objective_max_images, "
+     "objective_outside_box, objective_past_budget, objective_gain_facets, name, report"),
     (["planners.mine.k=1"], "error: planners.mine.k: no planner option 'mine', expected planners.NAME.KEY with NAME "
      "one of all, coverage, ipp, random"),
     (["priors.spd.methd=authors"], "error: priors.spd.methd: no such setting of prior option 'spd', expected one of "

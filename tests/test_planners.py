@@ -381,6 +381,7 @@ def test_a_cmaes_plan_ending_where_the_next_replan_cannot_leave_is_not_flown(tan
     passed the flight check, but the next replan had nowhere to go and the trial failed."""
     from ipp.geometry import departure_clearance, line_of_sight_many
     from ipp.planners.base import Evaluation
+    from ipp.planners.informative import Candidate
 
     start, planner = tank_world.scene.start, InformativePlanner(**FAST_IPP, max_range=8.0)  # the box is small
     if where == "near the mesh":
@@ -392,7 +393,8 @@ def test_a_cmaes_plan_ending_where_the_next_replan_cannot_leave_is_not_flown(tan
     assert tank_world.reachable(start, planner.max_range).any()  # from the start: yes
 
     def ends_there(self, world, objective, start_, initial, rng):
-        return np.vstack([start_, end]), Evaluation(1e9, 1e9, 1.0, 0, 1.0), 1
+        found = Candidate(np.vstack([start_, end]), Evaluation(1e9, 1e9, 1.0, 0, 1.0))
+        return found, found, 1  # the best seen and the best of the last generation
     monkeypatch.setattr(InformativePlanner, "optimize_waypoints", ends_there)
     monkeypatch.setattr(World, "clearance", lambda self, trajectory, until=None: self.radius)  # passes the check
     gmap = GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)

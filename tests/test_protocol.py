@@ -8,16 +8,18 @@ from __future__ import annotations
 
 import functools
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from hydra import compose, initialize_config_module
-from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from analysis.ablation import override_value
 from ipp import sweep
+from ipp.config import build_scene
 from ipp.imaging import Imaging
 from ipp.mission import run_mission
 from ipp.planners import RandomPlanner
@@ -28,9 +30,17 @@ from ipp.records import read_metadata
 
 PLANNERS = ("ipp", "coverage", "random")
 TINY = ("scene.facets=400", "budget=10", "planner.iterations=2")  # iterations: ipp only (others get it removed)
-USERS = {"planners.all.max_range": {"ipp", "random"}, "planners.ipp.greedy_time": {"ipp"},
-         "planners.coverage.viewpoints": {"coverage"}, "priors.spd.method": {"spd"}}
-"""Which planner or prior uses each registry switch (the others leave the configuration equal)."""
+USERS = {"planners.all.max_range": {"ipp", "random"}, "planners.all.revisit_current": {"ipp", "random"}}
+"""Which planners use each ``planners.all.*`` switch (the others leave the configuration equal)."""
+
+
+def users(key: str) -> set[str]:
+    """The planners or priors whose configuration a switch changes: :data:`USERS` for ``planners.all.*``, NAME
+    for ``planners.NAME.*`` / ``priors.NAME.*`` (a registry switch), every one for any other leaf."""
+    node, name = key.split(".")[:2]
+    if key in USERS:
+        return USERS[key]
+    return {name} if node in ("planners", "priors") else {*PLANNERS, "mgp", "spd"}
 
 
 def recorded_key(key: str) -> str:
@@ -68,7 +78,7 @@ def flat(node, prefix: str = "") -> dict:
 
 def test_switches_are_exactly_the_leaves_where_the_composed_protocols_differ():
     keys = [key for key, _, _ in switches()]
-    assert len(keys) == len(set(keys)) == 12 and set(leaves("paper")) == set(leaves("authors"))
+    assert len(keys) == len(set(keys)) and set(leaves("paper")) == set(leaves("authors"))
     for planner in PLANNERS:
         for prior in ("mgp", "spd"):
             raw = [flat(OmegaConf.to_container(composed(f"protocol={p}", f"planner={planner}", f"prior={prior}")))
@@ -112,8 +122,7 @@ def test_every_switch_composes_with_every_planner_and_prior_and_changes_the_hash
             assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), recorded_key(key)) == authors
         else:  # a setting of another planner or prior: not recorded, the trial is reused
             assert OmegaConf.select(OmegaConf.create(sweep.recorded_config(cfg)), recorded_key(key)) != authors
-    users = USERS.get(key, {*PLANNERS, "mgp", "spd"})
-    assert changed == {pair for pair in pairs if users & set(pair)}
+    assert changed == {pair for pair in pairs if users(key) & set(pair)}
 
 
 def _trial(tmp_path, *overrides):
@@ -125,7 +134,7 @@ def _trial(tmp_path, *overrides):
 
 @pytest.mark.parametrize(("key", "paper", "authors"), switches())
 def test_every_switch_runs_a_smoke_trial(key, paper, authors, tmp_path):
-    user = sorted(USERS.get(key, {"random"}))[0]
+    user = sorted(users(key))[0] if key.startswith(("planners.", "priors.")) else "random"
     planner, prior = (user, "mgp") if user in PLANNERS else ("random", user)
     value = override_value(authors)
     cfg, path = _trial(tmp_path, *tiny(planner, f"prior={prior}", f"{key}={value}"))
@@ -147,7 +156,7 @@ def test_authors_protocol_runs_with_every_planner(planner, tmp_path):
 @pytest.fixture(scope="module")
 def tank():
     cfg = composed("scene.facets=400")
-    scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)
+    scene = build_scene(cfg)
     return cfg, scene, sweep.build_world(cfg, scene)
 
 
@@ -271,3 +280,79 @@ def test_field_fixed_draws_one_field_for_every_trial(tmp_path):
     assert fixed["noise"].random() == free["noise"].random()  # only the field stream changes
     with pytest.raises(TypeError, match="field.fixed='yes'"):
         sweep.trial_streams(0, 1, fixed_field="yes")
+
+
+# -- the differences table (docs/design/differences.md) ----------------------------------------------------------
+
+DIFFERENCES = Path(__file__).resolve().parents[1] / "docs" / "design" / "differences.md"
+NOT_SWITCHES = {"scene.start"}
+"""Settings the table names that are a scene's own, not protocol switches (ipp.protocol's docstring: the airliner's
+start); everything else the table names as ``key=...`` must be a switch."""
+
+
+def table_keys(text: str) -> list[str]:
+    """The config keys the table's last column names: every ``a.b...=`` (and ``library=``, the leaf
+    ``library.kind``) in its code spans, one entry per mention."""
+    keys = []
+    for line in text.splitlines():
+        if not line.startswith("|") or line.startswith("|---"):
+            continue
+        cell = line.replace("\\|", "\0").rstrip().rstrip("|").rsplit("|", 1)[-1]
+        for span in re.findall(r"`([^`]*)`", cell):
+            for token in span.split():
+                key = token.partition("=")[0]
+                if "=" in token and "." in key:
+                    keys.append(key)
+                elif "=" in token and f"{key}.kind" in {k for k, _, _ in switches()}:
+                    keys.append(f"{key}.kind")  # a switched group: library=lattice is library.kind
+    return keys
+
+
+def test_the_differences_table_lists_exactly_the_switches():
+    """Issue 27: docs/design/differences.md names every switch ipp.protocol.switches() reports, each in one row,
+    and no other setting as if it were one (the scene's own settings aside, :data:`NOT_SWITCHES`)."""
+    keys = table_keys(DIFFERENCES.read_text(encoding="utf-8"))
+    assert len(keys) == len(set(keys)), sorted(k for k in keys if keys.count(k) > 1)
+    assert set(keys) - NOT_SWITCHES == {key for key, _, _ in switches()}
+
+
+def test_table_keys_reads_the_last_column():
+    text = ("| a | b | switch |\n|---|---|---|\n| x | `not.this=1` | `mission.clock=continuous\\|per_trajectory` |\n"
+            "| y | z | `trajectory.derivative=2 trajectory.enforce_limits=false`; `library=shell\\|lattice` |\n"
+            "| w | v | `ipp figures --level 0.9`; `prior=matern_euclidean` |\n")
+    assert table_keys(text) == ["mission.clock", "trajectory.derivative", "trajectory.enforce_limits", "library.kind"]
+
+
+# -- the ablation enumerates the switches (experiments/ablation.py, analysis.ablation) --------------------------
+
+ISSUE_27 = ("planners.all.revisit_current", "planners.ipp.flown",
+            *(f"planners.ipp.objective_{rule}" for rule in ("period_floor", "collision", "max_images", "outside_box",
+                                                            "past_budget", "gain_facets")),
+            "geodesic.facet_distance", "scene.facet_center",
+            *(f"trajectory.end_constraints.{key}" for key in ("fixed_derivatives", "yaw_rate_limit",
+                                                              "min_segment_time")))
+"""Issue 27's switches: rows 4, 1, 2 (six), 3, 6 and 5 (three)."""
+
+
+def test_the_ablation_switches_each_difference_one_at_a_time_both_ways():
+    """The ablation driver takes its switches from ipp.protocol.switches() (issue 27's among them, none equal in
+    both protocols): per switch two configurations, the authors' base with it at the paper's value and the paper's
+    base with it at the authors', and each composes to exactly that value where the trial records it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ablation_driver", Path(__file__).resolve().parents[1] / "experiments"
+                                                  / "ablation.py")
+    driver = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(driver)
+    runs, cmds, equal, checked = driver.commands("R", [], driver.protocol_switches())
+    assert equal == [] and [tuple(s) for s in checked] == switches()
+    assert set(ISSUE_27) <= {key for key, _, _ in checked} and len(runs) == 2 + 2 * len(checked)
+    for key, paper, authors in checked:
+        mine = [(run, cmd) for run, cmd in zip(runs, cmds, strict=True) if run.key == key]
+        assert [(run.base, run.value) for run, _ in mine] == [("authors", paper), ("paper", authors)]
+        for run, cmd in mine:
+            assert f"protocol={run.base}" in cmd and f"{key}={override_value(run.value)}" in cmd
+            if key in ISSUE_27:
+                planner = sorted(users(key) & set(PLANNERS))[0] if key.startswith("planners.") else "ipp"
+                cfg = OmegaConf.create(sweep.recorded_config(composed(f"planner={planner}", *run.overrides())))
+                assert OmegaConf.select(cfg, recorded_key(key)) == run.value

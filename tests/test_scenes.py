@@ -275,14 +275,15 @@ def test_file_scene_takes_a_start_and_a_ring_lattice(tmp_path):
 def test_file_scene_lattice_and_start_from_hydra_overrides(tmp_path):
     """As a user writes them: ``scene.start=[...] scene.lattice={center: [...], ...}``."""
     from hydra import compose, initialize_config_module
-    from hydra.utils import instantiate
+
+    from ipp.config import build_scene
 
     path = _stl(tmp_path)
     with initialize_config_module(config_module="ipp.conf", version_base="1.3"):
         cfg = compose(config_name="config", overrides=[
             "scene=file", f"scene.path={path}", "scene.start=[-6,-6,3,0.785]",
             "scene.lattice={center: [0.5, -0.5], radius: 5, azimuths: 6, heights: [3, 9.5]}"])
-    scene = instantiate(cfg.scene, margin=cfg.sensor.max_range)
+    scene = build_scene(cfg)
     np.testing.assert_array_equal(scene.start, [-6.0, -6.0, 3.0, 0.785])
     assert scene.info["lattice"] == {"center": (0.5, -0.5), "radius": 5.0, "n_azimuths": 6, "heights": (3.0, 9.5)}
 
@@ -356,12 +357,12 @@ def test_the_airliner_mesh_cache_is_cache_dir(tmp_path, monkeypatch):
     airliner is cached) stores its mesh in ``cache_dir``, not in ``$IPP_CACHE_DIR``; the cached mesh is the
     recipe's exactly, and ``cache_dir`` does not enter the config hash."""
     from hydra import compose, initialize_config_module
-    from hydra.utils import instantiate
 
     import ipp.scenes as scenes
     from ipp import _airliner
     from ipp.cache import code_modules
-    from ipp.sweep import component, config_hash
+    from ipp.config import build_scene
+    from ipp.sweep import config_hash
 
     monkeypatch.setattr(scenes, "AIRLINER_CACHE_FACETS", 1000)
     monkeypatch.setenv("IPP_CACHE_DIR", str(tmp_path / "default"))
@@ -373,7 +374,7 @@ def test_the_airliner_mesh_cache_is_cache_dir(tmp_path, monkeypatch):
 
     cfg = composed(tmp_path / "chosen")
     for _ in range(2):  # built, then read back from the entry
-        scene = instantiate(component(cfg, "scene"), margin=cfg.sensor.max_range)
+        scene = build_scene(cfg)
         assert len(list((tmp_path / "chosen" / "airliner-mesh").glob("*.npz"))) == 1
         assert not (tmp_path / "default").exists()
         mesh, mapped = _airliner.airliner_mesh(facets=2000)

@@ -61,7 +61,7 @@ def test_every_planner_config_instantiates(planner):
 
 def test_scene_sensor_field_and_prior_configs_instantiate(tmp_path):
     cfg = composed("scene.facets=300", "prior=mgp")
-    scene = instantiate(cfg.scene)
+    scene = instantiate(component(cfg, "scene"))
     camera = instantiate(cfg.sensor)
     assert scene.name == "cylinder" and camera.frequency == 0.2 and cfg.budget == 120.0
     streams = trial_streams(0, 0)
@@ -77,7 +77,7 @@ def test_scene_sensor_field_and_prior_configs_instantiate(tmp_path):
     assert matched["identity"] == pytest.approx(matched["mgp"], rel=1e-9)
     assert matched["spd"] == pytest.approx(matched["mgp"], rel=1e-9)
     airliner = composed("scene=airliner")
-    assert airliner.budget == 240.0 and instantiate(airliner.scene).n_facets > 3000
+    assert airliner.budget == 240.0 and instantiate(component(airliner, "scene")).n_facets > 3000
 
 
 def test_experiment_presets_compose():

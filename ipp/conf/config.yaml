@@ -30,8 +30,12 @@ records:                   # what a trial keeps in _aux/ for the viewer (not has
   frames_mb: 32            # at most this many MB of frames per trial (8 bytes per facet and frame): 100k facets -> 40
 
 geodesic:                  # d_g of the mGP prior (ipp.geodesic; README "Geodesics at scale"), read by prior=mgp
-  method: auto             # exact (MMP) | heat (potpourri3d) | auto: exact up to 4000 facets, heat above
-                           # exact (MMP) | heat (potpourri3d, ~1 % mean error) | auto: exact up to 4000 facets, heat above
+  method: auto             # exact (MMP) | heat (potpourri3d, ~1 % mean error) | auto: exact up to 4000 facets, heat above
+  facet_distance: centroid # centroid: the geodesic between facet centroids | vertex_paths (authors): via the
+                           # facets' nearest vertices plus the legs from the facet centres (ipp.geodesic)
+
+scene:                     # merged into the scene group's node; read by the sweep, not passed to the scene function
+  facet_center: centroid   # centroid | incenter (authors): the point of a facet for range, noise, visibility, field
 
 mission:                   # how the camera images (ipp.imaging); planners score the same images
   clock: continuous        # continuous: one clock, an image every 1/f s from t = 0 | per_trajectory (authors): each
@@ -74,6 +78,10 @@ trajectory:                # §IV-D.1
   v_max: 4.0               # m/s
   a_max: 3.0               # m/s²
   yaw_rate_max_deg: 90.0   # °/s
+  end_constraints:         # ipp.trajectory.EndConstraints (issue 27 row 5; the authors': up_to_snap, false, 0.01)
+    fixed_derivatives: all # all: derivatives 1..k/2-1 are 0 at both ends | up_to_snap: 1..4, the 5th free
+    yaw_rate_limit: true   # true: times floored at |Δψ|/yaw_rate_max, segments stretched to it | false: neither
+    min_segment_time: 0.1  # s, every segment at least this long
 
 hydra:
   mode: MULTIRUN

@@ -19,7 +19,7 @@ from ipp.imaging import Imaging, next_measurement_offset  # noqa: F401 (the miss
 from ipp.map import SurfaceMap, information_gain
 from ipp.scenes import Scene
 from ipp.sensors import Camera
-from ipp.trajectory import ENFORCE_LIMITS, Limits, Trajectory, segment_times, wrap_angle
+from ipp.trajectory import ENFORCE_LIMITS, EndConstraints, Limits, Trajectory, segment_times, wrap_angle
 from ipp.viewpoints import N_YAWS, YAW_SPACING, Library, YawTable, build_library, build_yaw_table, lattice_library
 
 COLLISION_SPACING = 0.25  # m between trajectory samples the objective scores (half a voxel, §IV-D.4)
@@ -71,6 +71,7 @@ class World:
     derivative: int = 4
     time_rule: str = "authors"
     enforce_limits: bool = ENFORCE_LIMITS
+    end_constraints: EndConstraints = field(default_factory=EndConstraints)  # trajectory.end_constraints.*
     radius: float = UAV_RADIUS
     imaging: Imaging = field(default_factory=Imaging)  # the mission's clock and image yaw (mission.*)
 
@@ -102,7 +103,7 @@ class World:
     def trajectory(self, waypoints: np.ndarray) -> Trajectory:
         """The polynomial through ``waypoints`` (N, 4) [x, y, z, yaw] with this world's settings."""
         return Trajectory.through(waypoints, self.limits, self.coefficients, self.derivative, self.time_rule,
-                                  enforce_limits=self.enforce_limits)
+                                  enforce_limits=self.enforce_limits, end_constraints=self.end_constraints)
 
     def clearances(self, trajectory: Trajectory) -> tuple[np.ndarray, np.ndarray]:
         """The flight check's samples of ``trajectory``: times (K,) from 0 to its duration and the ESDF
@@ -193,7 +194,7 @@ class World:
     def travel_time(self, start: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """(K,) rest-to-rest time from pose ``start`` (4,) to each of ``ends`` (K, 4) (the greedy's TIME)."""
         distances = np.linalg.norm(ends[:, :3] - start[:3], axis=1)
-        yaw_changes = wrap_angle(ends[:, 3] - start[3])
+        yaw_changes = wrap_angle(ends[:, 3] - start[3]) if self.end_constraints.yaw_rate_limit else None
         return segment_times(distances, self.limits, self.time_rule, yaw_changes=yaw_changes)
 
     def reachable(self, start: np.ndarray, max_range: float) -> np.ndarray:

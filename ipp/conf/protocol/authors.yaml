@@ -14,11 +14,23 @@ mission:
 trajectory:
   derivative: 2             # minimum acceleration
   enforce_limits: false     # Nfabian times, no limit check
+  end_constraints:
+    fixed_derivatives: up_to_snap # 1-4 are 0, the 5th free (plan_path_waypoints)
+    yaw_rate_limit: false         # no yaw term in the times
+    min_segment_time: 0.01        # s, the shortest segment
 planners:
   all:
     max_range: 12.0           # m (the Fig. 4 script's commit; 16 later)
+    revisit_current: true     # the pose the UAV is at is a candidate (distance 0 is in line of sight)
   ipp:
     greedy_time: authors      # TIME = max(d / v_max, 5 s)
+    flown: last_generation    # CMA-ES's result (best of its last generation), always
+    objective_period_floor: true            # -gain / max(T, 5 s)
+    objective_collision: authors            # +10 per 1 s sample, nearest mesh-only ESDF node <= 0.6 m
+    objective_max_images: 10                # more than 10 images: +inf (here the worst score)
+    objective_outside_box: score_100        # an image outside the box: obj = 100
+    objective_past_budget: counted          # images past the budget still counted
+    objective_gain_facets: authors          # CMA-ES: mean >= 0 facets; greedy: all facets
   coverage:
     viewpoints: ring          # coverage: the 32-pose ring (r 10 m, heights 6/12/18/24), spiral order
 priors:
@@ -28,3 +40,7 @@ metrics:
   trace: all                # Tr(P) over all facets, the unobservable bottom included
 field:
   fixed: true               # one field for all trials
+scene:
+  facet_center: incenter              # MATLAB incenter(TR): range, noise, visibility, field
+geodesic:
+  facet_distance: vertex_paths        # nearest vertex pair by g, + legs from the facet centres
