@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import os
 import pkgutil
 import re
 import subprocess
@@ -237,8 +238,14 @@ def test_write_pages_writes_only_changed_pages(tmp_path, monkeypatch):
 def test_sphinx_builds_offline_with_warnings_as_errors(tmp_path):
     """The real build CI runs (about 80 s): -W turns any docutils/autodoc/MyST warning into a failure; every page
     of the toctrees is built, the generated reference pages among them."""
-    pytest.importorskip("sphinx", reason="pip install '.[docs]' to build the docs")
-    pytest.importorskip("myst_parser", reason="pip install '.[docs]' to build the docs")
+    try:
+        import myst_parser  # noqa: F401
+        import sphinx  # noqa: F401
+    except ImportError as missing:  # a skip, unless CI asks for the build (.ci/run sets IPP_REQUIRE_DOCS=1)
+        message = f"{missing.name} missing: pip install '.[docs]' to build the docs"
+        if os.environ.get("IPP_REQUIRE_DOCS") == "1":
+            pytest.fail(message)
+        pytest.skip(message)
     out = tmp_path / "html"
     done = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
                            str(ROOT / "docs"), str(out)], cwd=ROOT, capture_output=True, text=True, timeout=900)
