@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from _tiny_sweep import FAILED, FAILURE, tiny_sweep
+from _tiny_sweep import FAILED, FAILURE, ROOT, tiny_sweep
 from PIL import Image
 from scipy import stats as sps
 
@@ -316,3 +316,24 @@ def test_provenance_by_hand():
         "Run: the 2 trials of `x` at commit `unknown` on a machine not recorded; wall time 120 s (2.00 min) in 2 "
         "trials (median 60.0 s (1.00 min)); the sweep's span 140 s (2.33 min), from 2026-01-01 12:00 UTC; cache warm "
         "in 2.")
+
+
+def test_committed_readme_table_is_the_committed_page():
+    """The README's Fig. 4 table, between its markers, is the one on the committed results page it links (both
+    written by ``ipp docs-results``): regenerate both, never edit one."""
+    readme = (ROOT / "README.md").read_text()
+    block = docs_results.fig4_block(readme, "README.md")
+    pages = sorted((ROOT / "docs" / "results").glob("*.md"))
+    with_table = [p.name for p in pages if FIG4_START in p.read_text()]
+    if not any(line.startswith("|") for line in block):
+        assert not with_table, (f"docs/results/{with_table} hold a Fig. 4 table, the README none: run `ipp "
+                                "docs-results RESULTS_ROOT --readme README.md`")
+        return
+    links = [line for line in block if LINK in line]
+    assert len(links) == 1, "the README's Fig. 4 table names no results page: regenerate it with ipp docs-results"
+    target = links[0].split(LINK, 1)[1].split("]", 1)[0]
+    page = ROOT / target
+    assert page.is_file(), f"README's Fig. 4 table comes from {target}, which is not committed"
+    page_block = docs_results.fig4_block(page.read_text(), target)
+    assert block == [*page_block, "", links[0]], f"README's Fig. 4 table differs from {target}'s: regenerate both"
+    assert _table(block).columns[0] == "planner" and len(_table(block)) >= 2  # a real table, not a stub
