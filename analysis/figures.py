@@ -5,7 +5,7 @@
 - Fig. 5 / 7: ground truth, trajectory with viewpoints, map mean/variance at start/middle/end of one trial
   → fig5_<scene>_<planner>_trial<k>
 - summary.csv / summary.md: mean ± CI at chosen times, normalised areas, paired differences, fallbacks
-- claims.md: the paper's claims with verdicts (`analysis.claims`, the same times and level)
+- claims.md / claims.json: the paper's claims with verdicts (`analysis.claims`, the same times and level)
 
 Trials of different settings are different curves and summary rows, labelled by the settings that differ
 (`analysis.load.label_configs`, e.g. "IPP [budget=60]"). Warnings (stderr, one line per group) flag groups that
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import json
 import re
 import sys
 from collections.abc import Sequence
@@ -347,13 +348,15 @@ def write_summary(summary: pd.DataFrame, out_dir: Path, notes: Sequence[str] = (
     return [csv, md], text
 
 
-def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float) -> Path:
+def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float) -> list[Path]:
     """claims.md beside summary.md: `analysis.claims.markdown` of the claims the records can test, after the
-    records' :func:`analysis.load.notes`."""
+    records' :func:`analysis.load.notes`; and claims.json, the same table as ``ipp claims --json`` writes it
+    (what ``ipp docs-results`` reads, so that a recipe's figures folder is all it needs)."""
     table, undefined = claims.evaluate(records, times, level)
-    path = out_dir / "claims.md"
-    path.write_text(claims.markdown(table, undefined, load.notes(records)))
-    return path
+    md, js = out_dir / "claims.md", out_dir / "claims.json"
+    md.write_text(claims.markdown(table, undefined, load.notes(records)))
+    js.write_text(json.dumps(claims.to_json(table), indent=1) + "\n")
+    return [md, js]
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -401,7 +404,7 @@ def run(args: argparse.Namespace) -> list[Path]:
     paths, text = write_summary(summary, out, load.notes(records))
     written += paths
     print(text)
-    written.append(write_claims(records, out, args.times, args.level))
+    written += write_claims(records, out, args.times, args.level)
     if not args.no_3d:
         written += _write_3d(args.results_dir, records, out)
     return written

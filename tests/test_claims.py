@@ -250,6 +250,8 @@ def test_figures_write_claims_md(results, tmp_path):
     assert apart.count("| by construction | Fig.8 |") == 5 and "| holds |" not in apart
     expected = claims.markdown(claims.evaluate(load.load_results(results))[0])
     assert text == expected
+    done = claims.main([str(results), "--json", str(tmp_path / "claims.json")])  # what ipp claims --json writes
+    assert done == 0 and (out / "claims.json").read_text() == (tmp_path / "claims.json").read_text()
     assert "| holds | Fig.4 | ipp < coverage | Tr(P) | @30 s |" in text
 
 
