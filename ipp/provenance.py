@@ -36,12 +36,29 @@ records it as ``command`` (None when no sweep set it: a trial run by hand)."""
 
 
 def git_sha() -> str:
-    """The commit of the repository holding the package, or "unknown" (an installed copy has none)."""
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
+    """The commit of the code that runs, or "unknown": the repository holding the package (an editable
+    install), else the checkout in the working folder if it holds that very code (``pip install .`` copies the
+    package out of its clone, and the recipes run from the clone): its ``ipp/`` sources hash to
+    :func:`code_version` and git sees no edit of ``ipp/`` since HEAD."""
+    package = Path(__file__).resolve().parent
+    sha = _git(package, "rev-parse", "HEAD")
+    if sha is not None:
+        return sha
+    checkout = _git(Path.cwd(), "rev-parse", "--show-toplevel")
+    if checkout is None or not (Path(checkout) / "ipp").is_dir():
         return "unknown"
+    same = source_hash(Path(checkout) / "ipp") == source_hash(package)
+    clean = _git(Path(checkout), "status", "--porcelain", "--", "ipp") == ""
+    return (_git(Path(checkout), "rev-parse", "HEAD") or "unknown") if same and clean else "unknown"
+
+
+def _git(folder: Path, *args: str) -> str | None:
+    """``git -C folder ARGS``'s output, stripped, or None when git fails (no repository, no git)."""
+    try:
+        return subprocess.run(["git", *args], cwd=folder, capture_output=True, text=True, timeout=10,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 def source_hash(root: Path) -> str:

@@ -372,3 +372,34 @@ def test_a_stem_part_is_checked_where_the_stem_is_made():
     with pytest.raises(ValueError, match=r"^experiment_name='\.\./x', expected a name"):
         sweep.trial_stem(cfg, "0" * 64)
     assert sweep.trial_stem(composed(), "abcdef0123" + "0" * 54).startswith("default-scene-field-prior-planner")
+
+
+def test_git_sha_of_an_installed_copy_is_the_working_checkout_holding_that_code(tmp_path):
+    """``pip install .`` copies the package out of its clone; the recipes run from the clone. The commit is the
+    clone's HEAD when its ``ipp/`` is the installed code with no edit since HEAD, else "unknown"."""
+    def copy(to: Path) -> None:
+        shutil.copytree(ROOT / "ipp", to / "ipp", ignore=shutil.ignore_patterns("__pycache__"))
+
+    site, clone, elsewhere = tmp_path / "site", tmp_path / "clone", tmp_path / "elsewhere"
+    copy(site)
+    copy(clone)
+    elsewhere.mkdir()
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false"]
+    subprocess.run(["git", "init", "-q", str(clone)], check=True)
+    subprocess.run([*git, "-C", str(clone), "add", "ipp"], check=True)
+    subprocess.run([*git, "-C", str(clone), "commit", "-q", "-m", "c"], check=True)
+    head = subprocess.run(["git", "-C", str(clone), "rev-parse", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+    def sha(cwd: Path) -> str:
+        code = "from ipp import provenance; print(provenance.git_sha())"
+        # -P: the installed copy, not the clone's ipp/ from the working folder (as the console script `ipp` runs)
+        done = subprocess.run([sys.executable, "-P", "-c", code], cwd=cwd, capture_output=True, text=True, timeout=60,
+                              env={**os.environ, "PYTHONPATH": str(site)})
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout.strip()
+
+    assert sha(clone) == head
+    assert sha(elsewhere) == "unknown"  # no checkout here
+    (clone / "ipp" / "ties.py").write_text((clone / "ipp" / "ties.py").read_text() + "\n# an edit\n")
+    assert sha(clone) == "unknown"  # the checkout no longer holds the code that runs
