@@ -65,7 +65,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ipp.cache import available_cpus, cached, code_key, content_hash
-from ipp.scenes import Scene, facet_centers
+from ipp.facets import facet_centers
+from ipp.scenes import Scene
 
 log = logging.getLogger(__name__)
 

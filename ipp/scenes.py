@@ -20,6 +20,7 @@ import trimesh
 
 from ipp import _tank, checks
 from ipp.cache import cached, code_key, content_hash
+from ipp.facets import FACET_CENTERS, FACET_DISTANCES, facet_centers
 
 MAX_FACETS = 2_000_000
 """Largest mesh a scene accepts: a sanity cap (2M facets ≈ 100 MB of faces and ~1 GB of derived per-facet
@@ -32,14 +33,6 @@ by which a flight box grows beyond the mesh; the sweep passes its camera's ``sen
 DOME_HEADROOM = 0.8  # m above ``margin`` over the tank's dome: the paper's box top, 30 m = 21.2 + 8 + 0.8
 FLOOR_CLEARANCE = 2.0  # m above the lowest mesh point: the flight box floor of a file scene (tank: z >= 2)
 DEGENERATE_AREA = 1e-12  # m², faces below this area count as degenerate
-FACET_CENTERS = ("centroid", "incenter")
-"""``scene.facet_center``: the point of a facet that stands for it in range, incidence, noise, visibility and
-the field value (:attr:`Scene.centers`). ``centroid`` (the paper's "centre"), ``incenter`` (the authors' code:
-MATLAB ``incenter(TR)``, the centre of the inscribed circle, in every script that reads facet centres)."""
-FACET_DISTANCES = ("centroid", "vertex_paths")
-"""``geodesic.facet_distance``: how the prior's d_g between two facets is measured (:mod:`ipp.geodesic`).
-``centroid``: the exact geodesic between the facets' centroids (whatever ``facet_center``), ``vertex_paths``:
-the authors' rule, through the facets' nearest vertices (:func:`ipp.geodesic.vertex_path_rule`)."""
 
 
 class SceneError(ValueError):
@@ -134,21 +127,6 @@ class Scene:
         are mapped (the viewpoint library and best-yaw table count mapped facets); it names the scene in
         records. Caches add the flight box where it matters."""
         return content_hash(self.vertices, self.faces, self.mapped, *self._center_part)
-
-
-def facet_centers(vertices: np.ndarray, faces: np.ndarray, rule: str = "centroid") -> np.ndarray:
-    """(F, 3) centres of the triangles ``vertices[faces]`` by ``rule`` (:data:`FACET_CENTERS`): the centroid
-    (A + B + C) / 3, or the incenter (a A + b B + c C) / (a + b + c) with a = |BC|, b = |CA|, c = |AB| (MATLAB's
-    ``incenter(TR)``). A degenerate facet (zero perimeter) has its one point as its incenter."""
-    corners = vertices[faces]  # (F, 3 corners, 3)
-    if rule == "centroid":
-        return corners.mean(axis=1)
-    if rule != "incenter":
-        raise SceneError(f"scene.facet_center={rule!r}, expected one of {', '.join(FACET_CENTERS)}")
-    opposite = np.linalg.norm(np.roll(corners, -1, axis=1) - np.roll(corners, -2, axis=1), axis=2)  # (F, 3)
-    perimeter = opposite.sum(axis=1, keepdims=True)
-    weights = np.divide(opposite, perimeter, out=np.full_like(opposite, 1.0 / 3.0), where=perimeter > 0)
-    return np.einsum("fk,fkd->fd", weights, corners)
 
 
 LATTICE_KEYS = ("center", "radius", "azimuths", "heights")

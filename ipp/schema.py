@@ -30,12 +30,12 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ValidationError
 
 from ipp import checks
+from ipp.facets import FACET_CENTERS, FACET_DISTANCES
 from ipp.fleet import START_RULES
 from ipp.geodesic import METHODS
 from ipp.imaging import CLOCKS, YAWS
 from ipp.mission import TRACES
 from ipp.planners.base import LIBRARY_KINDS
-from ipp.scenes import FACET_CENTERS, FACET_DISTANCES
 from ipp.trajectory import END_DERIVATIVES, MIN_SEGMENT_TIME, RULES
 
 SCHEMA = "ipp_schema"

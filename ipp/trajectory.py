@@ -24,10 +24,8 @@ and acceleration as shown in Richter et al." This module implements that constru
   excess ratio and the problem re-solved once, and any remaining excess is removed by stretching all
   segment times by the same factor, which scales every rate by exactly 1/c (the solution for times c·T is
   ``p(t / c)``), so the limit holds by construction.
-
-* **End constraints** (:class:`EndConstraints`, ``trajectory.end_constraints.*``): ours fix derivatives
-  1…m−1 to 0 at both ends, floor and stretch times for the yaw-rate limit and give every segment ≥ 0.1 s; the
-  authors' code (issue 27 row 5) fixes only 1…4 (the 5th is free), has no yaw-rate limit, and a 0.01 s minimum.
+* **End constraints** (:class:`EndConstraints`): ours, or the authors' (issue 27 row 5: the 5th end derivative
+  free, no yaw-rate limit, a 0.01 s minimum segment time).
 
 The paper states minimum snap (``derivative=4``, the default); the authors' code minimises acceleration
 (``derivative=2``). The constant matrices, the solve and the peak-rate search are in :mod:`ipp.polynomials`.
@@ -79,8 +77,6 @@ END_DERIVATIVES = ("all", "up_to_snap")
 """``trajectory.end_constraints.fixed_derivatives``: which derivatives are 0 at the trajectory's two ends. ``all``:
 1…m−1 (at rest to the highest knot derivative; m = k/2 = 6 for k = 12); ``up_to_snap`` (the authors' code): 1…4,
 the 5th and higher left to the optimisation (free knot variables, like an interior knot's)."""
-SNAP = 4
-"""Derivative order of snap: ``up_to_snap`` fixes the end derivatives up to it."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +86,7 @@ class EndConstraints:
     ``fixed_derivatives`` (:data:`END_DERIVATIVES`): ``all`` (ours) or ``up_to_snap`` (the authors').
     ``yaw_rate_limit``: True (ours) floors each segment time at |Δψ| / yaw_rate_max and stretches segments whose
     peak yaw rate exceeds it; False (the authors') does neither (the yaw may turn faster than yaw_rate_max).
-    ``min_segment_time`` (s, ≥ 0): every segment lasts at least this long (ours :data:`MIN_SEGMENT_TIME`, the
-    authors' 0.01 s)."""
+    ``min_segment_time`` (s, ≥ 0): the shortest segment (ours :data:`MIN_SEGMENT_TIME`, the authors' 0.01 s)."""
 
     fixed_derivatives: str = "all"
     yaw_rate_limit: bool = True
@@ -102,14 +97,14 @@ class EndConstraints:
             raise ValueError(f"trajectory.end_constraints.fixed_derivatives={self.fixed_derivatives!r}, expected "
                              f"one of {', '.join(END_DERIVATIVES)}")
         if not isinstance(self.yaw_rate_limit, bool):
-            raise ValueError(f"trajectory.end_constraints.yaw_rate_limit={self.yaw_rate_limit!r}, expected true or "
-                             "false")
+            value = self.yaw_rate_limit
+            raise ValueError(f"trajectory.end_constraints.yaw_rate_limit={value!r}, expected true or false")
         checks.non_negative("trajectory.end_constraints.min_segment_time", self.min_segment_time, "s")
 
     @property
     def end_free_from(self) -> int | None:
         """The lowest end derivative left free (:func:`ipp.polynomials.layout`), None when all are fixed."""
-        return SNAP + 1 if self.fixed_derivatives == "up_to_snap" else None
+        return 5 if self.fixed_derivatives == "up_to_snap" else None  # snap is the 4th: the 5th and up free
 
 ENFORCE_LIMITS = True
 """Default of ``enforce_limits`` (:meth:`Trajectory.through`, ``World``, ``trajectory.enforce_limits`` in

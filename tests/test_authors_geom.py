@@ -41,7 +41,7 @@ def test_incenter_is_the_inscribed_circles_centre():
     # the inradius: the incenter is 1 from every side line of the 3-4-5 triangle (x = 0, y = 0, 3x + 4y = 12)
     x, y, _ = incenters[0]
     np.testing.assert_allclose([x, y, (12 - 3 * x - 4 * y) / 5], 1.0, rtol=0, atol=1e-15)
-    with pytest.raises(SceneError, match=r"scene.facet_center='middle', expected one of centroid, incenter"):
+    with pytest.raises(ValueError, match=r"scene.facet_center='middle', expected one of centroid, incenter"):
         facet_centers(vertices, faces, "middle")
 
 

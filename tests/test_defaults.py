@@ -111,16 +111,19 @@ def test_mission_and_metrics_blocks_are_the_code_defaults():
 
 def test_trajectory_block_is_the_code_default():
     from ipp.planners import World
-    from ipp.trajectory import ENFORCE_LIMITS, Limits, Trajectory
+    from ipp.trajectory import ENFORCE_LIMITS, EndConstraints, Limits, Trajectory
 
     block = composed().trajectory
     limits = Limits()
-    found = mismatches(block, World, "trajectory", keys={"v_max": None, "a_max": None, "yaw_rate_max_deg": None})
+    ends = {"end_constraints": None}  # a node, compared field by field below
+    found = mismatches(block, World, "trajectory", keys={"v_max": None, "a_max": None, "yaw_rate_max_deg": None,
+                                                         **ends})
     found += mismatches(block, Trajectory.through, "trajectory",
-                        keys={"time_rule": "rule", "v_max": None, "a_max": None, "yaw_rate_max_deg": None})
+                        keys={"time_rule": "rule", "v_max": None, "a_max": None, "yaw_rate_max_deg": None, **ends})
     found += mismatches(block, Limits, "trajectory", keys={"yaw_rate_max_deg": None, "coefficients": None,
                                                            "derivative": None, "time_rule": None,
-                                                           "enforce_limits": None})
+                                                           "enforce_limits": None, **ends})
+    found += mismatches(block.end_constraints, EndConstraints, "trajectory.end_constraints")
     if math.radians(block.yaw_rate_max_deg) != limits.yaw_rate_max:
         found.append(f"trajectory.yaw_rate_max_deg: conf {block.yaw_rate_max_deg!r}° is not Limits().yaw_rate_max "
                      f"= {limits.yaw_rate_max!r} rad/s")
