@@ -94,7 +94,6 @@ def test_same_seed_gives_identical_records(tank_world, name):
     assert strip[0] == strip[1]
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_cmaes_improves_the_greedy_objective_over_many_real_replans(tank_world):
     """CMA-ES (§IV-D.3) must find better trajectories than its greedy start on most replans: measured on real
     replans from 16 library poses of the small tank, at 2 points of the mission clock. A broken optimiser

@@ -132,7 +132,6 @@ def _trial(tmp_path, *overrides):
     return cfg, path
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 @pytest.mark.parametrize(("key", "paper", "authors"), switches())
 def test_every_switch_runs_a_smoke_trial(key, paper, authors, tmp_path):
     user = sorted(users(key))[0] if key.startswith(("planners.", "priors.")) else "random"
@@ -335,7 +334,6 @@ ISSUE_27 = ("planners.all.revisit_current", "planners.ipp.flown",
 """Issue 27's switches: rows 4, 1, 2 (six), 3, 6 and 5 (three)."""
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_the_ablation_switches_each_difference_one_at_a_time_both_ways():
     """The ablation driver takes its switches from ipp.protocol.switches() (issue 27's among them, none equal in
     both protocols): per switch two configurations, the authors' base with it at the paper's value and the paper's

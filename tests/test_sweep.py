@@ -165,7 +165,6 @@ def test_rerun_resumes_without_duplicating(smoke, tmp_path):
     assert len(pd.read_parquet(results)) == before + 5
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_a_failing_trial_is_recorded_and_the_sweep_exits_non_zero(tmp_path):
     # Bad settings are caught before any job now (exit 2, tests/test_reliability.py); what is left to fail in a
     # trial is the world: here the aux folder is a file, so writing a trial's maps fails after its mission.
