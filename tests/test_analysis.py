@@ -349,7 +349,6 @@ def test_cli_summary_matches_independent_computation(cli):
             assert r["half"] == pytest.approx(ci_ref(d), rel=1e-9, abs=1e-12)
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_cli_level_option(results, tmp_path):
     out = tmp_path / "figs"
     proc = subprocess.run([sys.executable, "-m", "analysis.figures", str(results), "--out", str(out), "--level", "0.9",
@@ -413,7 +412,6 @@ def test_notebook_is_valid_nbformat4():
     assert any("IPP_RESULTS" in s for s in sources)
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_notebook_cells_run_in_order(results, monkeypatch):
     """Runs the code cells top to bottom in one namespace (what a kernel does, minus the kernel)."""
     pytest.importorskip("IPython", reason="IPython (for IPython.display) is not installed")
@@ -586,7 +584,6 @@ def test_planner_settings_are_groups_each_paired_with_the_baseline(tmp_path):
     assert (d["n"] == TRIALS).all()
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_a_trial_twice_in_one_group_stops_with_one_line(tmp_path):
     import shutil
 
@@ -630,7 +627,6 @@ def test_a_group_mixing_code_versions_is_flagged_once(tmp_path, capsys):
     assert set(diffs["config"]) == {"code_version=new"} and (diffs["n"] == 2).all()
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_fallbacks_are_flagged_and_summarised(tmp_path, capsys):
     root = write_trials(tmp_path / "results", ["ipp", "coverage"], [TANK_BUDGET],
                         fallbacks=lambda planner, k: 3 if (planner, k) == ("ipp", 2) else 0)

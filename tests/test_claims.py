@@ -294,7 +294,6 @@ def test_a_fourth_planner_gets_paired_claims_with_the_built_ins(four):
                                             f"coverage < {MINE}", f"random < {MINE}"]
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_a_fourth_planner_gets_summary_rows_figure_colour_and_report_section(four, tmp_path):
     records = load.load_results(four)
     summary = stats.summary_table(records, [30.0])
@@ -474,7 +473,6 @@ def test_ablation_compares_a_fourth_planner_with_every_other(tmp_path):
     assert only_ipp.empty or (only_ipp["planner"] == "ipp").all()
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_ablation_reads_the_registry_names_of_planner_settings(tmp_path):
     """The sweep's one name per planner setting (planners.NAME.KEY; planners.all.KEY for every planner that has it)
     is recorded as planner.KEY by a trial of that planner: the table is the same as with the recorded key."""
@@ -494,7 +492,6 @@ def test_ablation_reads_the_registry_names_of_planner_settings(tmp_path):
     assert ablation.recorded_key({}, "sensor.noise_sim") == "sensor.noise_sim"
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_ablation_cli(tmp_path):
     root = ablation_results(tmp_path / "r")
     out = tmp_path / "ablation.md"

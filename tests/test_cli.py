@@ -142,7 +142,6 @@ def test_a_plugin_planner_runs_next_to_a_builtin_and_a_failing_one_makes_the_swe
     assert len(failed) == 1 and "broken planner: refuses to plan" in failed[0]["error"]
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_ipp_plugins_variable_composes_a_plugin_config_for_python_m_ipp_sweep(tmp_path):
     folder = tmp_path / "plug"
     (folder / "planner").mkdir(parents=True)

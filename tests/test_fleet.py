@@ -157,7 +157,6 @@ def test_coverage_shares_split_the_fleets_viewpoints(setup):
     assert {tuple(p) for p in union.round(9)} == {tuple(p) for p in chosen.round(9)}
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_separation_is_never_broken_over_a_real_sweep(tmp_path):
     """The real sweep (Hydra, Parquet): 2 UAVs starting 3.5 m apart with a 3 m separation, the random planner (the
     least careful), 3 trials of 15 s (jobs in the main process: n_jobs=1). Every trial's recorded closest approach

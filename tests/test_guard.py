@@ -265,7 +265,6 @@ class GlobalDraw:
 '''
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_a_breaking_plugin_fails_its_trials_and_the_sweep_goes_on(tmp_path):
     """A real sweep (Hydra, one worker) of planner=random,globaldraw from a plug-in folder outside the repository:
     the random trials complete, each globaldraw trial is recorded failed with the guard's one line, exit status 1."""

@@ -160,7 +160,7 @@ def _names_the_key(message: str, key: str, value: str) -> bool:
     return bool(re.search(rf"\b{re.escape(leaf)}(\.\d+)?=.*{re.escape(value)}", message))  # band.1='abc' too
 
 
-RUN_EVERY = 6  # CI time: every 6th accepted case runs its trial by default, the others in the slow set
+RUN_EVERY = 3  # CI time: every 3rd accepted case runs its trial by default, the others in the slow set
 SLOW_OPTIONS = ("scene=airliner",)  # its cases build the airliner (uncached with scene.cache=0): the slow set
 
 

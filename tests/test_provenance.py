@@ -186,7 +186,6 @@ def test_numeric_env_id_changes_with_the_openblas_kernel(tmp_path):
 TINY = ("planner=random", "trials=1", "budget=5", "scene.facets=300", "n_jobs=1")
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_trial_records_name_the_numeric_environment_settings_and_packages(tmp_path):
     """Two real sweeps of one trial, the second without AVX-512 dispatch: each record carries the contract's
     keys, and the ids differ where the dispatch did."""
@@ -290,7 +289,6 @@ def part_files(folder: Path) -> tuple[Path, Path]:
     return folder / "part.stl", folder / "temps.csv"
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_editing_the_mesh_or_the_field_file_reruns_the_trials(tmp_path):
     """sweep, edit the CSV, sweep: the trial runs again (the old code reported it complete); the same for the
     STL; an unchanged rerun is complete. The records say which contents they read."""

@@ -280,7 +280,6 @@ def test_cache_rejects_damaged_entries_and_removes_orphaned_temporaries(tmp_path
     assert not orphan.exists() and entry.exists()
 
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_no_damaged_trial_file_counts_as_complete(baseline, tmp_path):
     """Flip one byte anywhere in a trial file: either the file is no longer complete (and its trial reruns)
     or it still reads back exactly the same (the byte was in statistics or padding)."""
@@ -315,7 +314,6 @@ def test_trial_files_written_before_digests_still_count_as_complete(tmp_path):
 
 # -- 2. determinism ----------------------------------------------------------------------------------------
 
-@pytest.mark.slow  # an end-to-end run of many seconds: CI's slow set (the README's test command stays under 10 min)
 def test_same_config_and_seed_give_bitwise_identical_metrics(baseline, warm_cache, tmp_path):
     """Baseline: one process, cold cache, planner order ipp,coverage,random, cwd A. Here: 2 workers, warm
     cache, reversed order, another cwd and a relative results_dir."""
