@@ -34,6 +34,13 @@ OVERRIDES = ("planner=ipp,coverage,random", "trials=1", "budget=120", "seed=0", 
 RTOL = 1e-6
 """Relative tolerance of the comparison with the digest: far above round-off that leaves decisions alone
 (~1e-12 after a mission), far below what one different decision changes (≥ 1e-3 relative in Tr(P))."""
+AMPLIFIED = {"ipp": 0.05}
+"""Planners whose CMA-ES amplifies the last-bit differences of another numpy dispatch into another trajectory (issue
+24 item 1: equal only statistically there), with the relative tolerance of their values under the baseline
+dispatch; under the CPU's own dispatch they keep :data:`RTOL`. Measured on the 2-CPU AMD EPYC (OpenBLAS Haswell
+kernel; the digest's machine had SkylakeX, where the baseline run matched), commit c15e32f: ipp trial 0 flew the
+same poses to 1e-9 through 7 replans (115 s), then replan 8's CMA-ES ended 7 mm away; final Tr(P) 77.91 vs 77.41
+(0.65 %), RMSE 0.1117 vs 0.1103 (1.3 %). Coverage and random decide identically (5.8e-14)."""
 BASELINE_OFF = ("X86_V4", "AVX512_ICL", "X86_V3")
 """numpy dispatch targets switched off for the baseline run (``NPY_DISABLE_CPU_FEATURES``), those this CPU has."""
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -105,9 +112,10 @@ def compute(env: dict[str, str], keep: Path | None = None) -> dict:
             "dispatch": dispatch(env), "seconds": round(seconds, 1), "values": values}
 
 
-def differences(digest: dict, expected: dict, rtol: float = RTOL) -> list[str]:
+def differences(digest: dict, expected: dict, rtol: float = RTOL, per_planner: dict | None = None) -> list[str]:
     """One line per value of ``expected["values"]`` that ``digest`` lacks or differs from beyond ``rtol``
-    relative (and per planner or trial that only ``digest`` has): "planner trial key: value, expected e"."""
+    relative (``per_planner[planner]`` where given, e.g. :data:`AMPLIFIED`; and per planner or trial that only
+    ``digest`` has): "planner trial key: value, expected e"."""
     lines = []
     got, want = digest["values"], expected["values"]
     for planner in sorted(set(got) | set(want)):
@@ -116,10 +124,11 @@ def differences(digest: dict, expected: dict, rtol: float = RTOL) -> list[str]:
             if a is None or b is None:
                 lines.append(f"{planner} trial {trial}: {'missing' if a is None else 'not in the digest'}")
                 continue
+            tolerance = (per_planner or {}).get(planner, rtol)
             for key in ("trace", "rmse"):
-                if not math.isclose(a[key], b[key], rel_tol=rtol, abs_tol=0.0):
+                if not math.isclose(a[key], b[key], rel_tol=tolerance, abs_tol=0.0):
                     lines.append(f"{planner} trial {trial} {key}: {a[key]!r}, expected {b[key]!r} "
-                                 f"(relative difference {abs(a[key] - b[key]) / abs(b[key]):.3g} > {rtol:g})")
+                                 f"(relative difference {abs(a[key] - b[key]) / abs(b[key]):.3g} > {tolerance:g})")
     return lines
 
 
@@ -137,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         args.write.write_text(json.dumps(digest, indent=1, sort_keys=True) + "\n")
         print(f"golden: wrote {args.write} ({digest['seconds']:.0f} s, {digest['numeric_env_id']})")
         return 0
-    lines = differences(digest, json.loads(args.check.read_text()))
+    lines = differences(digest, json.loads(args.check.read_text()), per_planner=AMPLIFIED if args.baseline else None)
     for line in lines:
         print(f"golden: {line}")
     print(f"golden: {'MOVED' if lines else 'unchanged'} ({digest['seconds']:.0f} s, {digest['numeric_env_id']})")

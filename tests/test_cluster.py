@@ -11,8 +11,9 @@ exactly the missing trials. The sweep includes the example's plug-in planner.
 What is compared: every Parquet file under results_dir except ``_hydra/`` (Hydra's and the sweep's logs, with
 timestamps), the trial files and every ``_aux/`` file, the same set of names; per file every column bit for bit
 (numpy bytes, so NaN payloads and signed zeros count) except :data:`WALL_COLUMNS`, and the file's metadata except
-:data:`WALL_META` (the trial's wall time) and :data:`DIGEST` (a digest over that metadata, which covers the wall
-time). Both runs write to the same results_dir path (the reference is moved aside), so even the recorded
+:data:`WALL_META` (the trial's wall time and how the run went: its start, the command line that launched it,
+its own overrides and its cache state; e4f944a, f77260a) and :data:`DIGEST` (a digest over that metadata, which
+covers them). Both runs write to the same results_dir path (the reference is moved aside), so even the recorded
 ``results_dir`` is compared. Nothing else is excluded: code version, package versions, numeric environment and
 config hash must be equal too.
 """
@@ -47,7 +48,9 @@ SWEEP = ("experiment=smoke", "planner=coverage,nearest", "trials=3")
 PLUGINS = ROOT / "examples" / "custom_planner"
 TRIALS = 6
 WALL_COLUMNS = ("plan_s", "learn_s")  # seconds the planner / the learner took: wall times
-WALL_META = ("wall_s",)
+WALL_META = ("wall_s", "started_utc", "command", "job_overrides", "cache")
+"""Metadata of the run, not of the result: the reference ran uninterrupted from one command into a cold cache, the
+resumed run from two commands into a warm one (ipp.trial records them, unhashed)."""
 DIGEST = b"ipp_sha256"
 NO_ADDRESS = "hydra.launcher.scheduler=null and DASK_SCHEDULER_ADDRESS is unset, expected the address of"
 TIMEOUT = 900  # s for one sweep on a loaded 2-core machine

@@ -53,7 +53,9 @@ def test_the_two_runs_really_dispatched_differently(runs):
 @pytest.mark.slow
 @pytest.mark.parametrize("dispatch", ["own", "baseline"])
 def test_a_cold_sweep_reproduces_the_digest(runs, expected, dispatch):
-    lines = golden.differences(runs[dispatch], expected)
+    # ipp's CMA-ES under another dispatch: equal only statistically (golden.AMPLIFIED), still to a stated tolerance
+    amplified = golden.AMPLIFIED if dispatch == "baseline" else None
+    lines = golden.differences(runs[dispatch], expected, per_planner=amplified)
     assert not lines, (f"golden ({dispatch} dispatch {runs[dispatch]['dispatch']['found']}): values moved from "
                        f"{DIGEST.name} (made under {expected['dispatch']['found']}):\n" + "\n".join(lines))
 
@@ -69,3 +71,6 @@ def test_differences_name_the_planner_trial_value_and_expected():
     lines = golden.differences(got, want)
     assert len(lines) == 2 and lines[0].startswith("ipp trial 0 rmse: 0.1000002") and "expected 0.1" in lines[0]
     assert lines[1] == "random trial 0: missing"
+    got["values"]["ipp"]["0"]["rmse"] = 0.1 * 1.013  # the measured baseline-dispatch drift: inside AMPLIFIED only
+    assert golden.differences(got, want, per_planner=golden.AMPLIFIED)[:1] == ["random trial 0: missing"]
+    assert golden.differences(got, want)[0].startswith("ipp trial 0 rmse: 0.1013")
