@@ -33,7 +33,6 @@ import io
 import json
 import os
 import sys
-import tempfile
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -347,19 +346,6 @@ def readme_with(readme: str, block: list[str], link: str, where: str) -> str:
 # -- the command --------------------------------------------------------------------------------------------------
 
 
-def _write_bytes(path: Path, data: bytes) -> None:
-    """``data`` at ``path`` through a temporary in the same folder and one rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 def headline_name(folders: Sequence[Folder], pages: dict[str, str], headline: str | None) -> str:
     """The page whose Fig. 4 table the README shows: ``headline`` when given, else among the pages of exactly one
     Fig. 4 table the one holding the Fig. 4 experiment (:data:`FIG4_EXPERIMENT`), else the only one."""
@@ -429,7 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     files = build(args.results_root, args.out, args.readme, args.headline)
     stale = stale_pages(args.out, files)
     for path, data in files.items():
-        _write_bytes(path, data)
+        cli.write_atomic_bytes(path, data)
     for path in stale:  # a page whose folder is gone, and its figures
         for figure in sorted((path.parent / path.stem).glob("*.png")):
             figure.unlink()
