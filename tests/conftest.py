@@ -31,3 +31,19 @@ def one_blas_thread():
     on the learning tests). Per module, not per session: a session-wide limit made the suite slower (549 vs 450 s)."""
     with threadpool_limits(limits=1):
         yield
+
+
+@pytest.fixture(scope="module")
+def tank_world(small_tank):
+    """The coarse tank's world (its default shell library); per module, as each test module built its own."""
+    from ipp.planners import World
+
+    return World.build(small_tank)
+
+
+@pytest.fixture(scope="module")
+def lattice_world(small_tank):
+    """The coarse tank with the authors' 48-pose ring lattice as the library (``library=lattice``)."""
+    from ipp.planners import World
+
+    return World.build(small_tank, library_kind="lattice")

@@ -28,17 +28,6 @@ from ipp.trajectory import Trajectory
 
 
 @pytest.fixture(scope="module")
-def tank_world(small_tank):
-    return World.build(small_tank)
-
-
-@pytest.fixture(scope="module")
-def lattice_world(small_tank):
-    """The small tank with the authors' 48-pose ring lattice as the library (``library=lattice``)."""
-    return World.build(small_tank, library_kind="lattice")
-
-
-@pytest.fixture(scope="module")
 def flat_map(lattice_world):
     """An identity prior (the random planner does not read the map)."""
     n = lattice_world.scene.n_facets

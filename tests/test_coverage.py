@@ -20,16 +20,6 @@ from ipp.sensors import Views
 from ipp.viewpoints import lattice_poses
 
 
-@pytest.fixture(scope="module")
-def tank_world(small_tank):
-    return World.build(small_tank)
-
-
-@pytest.fixture(scope="module")
-def lattice_world(small_tank):
-    return World.build(small_tank, library_kind="lattice")
-
-
 def box_mesh() -> trimesh.Trimesh:
     """A box on the ground, ~1.8 m facets."""
     mesh = trimesh.creation.box((6.0, 4.0, 5.0))

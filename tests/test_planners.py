@@ -21,11 +21,6 @@ CMAES_ITERATIONS = 20  # measured: beats greedy on 13 of 16 replans (median x1.2
 
 
 @pytest.fixture(scope="module")
-def tank_world(small_tank):
-    return World.build(small_tank)
-
-
-@pytest.fixture(scope="module")
 def l_block():
     """A small non-convex scene: an L-shaped block standing on the ground, ~1.5 m facets."""
     arm = trimesh.creation.box((12.0, 4.0, 6.0))
