@@ -41,8 +41,10 @@ from pathlib import Path
 import pandas as pd
 
 from . import arms, claims, cli, load, stats
+from .docs_dispatch import section as twin_section
+from .docs_dispatch import twins
 from .docs_provenance import mixing_warnings, provenance_lines, run_line
-from .numbers import format_mean_ci
+from .numbers import format_mean_ci, markdown_table
 from .tables import _column, _fallback_cell  # one home for the summary's column labels and fallback cells
 
 FIGURES = "_figures"
@@ -162,15 +164,6 @@ def read_folder(path: Path, name: str) -> Folder:
 # -- tables -------------------------------------------------------------------------------------------------------
 
 
-def _escape(value) -> str:
-    return str(value).replace("|", "\\|")
-
-
-def markdown_table(head: Sequence[str], rows: Sequence[Sequence]) -> list[str]:
-    return ["| " + " | ".join(map(_escape, head)) + " |", "|" + "---|" * len(head),
-            *("| " + " | ".join(map(_escape, row)) + " |" for row in rows)]
-
-
 def _rank(column: str, value) -> tuple:
     """Rows in the paper's order: planners and priors by :func:`analysis.arms.rank`, anything else by value."""
     by = {"planner": "planner", "baseline": "planner", "prior": "prior"}.get(column)
@@ -270,8 +263,9 @@ def run_lines(folder: Folder) -> list[str]:
     return lines + [f"- **Unreadable**: {text}" for text in folder.unreadable]
 
 
-def page(folder: Folder) -> tuple[str, dict[str, bytes]]:
-    """A folder's page and its figures ``{file name: PNG bytes}``."""
+def page(folder: Folder, others: Sequence[Folder] = ()) -> tuple[str, dict[str, bytes]]:
+    """A folder's page and its figures ``{file name: PNG bytes}``; ``others``: its twins under other numeric
+    environments (:mod:`analysis.docs_dispatch`), each compared with it in a section."""
     experiments = ", ".join(sorted(folder.summary["experiment"].astype(str).unique()))
     scenes = ", ".join(sorted(folder.summary["scene"].astype(str).unique()))
     text = [GENERATED, "", f"# {folder.name}: {experiments} on {scenes}", "",
@@ -295,6 +289,8 @@ def page(folder: Folder) -> tuple[str, dict[str, bytes]]:
         if diff.any():
             text += ["", *summary_block(part[diff], ["field", "prior", "planner", "config", "baseline",
                                                      "baseline_config"], diff=True)]
+    for twin in others:
+        text += twin_section(folder, twin)
     figures = {}
     if folder.figures:
         text += ["", "## Figures"]
@@ -376,9 +372,9 @@ def build(roots: Sequence[Path], out: Path, readme: Path | None, headline: str |
     """Every file the command writes, ``{path: bytes}``, built and checked before any is written."""
     folders = all_folders(roots)
     files: dict[Path, bytes] = {out / "index.md": index_page(folders).encode()}
-    pages = {}
+    pages, twinned = {}, twins(folders)
     for folder in folders:
-        text, figures = page(folder)
+        text, figures = page(folder, twinned.get(folder.name, ()))
         pages[folder.name] = text
         files[out / f"{folder.name}.md"] = text.encode()
         files.update({out / folder.name / name: data for name, data in figures.items()})

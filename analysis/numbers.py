@@ -14,6 +14,7 @@ rarely resolve a fourth; the interval at the mean's place so that both read on o
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 SIGNIFICANT = 3
 """Significant digits of a mean (the rule above)."""
@@ -78,3 +79,10 @@ def format_interval(mean: float, lo: float, hi: float) -> str:
         return MISSING
     at = mean_places(mean, max(abs(lo), abs(hi)))
     return f"[{fixed(lo, at)}, {fixed(hi, at)}]"
+
+
+def markdown_table(head: Sequence[str], rows: Sequence[Sequence]) -> list[str]:
+    """The lines of a Markdown (MyST) table: ``head`` and ``rows`` of cells, ``|`` in a cell escaped."""
+    def cells(values) -> str:
+        return "| " + " | ".join(str(value).replace("|", "\\|") for value in values) + " |"
+    return [cells(head), "|" + "---|" * len(head), *(cells(row) for row in rows)]

@@ -7,6 +7,7 @@ committed docs/results page (committed files only)."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -337,3 +338,45 @@ def test_committed_readme_table_is_the_committed_page():
     page_block = docs_results.fig4_block(page.read_text(), target)
     assert block == [*page_block, "", links[0]], f"README's Fig. 4 table differs from {target}'s: regenerate both"
     assert _table(block).columns[0] == "planner" and len(_table(block)) >= 2  # a real table, not a stub
+
+
+def test_twin_folders_under_two_numeric_environments_are_compared_on_both_pages(sweep, tmp_path):
+    """Two folders of the same trial files and code version under two numeric environments (here: a copy whose
+    records say another environment and whose random trial ends 0.1 % higher in Tr(P)) each get a section comparing
+    them: identical decisions per planner, the paired difference A − B against analysis.dispatch.compare's, and the
+    claims' verdicts."""
+    from analysis import dispatch, load
+
+    folder = _copy(sweep, tmp_path)
+    twin = tmp_path / "root" / "tank_b"
+    shutil.copytree(folder, twin)
+    for path in sorted(twin.glob("*.parquet")):
+        _set_metadata(path, numeric_env_id="X86_V2|openblas 0.3.30 Prescott|1 thread")
+    (random_path,) = [p for p in twin.glob("*.parquet") if "-random-" in p.name]
+    frame, meta = load.read_trial(random_path), read_metadata(random_path)
+    table = pq.read_table(random_path).to_pandas()
+    table["trace"] = table["trace"] * (1 + 1e-3)
+    write_table(random_path, table, meta)
+    _figures(twin)
+    assert docs_results.main([str(tmp_path / "root"), "--out", str(tmp_path / "out")]) == 0
+    page, other = ((tmp_path / "out" / f"{name}.md").read_text() for name in ("tank", "tank_b"))
+    assert "[tank_b](tank_b.md)" in page and "[tank](tank.md)" in other
+    lines = _section(page, "## Under another numeric environment")
+    rows = _table(lines).set_index("planner")
+    times = sorted(pd.read_csv(folder / "_figures" / "summary.csv").query("stat == 'value'")["t"].unique())
+    expected, _ = dispatch.compare(folder, twin, [float(t) for t in times])
+    assert rows.loc["ipp", "identical decisions"] == "1 of 1" and rows.loc["ipp", "largest rel. diff (identical)"] \
+        == "0.0e+00"
+    assert rows.loc["random", "identical decisions"] == "1 of 1"  # the same poses; only a value moved
+    for t in times:
+        want = expected.query(f"planner == 'random' and metric == 'trace' and t == {t}").iloc[0]
+        assert want["mean"] == pytest.approx(-1e-3 * _hold(frame, "trace", t), rel=1e-9)
+        cell = rows.loc["random", f"Tr(P) A − B @{t:g} s"]
+        assert cell == format_mean_ci(want["mean"], want["half"]) + " **≠ 0**"  # one trial: no interval holds 0
+        assert rows.loc["ipp", f"Tr(P) A − B @{t:g} s"] == format_mean_ci(0.0, float("nan"))
+    assert rows.loc["random", "largest rel. diff (identical)"] == "1.0e-03"
+    verdicts = [{(c["claim"], c["metric"], c["stat"], c["t"], c["prior"], c["planner"]): c["verdict"]
+                 for c in json.loads((f / "_figures" / "claims.json").read_text())} for f in (folder, twin)]
+    changed = sum(verdicts[0][key] != verdicts[1].get(key) for key in verdicts[0])
+    assert (f"All {len(verdicts[0])} claims made by both have the same verdict." in lines) == (changed == 0)
+    assert sum(line.startswith("- ") for line in lines) == changed

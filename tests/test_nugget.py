@@ -171,10 +171,28 @@ def test_low_rank_priors_have_the_configured_priors_marginals(small_tank):
     _close(LowRankMap.from_prior(nystrom).variance, np.full(small_tank.n_facets, priors.VARIANCE), rel=1e-10)
 
 
-def coverage_flight(facets: int, kind: str, cache) -> tuple[float, float]:
-    """Final (Tr(P) over mapped facets, NLL) of the tank's 120 s coverage flight under prior=lbmatern (its
-    configured settings) on ``map=kind``; coverage's path does not depend on the map, so both see the same
-    images (the same noise stream)."""
+def test_the_rank_rule_keeps_every_lbmatern_eigenpair(small_tank):
+    """map.rank=null with prior=lbmatern: K = max(rule, E), so the map holds the configured E eigenpairs and no
+    nugget (issue 24 item 12); an explicit rank below E still splits them into basis and nugget."""
+    from ipp.map.lowrank_prior import rank_rule
+
+    params = {"variance": priors.VARIANCE, "lengthscale": 12.0, "nu": 1.5, "eigenpairs": 80, "mean": priors.MEAN}
+    rule = rank_rule(float(small_tank.areas.sum()), 12.0)  # a smooth prior: few eigenpairs pass the rule's cut
+    assert rule < 80  # the case this test is about: the rule alone would drop eigenpairs
+    made = build_prior(MapSettings(kind="lowrank"), small_tank, None, "ipp.priors.lbmatern", params)
+    assert made.info["rank"] == 80 and made.basis.shape[1] == 80 and made.residual is None
+    assert made.info["requested_rank"] == 80 and made.info["rank_rule"] is True
+    dense = priors.lbmatern(small_tank, **params)
+    _close(LowRankMap.from_prior(made, small_tank.mapped).variance, np.diagonal(dense.cov), rel=1e-10)
+    split = build_prior(MapSettings(kind="lowrank", rank=rule), small_tank, None, "ipp.priors.lbmatern", params)
+    assert split.basis.shape[1] == rule and split.residual is not None
+
+
+def coverage_flight(facets: int, kind: str, cache, rank: int | None = None) -> tuple[float, float, dict]:
+    """Final (Tr(P) over mapped facets, NLL, the prior's info) of the tank's 120 s coverage flight under
+    prior=lbmatern (its configured settings, E = 500 eigenpairs) on ``map=kind`` of rank ``rank`` (None: the
+    rule); coverage's path does not depend on the map, so every map sees the same images (the same noise
+    stream)."""
     from ipp.fields import heat
     from ipp.mission import run_mission
     from ipp.planners import CoveragePlanner, World
@@ -184,7 +202,7 @@ def coverage_flight(facets: int, kind: str, cache) -> tuple[float, float]:
     world = World.build(scene, cache=cache)
     params = {"variance": priors.VARIANCE, "lengthscale": priors.LENGTHSCALE, "nu": 1.5, "eigenpairs": 500,
               "mean": priors.MEAN}
-    settings = MapSettings(kind=kind, planning="full")  # the flight is the planner's, not the map's
+    settings = MapSettings(kind=kind, rank=rank, planning="full")  # the flight is the planner's, not the map's
 
     def dense():
         return priors.lbmatern(scene, **params, cache=cache)
@@ -192,21 +210,32 @@ def coverage_flight(facets: int, kind: str, cache) -> tuple[float, float]:
     prior = build_prior(settings, scene, dense, "ipp.priors.lbmatern", params, cache)
     result = run_mission(world, CoveragePlanner(), prior, heat(scene, 0), 120.0, np.random.default_rng(1),
                          np.random.default_rng(2))
-    return result.records[-1]["trace"], result.records[-1]["nll"]
+    return result.records[-1]["trace"], result.records[-1]["nll"], getattr(prior, "info", {})
+
+
+NUGGET_RANK = 260
+"""The rank rule's K on the tank (983 m², l = 3.67 m, tolerance 1e-3): the rank the rule chose for lbmatern before
+issue 24 item 12, when the nugget stood in for the other 240 of the prior's 500 eigenpairs."""
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured on dfa8071: Tr(P) dense/lowrank 58.63/60.77 (2224 facets, +3.6 %) "
-                   "and 171.8/198.1 (7956, +15 %), NLL -0.908/-0.820 and -1.331/-0.947: an independent nugget cannot "
-                   "hold what the basis drops (correlated over metres) once facets are finer than that; see the "
-                   "report of issue 24 item 12")
 @pytest.mark.parametrize("facets", [2190, 8000])
 def test_low_rank_coverage_flight_keeps_the_dense_maps_trace_and_nll(facets, tmp_path):
-    """Issue 24 item 12's acceptance: the low-rank final Tr(P) within 10 % of the dense map's, its NLL no worse
-    than the dense one's by more than 0.05, on the same flight."""
-    dense_trace, dense_nll = coverage_flight(facets, "dense", tmp_path)
-    low_trace, low_nll = coverage_flight(facets, "lowrank", tmp_path)
-    print(f"F={facets}: dense Tr(P) {dense_trace:.3f} NLL {dense_nll:.4f}; lowrank Tr(P) {low_trace:.3f} "
-          f"NLL {low_nll:.4f}")
-    assert abs(low_trace - dense_trace) <= 0.10 * dense_trace
-    assert low_nll <= dense_nll + 0.05
+    """Issue 24 item 12's acceptance, on the same flight at 2k and 8k facets: the low-rank final Tr(P) within
+    10 % of the dense map's and its NLL no worse by more than 0.05. The rank rule keeps all E = 500 of lbmatern's
+    eigenpairs (it computes them anyway), so the low-rank map is the configured prior exactly and meets the target
+    with round-off to spare: asserted at 1e-6, far tighter than the target. The nugget at an explicit rank below E
+    (the rule's former K = 260, 240 eigenpairs in the nugget) is the approximation that missed it at 8k; its
+    numbers are printed (docs/design/measured-scale.md quotes them) and at 2k it must keep within the target's
+    10 % in Tr(P)."""
+    dense_trace, dense_nll, _ = coverage_flight(facets, "dense", tmp_path)
+    low_trace, low_nll, info = coverage_flight(facets, "lowrank", tmp_path)
+    assert info["rank"] == 500 and info["residual"] == 0.0  # the rule's K rose to E: nothing left to a nugget
+    assert low_trace == pytest.approx(dense_trace, rel=1e-6)
+    assert low_nll == pytest.approx(dense_nll, abs=1e-6)
+    nugget_trace, nugget_nll, nugget_info = coverage_flight(facets, "lowrank", tmp_path, rank=NUGGET_RANK)
+    print(f"F={facets}: dense Tr(P) {dense_trace:.3f} NLL {dense_nll:.4f}; lowrank (K=500) Tr(P) {low_trace:.3f} "
+          f"NLL {low_nll:.4f}; nugget (K={NUGGET_RANK}, residual {nugget_info['residual']:.4f} of the trace) Tr(P) "
+          f"{nugget_trace:.3f} ({nugget_trace / dense_trace - 1:+.1%}) NLL {nugget_nll:.4f}")
+    if facets < 5000:
+        assert abs(nugget_trace - dense_trace) <= 0.10 * dense_trace

@@ -68,7 +68,8 @@ class MapSettings:
     """The ``map`` config group (``conf/map/{dense,lowrank}.yaml``), validated.
 
     ``kind`` (:data:`BACKENDS`); low-rank only: ``rank`` K basis functions (None: the rule of
-    :func:`ipp.map.lowrank_prior.rank_rule` from the scene's area and the prior's length scale; K >= F is exact),
+    :func:`ipp.map.lowrank_prior.rank_rule` from the scene's area and the prior's length scale, for
+    ``prior=lbmatern`` at least its ``eigenpairs``; K >= F is exact),
     ``tolerance`` the rule's spectral cut, ``planning`` (:data:`PLANNING`; None: ``full`` for the dense map,
     ``proxy`` for the low-rank one, whose reason is large meshes) and ``patches`` (the proxy's size).
     """

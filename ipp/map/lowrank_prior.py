@@ -41,8 +41,11 @@ def prior(settings, scene, dense, target: str, params: dict, cache=None):
     """The :class:`ipp.priors.LowRankPrior` of the configured prior (``target``, settings ``params``) for
     ``map=lowrank`` with ``settings`` (:class:`ipp.map.MapSettings`).
 
-    K = ``settings.rank``, or :func:`rank_rule` of the scene's area and the prior's length scale (and ν);
-    K >= F (>= V − 2 for lbmatern's eigenpairs) is exact. ``prior=lbmatern``: its Laplace–Beltrami basis
+    K = ``settings.rank``, or :func:`rank_rule` of the scene's area and the prior's length scale (and ν) —
+    for ``prior=lbmatern`` at least its E = ``eigenpairs``, which it computes anyway, so the map is the configured
+    prior exactly (issue 24 item 12: an independent nugget cannot stand in for the E − K dropped eigenpairs, whose
+    correlation spans metres: +15 % final Tr(P) at 8k facets, ``docs/design/measured-scale.md``); K >= F (>= V − 2
+    for lbmatern's eigenpairs) is exact. ``prior=lbmatern``: its Laplace–Beltrami basis
     (:func:`ipp.priors.lbmatern_lowrank`, the ``eigenpairs`` setting replaced by K); ``prior=mgp``: Nyström on K
     landmarks (:func:`ipp.priors.mgp_nystrom`), or, when K >= F, the dense mGP prior's eigenvectors; any other
     prior: ``dense()`` (within the dense size limit) and its K leading eigenvectors
@@ -61,6 +64,8 @@ def prior(settings, scene, dense, target: str, params: dict, cache=None):
     if name == "lbmatern":
         eigenpairs = int(settings_of.pop("eigenpairs", inspect.signature(priors.lbmatern).parameters[
             "eigenpairs"].default))
+        if rule:  # never drop eigenpairs computed anyway: K >= E is the configured prior exactly, no nugget
+            rank = max(rank, eigenpairs)
         made = _lbmatern_split(priors.lbmatern_lowrank(scene, max(rank, eigenpairs), cache=cache, **settings_of),
                                rank)
     elif name == "mgp" and rank < scene.n_facets:
