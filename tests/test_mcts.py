@@ -124,6 +124,37 @@ def tank_map(tank_world):
     return GaussianMap.from_prior(mgp(tank_world.scene), tank_world.scene.mapped)
 
 
+def test_reward_is_the_trace_drop_of_fusing_the_branch_on_a_copy(tank_world, tank_map):
+    """On the real correlated map: reward × Σ TIME = Tr_m(P) − Tr_m(P after fusing the branch's library views on a
+    copy) (Eq. 4 applied, vs the fast Eq. 5 form), for branches from the start."""
+    planner, start = MCTSPlanner(), tank_world.scene.start
+    views, rng = tank_world.library.views, np.random.default_rng(3)
+    for _ in range(4):
+        branch = tuple(int(c) for c in rng.choice(len(tank_world.library), 4))
+        copy = tank_map.copy()
+        for c in branch:
+            seen, distances = views[c]
+            copy.fuse_covariance(seen, tank_world.camera.noise_var(distances))
+        total = planner.branch_times(tank_world, start, branch).sum()
+        np.testing.assert_allclose(planner.reward(tank_world, tank_map.information_gain(), start, branch, 1e9) * total,
+                                   tank_map.trace() - copy.trace(), rtol=1e-9)
+
+
+def test_uct_finds_the_brute_force_optimum_on_the_coarse_tank_scoring_part_of_the_branches(tank_world, tank_map):
+    """The real coarse-tank library graph at max_range 9 m: 613 branches of 3 from library pose 0. 400 rollouts find
+    the best (measured: 100 and 200 rollouts do not) while scoring only part of them."""
+    start, planner = tank_world.library.poses[0], MCTSPlanner(horizon=3, rollouts=400, max_range=9.0)
+    gain = tank_map.information_gain()
+    branches = [()]
+    for _ in range(3):
+        branches = [b + (int(c),) for b in branches
+                    for c in np.flatnonzero(tank_world.reachable(tank_world.library.poses[b[-1]] if b else start, 9.0))]
+    rewards = [planner.reward(tank_world, gain, start, b, 1e9) for b in branches]  # the reward: checked above
+    found, reward = planner.search(tank_world, tank_map, start, 1e9, np.random.default_rng(0))
+    assert len(branches) == 613 and planner.report["branches_scored"] < len(branches)
+    assert found == branches[int(np.argmax(rewards))] and reward == max(rewards)
+
+
 def test_seeded_and_the_map_is_not_changed(tank_world, tank_map):
     start = tank_world.scene.start
     before, cov = tank_map.fingerprint(), tank_map.cov.copy()

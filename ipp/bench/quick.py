@@ -1,6 +1,6 @@
 """Quick mode of ``python -m ipp.bench``: foundation (geodesics, prior, fusion), sensing (ESDF, library,
-visibility), and planning (the fast gain vs the sequential references, greedy, replan, one trial per planner)
-on the paper's tank, side by side."""
+visibility), and planning (the fast gain vs the sequential references, greedy, ipp's and MCTS's replans, one trial
+per planner) on the paper's tank, side by side."""
 
 from __future__ import annotations
 
@@ -94,6 +94,26 @@ def sensing(repeats: int) -> dict:
     return rows
 
 
+def replans(world, gmap, start: np.ndarray, rounds: int) -> dict:
+    """Wall times of ipp's full replan (greedy + CMA-ES, its defaults) and of MCTS's (``planner=mcts``'s defaults)
+    from ``start`` (4,) on ``gmap`` with 120 s left, interleaved over ``rounds`` rounds (a slow spell of a shared
+    machine hits both), round k's planner stream ``default_rng(k)``: the medians and every round's times."""
+    from ipp.planners import InformativePlanner
+    from ipp.planners.mcts import MCTSPlanner
+
+    planners = {"ipp": InformativePlanner(), "mcts": MCTSPlanner()}
+    seeds = {name: iter(range(rounds)) for name in planners}
+
+    def replan(name):
+        planners[name].plan(world, gmap, start, 0.0, 120.0, np.random.default_rng(next(seeds[name])))
+
+    times = interleaved_times({name: partial(replan, name) for name in planners}, rounds)
+    mcts = planners["mcts"]
+    return {"replan_s": float(np.median(times["ipp"])), "mcts_replan_s": float(np.median(times["mcts"])),
+            "mcts_settings": {"horizon": mcts.horizon, "rollouts": mcts.rollouts, "waypoints": mcts.waypoints},
+            "replan_round_s": {name: [float(x) for x in value] for name, value in times.items()}}
+
+
 def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
     """Objective: the fast gain vs the sequential references on the same CMA-ES candidate trajectories
     (visibility computed once for both); greedy, replan and one trial per planner."""
@@ -125,8 +145,7 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
     max_rel = max(max_relative_difference(gains, eq4), max_relative_difference(gains, fused))
     planner = InformativePlanner()
     greedy_s = median_time(lambda: planner.greedy(world, objective, scene.start), repeats)
-    replan_s = median_time(lambda: planner.plan(world, gmap, scene.start, 0.0, 120.0, np.random.default_rng(1)),
-                           max(1, repeats // 2))
+    replan = replans(world, gmap, scene.start, max(1, repeats // 2))
     truth = heat(scene, 0)
     trial_s = {name: once(lambda make=make: run_mission(world, make(), prior, truth, 120.0, np.random.default_rng(1),
                                                        np.random.default_rng(2)))[0]
@@ -139,7 +158,7 @@ def planning(facets: int, repeats: int, trajectories: int = 50) -> dict:
             "speedup": float(np.median(times["eq4"] / times["fast"])),
             "speedup_vs_fuse": float(np.median(times["fuse"] / times["fast"])),
             "speedup_with_setup": eq4_s / (fast_s + setup_s / 450), "with_views_s": with_views_s,
-            "max_rel_diff": max_rel, "greedy_s": greedy_s, "replan_s": replan_s, "trial_s": trial_s,
+            "max_rel_diff": max_rel, "greedy_s": greedy_s, **replan, "trial_s": trial_s,
             "round_s": {name: [float(x) for x in times[name]] for name in ("fast", "eq4", "fuse")}}  # all candidates
 
 
@@ -178,4 +197,8 @@ def report(results: dict) -> None:
     print(f"  with P W P ({o['setup_s']:.2f} s) amortised over 450 evaluations: {o['speedup_with_setup']:.0f}x;"
           f" fast gain including its visibility query {o['with_views_s'] * 1e3:.2f} ms")
     print(f"  greedy search {o['greedy_s']:.2f} s   full replan (greedy + CMA-ES 45 it.) {o['replan_s']:.2f} s")
+    if "mcts_replan_s" in o:
+        m = o["mcts_settings"]
+        print(f"  MCTS replan (horizon {m['horizon']}, {m['rollouts']} rollouts) {o['mcts_replan_s']:.2f} s (median, "
+              "interleaved with ipp's replan)")
     print("  one 120 s trial: " + "   ".join(f"{name} {seconds:.1f} s" for name, seconds in o["trial_s"].items()))
