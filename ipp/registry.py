@@ -11,6 +11,7 @@ line naming what exists (:func:`unknown_registry_key`), also when NAME is not in
 from __future__ import annotations
 
 import dataclasses
+import keyword
 from dataclasses import field
 from importlib import resources
 from pathlib import Path
@@ -47,9 +48,11 @@ def option_schema(path: Path) -> type:
 
 def registry_schema(group: str, folders=()) -> type:
     """The ``planners`` (``priors``) node: one entry per option of ``group`` (:func:`option_schema`), and
-    :data:`SHARED` with every key any option has (typed Any where the options disagree)."""
+    :data:`SHARED` with every key any option has (typed Any where the options disagree). An option named by a
+    Python keyword (``planner=global``) has no entry (a dataclass field cannot be named so): its settings are
+    ``planner.KEY`` and ``planners.all.KEY``."""
     entries = {name: option_schema(path) for name, path in _option_files(group, folders).items()
-               if name.isidentifier() and name != SHARED}
+               if name.isidentifier() and not keyword.iskeyword(name) and name != SHARED}
     shared: dict[str, Any] = {}
     for entry in entries.values():
         for spec in dataclasses.fields(entry):
