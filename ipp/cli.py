@@ -39,6 +39,8 @@ COMMANDS: dict[str, Command] = {
                                                          "result folders"),
     "bench": Command("ipp.bench.cli", "benchmarks: quick timings (--full: the scale curve); "
                                       "'ipp bench lowrank' the low-rank map's targets"),
+    "bound": Command("ipp.bound", "certified lower bound on Tr(P) after n images from a candidate set "
+                                  "-> RESULTS_DIR/_figures/bound.json"),
     "golden": Command("ipp.golden", "golden digest of a small cold-cache sweep: --check FILE or --write FILE"),
 }
 SUBCOMMANDS = {("bench", "lowrank"): Command("ipp.bench.lowrank", "the low-rank map's targets")}

@@ -1,0 +1,185 @@
+"""ipp.bound: the certified lower bound on Tr(P) after n images (issue 28, item 3), against independent references:
+brute force over every multiset of n images fused by a naive sequential Kalman update (kept here), scipy's SLSQP
+on the information form, finite differences, and the information form on a well-conditioned case."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.optimize as so
+import scipy.sparse as sp
+
+from ipp import bound
+from ipp.sensors import Camera
+
+
+def matern(points: np.ndarray, length: float = 1.5, variance: float = 1.8) -> np.ndarray:
+    """Matérn 3/2 covariance (F, F) of 1-D points (F,), the mGP prior's kernel on a line."""
+    r = np.abs(points[:, None] - points[None, :]) * np.sqrt(3) / length
+    return variance * (1 + r) * np.exp(-r)
+
+
+def tiny(rng: np.random.Generator, facets: int = 6, poses: int = 4, per_pose: int = 3):
+    """A tiny scene: a Matérn prior on ``facets`` points, ``poses`` candidates each reading ``per_pose`` facets
+    at distances in the camera's [2, 8] m with its noise model."""
+    cov = matern(np.sort(rng.uniform(0, 6, facets)))
+    rows, cols, distances = [], [], []
+    for i in range(poses):
+        rows += [i] * per_pose
+        cols += list(rng.choice(facets, per_pose, replace=False))
+        distances += list(rng.uniform(2, 8, per_pose))
+    precision = sp.csr_matrix((1 / Camera().noise_var(np.array(distances)), (rows, cols)), shape=(poses, facets))
+    return cov, bound.Candidates(precision, np.zeros((poses, 4)), "tiny")
+
+
+def sequential_trace(cov: np.ndarray, mask: np.ndarray, candidates: bound.Candidates, images) -> float:
+    """Tr_M(P) after the images (pose indices), each reading fused facet by facet by the scalar Kalman update
+    P ← P − P e eᵀ P / (P_ff + σ²): the naive reference, no K⁻¹."""
+    P = cov.copy()
+    for i in images:
+        row = candidates.precision[i].tocoo()
+        for f, precision in zip(row.col, row.data, strict=True):
+            column = P[:, f].copy()
+            P -= np.outer(column, column) / (P[f, f] + 1 / precision)
+    return float(np.trace(P[np.ix_(mask, mask)]))
+
+
+def information_value(cov, mask, candidates, w) -> float:
+    """f(w) = tr(M (K⁻¹ + diag(Aᵀw))⁻¹) in the information form (well-conditioned K only)."""
+    info = np.linalg.inv(cov) + np.diag(candidates.precision.T @ w)
+    return float(np.trace(np.linalg.inv(info)[np.ix_(mask, mask)]))
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bound_is_below_every_multiset_of_n_images(n, seed):
+    rng = np.random.default_rng(seed)
+    cov, candidates = tiny(rng, poses=4 + seed % 2)
+    mask = np.ones(len(cov), bool)
+    mask[0] = False
+    result = bound.solve(cov, mask, candidates, n, gap_rtol=1e-9)
+    best = min(sequential_trace(cov, mask, candidates, images)
+               for images in itertools.combinations_with_replacement(range(candidates.precision.shape[0]), n))
+    assert result.converged and result.gap <= 1e-9 * result.primal
+    assert result.bound <= best + 1e-12  # the relaxation's optimum: at most the best integer design
+    assert result.bound == result.primal - result.gap - bound.ROUNDOFF_RTOL * result.primal
+    assert abs(result.weights.sum() - n) <= 1e-12 * n and result.weights.min() >= 0
+
+
+def test_one_candidate_bound_equals_its_n_images():
+    """With a single candidate the relaxation's only design on Σ w = n is n copies of it: bound = that Tr(P)
+    within the gap (a check the bound cannot pass by being low)."""
+    cov, candidates = tiny(np.random.default_rng(3), poses=1)
+    mask = np.ones(len(cov), bool)
+    result = bound.solve(cov, mask, candidates, 3, gap_rtol=1e-9)
+    exact = sequential_trace(cov, mask, candidates, [0, 0, 0])
+    assert result.primal == pytest.approx(exact, rel=1e-12)
+    assert exact - result.gap - 2 * bound.ROUNDOFF_RTOL * exact <= result.bound < exact
+
+
+def test_relaxed_optimum_within_the_gap_of_an_independent_solve():
+    rng = np.random.default_rng(4)
+    cov, candidates = tiny(rng, facets=10, poses=5, per_pose=4)
+    mask = np.ones(10, bool)
+    n = 3
+    result = bound.solve(cov, mask, candidates, n, gap_rtol=1e-7)
+    L = candidates.precision.shape[0]
+    reference = so.minimize(lambda w: information_value(cov, mask, candidates, w), np.full(L, n / L), method="SLSQP",
+                            bounds=[(0, None)] * L, constraints=[{"type": "ineq", "fun": lambda w: n - w.sum()}],
+                            options={"ftol": 1e-15, "maxiter": 2000})
+    assert reference.success
+    assert result.bound <= reference.fun + 1e-10  # certified: below any feasible design's value
+    assert abs(result.primal - reference.fun) <= result.gap + 1e-9
+
+
+def test_gradient_against_finite_differences():
+    rng = np.random.default_rng(5)
+    cov, candidates = tiny(rng, facets=8, poses=5, per_pose=4)
+    mask = rng.random(8) < 0.7
+    w = rng.uniform(0.1, 1.5, 5)
+    value, gradient = bound.value_and_gradient(cov, mask, candidates, w)
+    step = 1e-5
+    numeric = [(information_value(cov, mask, candidates, w + step * e) -
+                information_value(cov, mask, candidates, w - step * e)) / (2 * step) for e in np.eye(5)]
+    np.testing.assert_allclose(gradient, numeric, rtol=1e-6, atol=1e-9)
+    assert np.all(gradient <= 0)
+
+
+def test_covariance_form_equals_information_form():
+    rng = np.random.default_rng(6)
+    cov, candidates = tiny(rng, facets=12, poses=6, per_pose=5)
+    mask = np.ones(12, bool)
+    for w in (np.zeros(6), rng.uniform(0, 2, 6), np.eye(6)[2] * 4):
+        value, _ = bound.value_and_gradient(cov, mask, candidates, w)
+        assert value == pytest.approx(information_value(cov, mask, candidates, w), rel=1e-11)
+
+
+def test_singular_prior_needs_no_inverse():
+    """A rank-3 prior on 8 facets (K⁻¹ does not exist): the covariance form still bounds the brute force."""
+    rng = np.random.default_rng(7)
+    basis = rng.normal(size=(8, 3))
+    cov = basis @ basis.T
+    _, candidates = tiny(rng, facets=8, poses=4, per_pose=3)
+    mask = np.ones(8, bool)
+    result = bound.solve(cov, mask, candidates, 2, gap_rtol=1e-9)
+    best = min(sequential_trace(cov, mask, candidates, images)
+               for images in itertools.combinations_with_replacement(range(4), 2))
+    assert result.bound <= best + 1e-12 and result.primal >= result.bound
+
+
+def test_rank_updates_match_a_fresh_covariance_form():
+    """The solver's rank-m updates between refreshes give the same design and value as refreshing every step."""
+    rng = np.random.default_rng(8)
+    cov, candidates = tiny(rng, facets=30, poses=12, per_pose=6)
+    mask = np.ones(30, bool)
+    lazy = bound.solve(cov, mask, candidates, 4, gap_rtol=1e-6, refresh=10_000)
+    eager = bound.solve(cov, mask, candidates, 4, gap_rtol=1e-6, refresh=1)
+    assert lazy.primal == pytest.approx(eager.primal, rel=1e-10)
+    assert lazy.drift <= 1e-10 * lazy.primal
+
+
+def test_line_search_is_the_exact_minimiser():
+    rng = np.random.default_rng(9)
+    cov, candidates = tiny(rng, facets=10, poses=3, per_pose=5)
+    mask = np.ones(10, bool)
+    w = np.array([1.5, 0.5, 1.0])
+    direction = np.array([1.0, -1.0, 0.0])  # weight from pose 1 to pose 0, at most w[1]
+    def phi(g):
+        return information_value(cov, mask, candidates, w + g * direction)
+    reference = so.minimize_scalar(phi, bounds=(0, w[1]), method="bounded", options={"xatol": 1e-12})
+    P = np.linalg.inv(np.linalg.inv(cov) + np.diag(candidates.precision.T @ w))
+    delta_row = (candidates.precision[0] - candidates.precision[1]).toarray().ravel()
+    U = np.flatnonzero(delta_row)
+    Q = (P @ P)[np.ix_(U, U)]
+    gamma, T = bound._line_search(P[np.ix_(U, U)], Q, delta_row[U], w[1])
+    assert gamma == pytest.approx(reference.x, abs=1e-6)
+    after = P - gamma * P[:, U] @ T @ P[U, :]
+    assert np.trace(after) == pytest.approx(phi(gamma), rel=1e-11)
+
+
+def test_images_by_the_continuous_clock():
+    assert [bound.images_by(t, 0.2) for t in (0, 4.9, 5, 30, 60, 120)] == [1, 1, 2, 7, 13, 25]
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda c, k: bound.solve(k, np.ones(6, bool), c, 0), "n=0"),
+    (lambda c, k: bound.solve(k, np.ones(5, bool), c, 2), "mask of shape"),
+    (lambda c, k: bound.solve(k[:5], np.ones(6, bool), c, 2), "prior covariance of shape"),
+    (lambda c, k: bound.solve(k, np.zeros(6, bool), c, 2), "selects no facet"),
+    (lambda c, k: bound.solve(k, np.ones(6, bool), c, 2, gap_rtol=0), "gap_rtol=0"),
+    (lambda c, k: bound.value_and_gradient(k, np.ones(6, bool), c, -np.ones(4)), "weights"),
+    (lambda c, k: bound.images_by(-1, 0.2), "t=-1"),
+    (lambda c, k: bound.images_by(30, 0), "frequency=0"),
+])
+def test_bad_input_is_one_line(call, match):
+    cov, candidates = tiny(np.random.default_rng(10))
+    with pytest.raises(ValueError, match=match) as error:
+        call(candidates, cov)
+    assert "\n" not in str(error.value)
+
+
+def test_command_on_a_missing_folder(tmp_path, capsys):
+    assert bound.main([str(tmp_path / "nothing")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
