@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import arms, cli, load, stats
+from . import arms, bound, cli, load, stats
 from .beyond_claims import (  # noqa: F401  (re-exported: the claims' public names stay importable from here)
     FLEET,
     IMAGE_POSE,
@@ -402,6 +402,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for line in lines(table):
         print(line)
     print(footer(table, undefined))
+    # Tr(P) / bound where `ipp bound` wrote RESULTS_DIR/_figures/bound.json: a ratio shown, not a verdict
+    ratio = bound.markdown(bound.ratios(bound.table(bound.read(args.results_dir), records), records, args.times))
+    if ratio:
+        print(ratio, end="")
     if args.json is not None:
         return write_output("--json", args.json, json.dumps(to_json(table), indent=1) + "\n")
     return 0

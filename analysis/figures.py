@@ -34,7 +34,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from . import arms, claims, cli, load, stats
+from . import arms, bound, claims, cli, load, stats
 
 STYLE = {
     "font.size": 8,
@@ -145,8 +145,10 @@ def figure_names(keys: Sequence[dict], prefix: str, parts: Sequence[str]) -> lis
     return [f"{prefix}_" + "_".join(slug(k[c]) for c in cols) for k in keys]
 
 
-def curve_figures(bands: pd.DataFrame, records: pd.DataFrame, by: str) -> list[tuple[str, Figure, list[str]]]:
-    """Fig. 4 (by="planner", named fig4_<scene>_<prior>) or Fig. 6 (by="prior", fig6_<scene>_<planner>) figures.
+def curve_figures(bands: pd.DataFrame, records: pd.DataFrame, by: str,
+                  bounds: pd.DataFrame | None = None) -> list[tuple[str, Figure, list[str]]]:
+    """Fig. 4 (by="planner", named fig4_<scene>_<prior>) or Fig. 6 (by="prior", fig6_<scene>_<planner>) figures;
+    Fig. 4 with the Tr(P) bound dashed where ``bounds`` (:func:`analysis.bound.table`) has it.
 
     Returns [(file stem, figure, notes)].
     """
@@ -161,7 +163,10 @@ def curve_figures(bands: pd.DataFrame, records: pd.DataFrame, by: str) -> list[t
         per_curve = sub.groupby([by, "config"], sort=True)["n"].max()
         single = [f"{v} [{c}]" if c else v for (v, c), n in per_curve.items() if n < 2]
         notes = [f"{name}: {by} {', '.join(single)} have a single trial; no CI band drawn"] if single else []
-        out.append((name, plot_curves(sub, by, title=title), notes))
+        fig = plot_curves(sub, by, title=title)
+        if by == "planner" and bounds is not None:
+            bound.draw(fig, bounds, key)
+        out.append((name, fig, notes))
     return out
 
 
@@ -348,13 +353,16 @@ def write_summary(summary: pd.DataFrame, out_dir: Path, notes: Sequence[str] = (
     return [csv, md], text
 
 
-def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float) -> list[Path]:
+def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float,
+                 bounds: pd.DataFrame | None = None) -> list[Path]:
     """claims.md beside summary.md: `analysis.claims.markdown` of the claims the records can test, after the
-    records' :func:`analysis.load.notes`; and claims.json, the same table as ``ipp claims --json`` writes it
+    records' :func:`analysis.load.notes` (and, with ``bounds``, each planner's Tr(P) / bound:
+    :func:`analysis.bound.markdown`); and claims.json, the same table as ``ipp claims --json`` writes it
     (what ``ipp docs-results`` reads, so that a recipe's figures folder is all it needs)."""
     table, undefined = claims.evaluate(records, times, level)
     md, js = out_dir / "claims.md", out_dir / "claims.json"
-    md.write_text(claims.markdown(table, undefined, load.notes(records)))
+    ratio = bound.markdown(bound.ratios(bounds, records, times)) if bounds is not None else ""
+    md.write_text(claims.markdown(table, undefined, load.notes(records)) + ratio)
     js.write_text(json.dumps(claims.to_json(table), indent=1) + "\n")
     return [md, js]
 
@@ -394,17 +402,20 @@ def run(args: argparse.Namespace) -> list[Path]:
     if failed:
         print(f"note: {len(failed)} failed trial(s) in _failed/ are not in the figures")
     bands = stats.band(stats.resample(records, args.step), level=args.level)
+    bounds = bound.table(bound.read(args.results_dir, out), records)  # empty without bound.json (ipp bound)
     written: list[Path] = []
     for by in ("planner", "prior"):
-        for name, fig, notes in curve_figures(bands, records, by):
+        for name, fig, notes in curve_figures(bands, records, by, bounds):
             for note in notes:
                 print(f"note: {note}")
             written += save(fig, out, name)
     summary = stats.summary_table(records, args.times, args.level, args.reference, args.baselines)
+    if not bounds.empty:  # rows with planner "bound" (ipp bound's bound.json)
+        summary = pd.concat([summary, bound.summary_rows(bounds, stats.SUMMARY_COLUMNS)], ignore_index=True)
     paths, text = write_summary(summary, out, load.notes(records))
     written += paths
     print(text)
-    written += write_claims(records, out, args.times, args.level)
+    written += write_claims(records, out, args.times, args.level, bounds)
     if not args.no_3d:
         written += _write_3d(args.results_dir, records, out)
     return written

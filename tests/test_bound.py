@@ -183,3 +183,70 @@ def test_bad_input_is_one_line(call, match):
 def test_command_on_a_missing_folder(tmp_path, capsys):
     assert bound.main([str(tmp_path / "nothing")]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.fixture(scope="module")
+def bounded(tmp_path_factory):
+    """A copy of the tiny real sweep (tests/_tiny_sweep.py: smoke tank, ipp and random, 10 s) with its bound.json
+    (library and a coarse denser set, t = 5 and 10 s) and its figures folder."""
+    import shutil
+
+    from _tiny_sweep import tiny_sweep
+
+    folder = tmp_path_factory.mktemp("bound") / "results"
+    shutil.copytree(tiny_sweep(tmp_path_factory) / "results", folder, ignore=shutil.ignore_patterns("_figures"))
+    assert bound.main([str(folder), "--times", "5", "10", "--spacing", "4", "--yaws", "4", "--gap-rtol", "1e-3"]) == 0
+    return folder
+
+
+@pytest.mark.slow  # the tiny sweep (cold, shared) and two figure runs: ~1-2 min on a loaded machine
+def test_command_writes_certified_bounds(bounded):
+    import json
+
+    data = json.loads((bounded / "_figures" / "bound.json").read_text())
+    (group,) = data["groups"]
+    assert len(group["stems"]) == 2 and [len(s["times"]) for s in group["sets"]] == [2, 2]
+    for candidate_set in group["sets"]:
+        for row in candidate_set["times"]:
+            assert row["n"] == bound.images_by(row["t"], 0.2) and row["converged"]
+            assert row["bound"] < row["primal"] and row["gap"] <= 1e-3 * row["primal"]
+        assert candidate_set["times"][1]["bound"] < candidate_set["times"][0]["bound"]  # more images, lower
+    assert data["code_version"] and data["gap_rtol"] == 1e-3
+
+
+@pytest.mark.slow  # the tiny sweep (cold, shared) and two figure runs: ~1-2 min on a loaded machine
+def test_figures_show_the_bound_and_the_ratio(bounded):
+    import pandas as pd
+
+    from analysis import figures, load, stats
+
+    assert figures.main([str(bounded), "--no-3d", "--times", "5", "10"]) == 0
+    summary = pd.read_csv(bounded / "_figures" / "summary.csv", keep_default_na=False)
+    rows = summary[summary["planner"] == "bound"]
+    data = __import__("json").loads((bounded / "_figures" / "bound.json").read_text())
+    library = data["groups"][0]["sets"][0]
+    assert sorted(rows.loc[rows["config"] == library["candidates"], "mean"].astype(float)) == sorted(
+        r["bound"] for r in library["times"])
+    claims_md = (bounded / "_figures" / "claims.md").read_text()
+    assert "Tr(P) / bound" in claims_md and "can fall below 1" in claims_md
+    records = load.load_results(bounded)
+    values = stats.trial_values(records, [10.0], ["trace"])
+    ipp_trace = values[(values["planner"] == "ipp") & (values["stat"] == "value")]["value"].mean()
+    ratio = ipp_trace / library["times"][1]["bound"]
+    assert f"| {ratio:.3f} |" in claims_md
+
+
+@pytest.mark.slow  # the tiny sweep (cold, shared) and two figure runs: ~1-2 min on a loaded machine
+def test_figures_without_bound_json_are_unchanged(bounded, tmp_path):
+    import shutil
+
+    import pandas as pd
+
+    from analysis import figures
+
+    plain = tmp_path / "results"
+    shutil.copytree(bounded, plain, ignore=shutil.ignore_patterns("_figures"))
+    assert figures.main([str(plain), "--no-3d", "--times", "5", "10"]) == 0
+    summary = pd.read_csv(plain / "_figures" / "summary.csv")
+    assert "bound" not in set(summary["planner"])
+    assert "Tr(P) / bound" not in (plain / "_figures" / "claims.md").read_text()
