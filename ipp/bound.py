@@ -268,6 +268,27 @@ def _pairwise_step(state: _State, A: sp.csr_matrix, w: np.ndarray, best: int, aw
     state.cols -= gamma * block @ TB
 
 
+def greedy_traces(prior_cov: np.ndarray, mask: np.ndarray, candidates: Candidates, counts) -> dict[int, float]:
+    """Tr_M(P) after the first n of the greedy multiset of images from the candidates (each step the image of
+    largest fast gain, paper Eq. 5, :class:`ipp.map.dense.InformationGain`; ties to the lowest index,
+    :func:`ipp.ties.argbest`), for each n of ``counts``: achievable values, so f* lies in [bound, greedy]."""
+    from ipp import ties
+    from ipp.map.dense import GaussianMap
+
+    check_problem(prior_cov, mask, candidates, max(counts))
+    gmap = GaussianMap(np.zeros(len(prior_cov)), prior_cov, mapped=mask)
+    rows = [(candidates.precision.indices[a:b], 1.0 / candidates.precision.data[a:b])
+            for a, b in zip(candidates.precision.indptr[:-1], candidates.precision.indptr[1:], strict=True)]
+    out = {}
+    for k in range(1, max(counts) + 1):
+        gain = gmap.information_gain()
+        best = ties.argbest([gain(f, v) if len(f) else 0.0 for f, v in rows])
+        gmap.fuse_covariance(*rows[best])
+        if k in counts:
+            out[k] = gmap.trace()
+    return out
+
+
 def images_by(t: float, frequency: float) -> int:
     """Images the continuous mission clock (``mission.clock=continuous``, :mod:`ipp.imaging`) takes in [0, t]:
     one at t = 0, then one every 1/frequency s."""
@@ -370,12 +391,13 @@ def folder_bounds(results_dir: Path, times=TIMES, gap_rtol: float = GAP_RTOL, sp
             continue
         world, cov, mask = problem(config)
         sets = [library_candidates(world)] + ([dense_candidates(world, spacing, n_yaws)] if dense else [])
+        at = [(t, images_by(t, world.camera.frequency)) for t in times if t <= float(config["budget"]) + 1e-9]
         for candidates in sets:
             rows = []
-            for t in (t for t in times if t <= float(config["budget"]) + 1e-9):
-                n = images_by(t, world.camera.frequency)
+            greedy = greedy_traces(cov, mask, candidates, {n for _, n in at}) if at else {}
+            for t, n in at:
                 b = solve(cov, mask, candidates, n, gap_rtol)
-                rows.append({"t": t, "n": n, "bound": b.bound, "primal": b.primal, "gap": b.gap,
+                rows.append({"t": t, "n": n, "bound": b.bound, "primal": b.primal, "gap": b.gap, "greedy": greedy[n],
                              "converged": b.converged, "iterations": b.iterations, "seconds": round(b.seconds, 2),
                              "drift": b.drift, "support": int(np.count_nonzero(b.weights))})
                 print(f"[ipp] bound {candidates.name} t={t:g} s n={n}: {b.bound:.6g} (primal {b.primal:.6g}, "

@@ -68,6 +68,19 @@ def test_bound_is_below_every_multiset_of_n_images(n, seed):
     assert abs(result.weights.sum() - n) <= 1e-12 * n and result.weights.min() >= 0
 
 
+def test_greedy_design_is_achievable_and_above_the_bound():
+    rng = np.random.default_rng(11)
+    cov, candidates = tiny(rng, facets=8, poses=5, per_pose=3)
+    mask = np.ones(8, bool)
+    greedy = bound.greedy_traces(cov, mask, candidates, {1, 2, 3})
+    singles = [sequential_trace(cov, mask, candidates, [i]) for i in range(5)]
+    assert greedy[1] == pytest.approx(min(singles), rel=1e-12)  # one greedy step: the best single image
+    for n in (2, 3):
+        best = min(sequential_trace(cov, mask, candidates, images)
+                   for images in itertools.combinations_with_replacement(range(5), n))
+        assert bound.solve(cov, mask, candidates, n, gap_rtol=1e-9).bound <= best <= greedy[n] + 1e-12
+
+
 def test_one_candidate_bound_equals_its_n_images():
     """With a single candidate the relaxation's only design on Σ w = n is n copies of it: bound = that Tr(P)
     within the gap (a check the bound cannot pass by being low)."""
