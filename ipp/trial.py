@@ -141,6 +141,47 @@ def _write_aux(results_dir: Path, stem: str, scene, truth, result, frames_cap: i
 
 
 
+def build_truth_and_prior(cfg: DictConfig, scene, streams: dict[str, np.random.Generator]):
+    """The trial's true field (F,) (from the field stream) and its prior (the prior stream; the ``map`` backend's
+    :func:`ipp.map.build_prior`), as :func:`run_trial` builds them (also :mod:`ipp.gym`'s episodes)."""
+    truth = build(component(cfg, "field"), streams["field"], scene=scene)
+    map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
+    prior = build_prior(map_settings, scene, lambda: build(component(cfg, "prior"), streams["prior"], scene=scene,
+                                                           cache=cfg.cache_dir),
+                        str(cfg.prior._target_), OmegaConf.to_container(component(cfg, "prior")), cfg.cache_dir)
+    return truth, prior
+
+
+def record_trial(cfg: DictConfig, target: Path, digest: str, version: str, scene, truth: np.ndarray, prior, planner,
+                 result, started: float, started_utc: str, lookups, one_off, choices: dict | None = None) -> int:
+    """Write a flown trial's records (:mod:`ipp.records`) at ``target`` (its ``_aux/`` files first, the trial file
+    last) with the metadata every trial carries; returns its fallbacks. ``choices`` (group → option) replaces the
+    labels :func:`ipp.config.labels` reads from Hydra's running job (:mod:`ipp.gym`'s episodes run outside one)."""
+    results_dir, stem = target.parent, target.name[:-len(".parquet")]
+    health = result.final_map.health()  # the backend's own check (ipp.map)
+    if not health["covariance_ok"]:
+        print(f"[ipp] warning: trial {stem}: final covariance not symmetric PSD (symmetry error "
+              f"{health['final_symmetry_error']:.3g}, min eigenvalue {health['final_min_eigenvalue']}, "
+              f"trace {health['final_trace']:.3g}); recorded as covariance_ok=false", file=sys.stderr)
+    fallbacks = _fallbacks(result)
+    if fallbacks:
+        print(f"[ipp] warning: trial {stem}: {fallbacks} planner fallback(s), recorded as fallbacks="
+              f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
+    table = records.trial_table(result.records, {**labels(cfg, scene.name, digest), **(choices or {})})
+    meta = {"config": recorded_config(cfg), "config_hash": digest, "config_schema": CONFIG_SCHEMA,
+            **provenance(version), "job_overrides": _task_overrides(cfg), "cache": cache_use(lookups, one_off),
+            "not_settings": list(NOT_SETTINGS), "prior_min_eigenvalue": prior.min_eigenvalue,
+            "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
+            "status": "ok", "budget": float(cfg.budget),
+            "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
+            "fallbacks": fallbacks, **health, **getattr(result, "meta", {}),  # ipp.fleet: starts, learned
+            "started_utc": started_utc, "wall_s": time.perf_counter() - started}
+    _write_aux(results_dir, stem, scene, truth, result,
+               frame_cap(cfg.records.frames, cfg.records.frames_mb, scene.n_facets))
+    records.write_table(target, table, meta)  # last: its presence means the trial is complete
+    return fallbacks
+
+
 class Outcome(NamedTuple):
     """What one job did: ``status`` (see :data:`STATUSES`) and the trial's planner ``fallbacks``."""
 
@@ -180,36 +221,13 @@ def run_trial(cfg: DictConfig) -> Outcome:
     try:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
         scene = build_scene(cfg)  # flight box: the camera's range beyond the mesh; the facet rules
-        truth = build(component(cfg, "field"), streams["field"], scene=scene)
-        map_settings = instantiate(cfg.map)  # ipp.map.MapSettings: the backend and, low-rank, its rank
-        prior = build_prior(map_settings, scene, lambda: build(component(cfg, "prior"), streams["prior"], scene=scene,
-                                                               cache=cfg.cache_dir),
-                            str(cfg.prior._target_), OmegaConf.to_container(component(cfg, "prior")), cfg.cache_dir)
+        truth, prior = build_truth_and_prior(cfg, scene, streams)
         world = build_world(cfg, scene)
         planner = instantiate(cfg.planner)
         result = fly(cfg, world, planner, prior, truth, streams, trace=mission_settings(cfg)[1])  # ipp.fleet
         kill_point("trial", stem)
-        health = result.final_map.health()  # the backend's own check (ipp.map)
-        if not health["covariance_ok"]:
-            print(f"[ipp] warning: trial {stem}: final covariance not symmetric PSD (symmetry error "
-                  f"{health['final_symmetry_error']:.3g}, min eigenvalue {health['final_min_eigenvalue']}, "
-                  f"trace {health['final_trace']:.3g}); recorded as covariance_ok=false", file=sys.stderr)
-        fallbacks = _fallbacks(result)
-        if fallbacks:
-            print(f"[ipp] warning: trial {stem}: {fallbacks} planner fallback(s), recorded as fallbacks="
-                  f"{fallbacks}; first: {(result.planner_notes or ['(no note)'])[0]}", file=sys.stderr, flush=True)
-        table = records.trial_table(result.records, labels(cfg, scene.name, digest))
-        meta = {"config": recorded_config(cfg), "config_hash": digest, "config_schema": CONFIG_SCHEMA,
-                **provenance(version), "job_overrides": _task_overrides(cfg), "cache": cache_use(lookups, one_off),
-                "not_settings": list(NOT_SETTINGS), "prior_min_eigenvalue": prior.min_eigenvalue,
-                "prior_correction": prior.correction, "map": getattr(prior, "info", {"kind": "dense"}),
-                "status": "ok", "budget": float(cfg.budget),
-                "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
-                "fallbacks": fallbacks, **health, **getattr(result, "meta", {}),  # ipp.fleet: starts, learned
-                "started_utc": started_utc, "wall_s": time.perf_counter() - started}
-        _write_aux(results_dir, stem, scene, truth, result,
-                   frame_cap(cfg.records.frames, cfg.records.frames_mb, scene.n_facets))
-        records.write_table(target, table, meta)  # last: its presence means the trial is complete
+        fallbacks = record_trial(cfg, target, digest, version, scene, truth, prior, planner, result, started,
+                                 started_utc, lookups, one_off)
         failure.unlink(missing_ok=True)
         return Outcome("ok" if existing is None else "rerun", fallbacks)
     except Exception as error:  # the sweep goes on; the trial is retried on the next run
