@@ -3,6 +3,8 @@
 The references here are independent of the planner's fast gain: the chained greedy is recomputed with the full
 covariance update of Eq. 4 (every reading its own row, repeats not merged, no trace trick) on a dense copy."""
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -138,7 +140,7 @@ def test_replan_every_replans_from_where_it_is(tank_world, prior):
     result = mission(tank_world, prior, planner)
     elapsed = [call[0] for call in planner.calls]
     assert 2 <= len(elapsed) <= 3, elapsed  # each flown piece lasts >= 20 s of the 60 s budget
-    assert elapsed[0] == 0.0 and all(b - a >= 20.0 - 1e-9 for a, b in zip(elapsed, elapsed[1:]))
+    assert elapsed[0] == 0.0 and all(b - a >= 20.0 - 1e-9 for a, b in pairwise(elapsed))
     assert max(r["replan"] for r in result.records) == len(elapsed)
     assert result.records[-1]["t"] <= BUDGET + 1e-9
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -87,7 +88,7 @@ class Orienteering:
         self.start_hop = np.maximum(world.travel_time(start, library.poses), period)
         views = library.views
         noise = world.camera.noise_var(views.distances)
-        self.views = [(views.facets[a:b], noise[a:b]) for a, b in zip(views.indptr[:-1], views.indptr[1:])]
+        self.views = [(views.facets[a:b], noise[a:b]) for a, b in pairwise(views.indptr)]
         self.evaluations = 0
         self._scores: dict[tuple, float] = {}
 
