@@ -1,4 +1,5 @@
-"""``python -m ipp.bench``: the quick benchmarks, ``--full`` adds the scale curve; writes ``DIR/bench.json``."""
+"""``python -m ipp.bench``: the quick benchmarks, ``--full`` adds the scale curve; writes ``DIR/bench.json``
+(``--offline``: only the global planner's whole-mission plan, ``DIR/offline.json``)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 
 from ipp.bench import one_blas_thread, write_json
 from ipp.bench.heat_errors import heat_errors, report_heat_errors
+from ipp.bench.offline import offline, report_offline
 from ipp.bench.quick import foundation, planning, report, sensing
 from ipp.bench.scale import scale
 from ipp.bench.scale_report import report_scale
@@ -43,6 +45,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--scale-only", action="store_true", help="--full without the quick benchmarks")
     parser.add_argument("--geodesics", action="store_true",
                         help="only the heat method's error against exact MMP and the cylinder's closed form (~2 min)")
+    parser.add_argument("--offline", action="store_true",
+                        help="only the global planner's whole-mission plan on the tank (--facets, --seeds)")
+    parser.add_argument("--seeds", type=int, default=3, help="--offline: plans timed, one per planner seed (median)")
     parser.add_argument("--stage", choices=SCALE_STAGES, help=argparse.SUPPRESS)  # internal: one stage child
     parser.add_argument("--cache", help=argparse.SUPPRESS)
     parser.add_argument("--scene", default="tank", help=argparse.SUPPRESS)  # internal: the stage child's row
@@ -63,6 +68,13 @@ def main(argv: list[str] | None = None) -> int:
         report_heat_errors(errors)
         write_json(args.out / "geodesics.json", errors)
         print(f"wrote {args.out / 'geodesics.json'}")
+        return 0
+    if args.offline:
+        with one_blas_thread():
+            timed = offline(args.facets, seeds=args.seeds)
+        report_offline(timed)
+        write_json(args.out / "offline.json", timed)
+        print(f"wrote {args.out / 'offline.json'}")
         return 0
     results = {}
     if not (args.full and args.scale_only):
