@@ -187,8 +187,9 @@ class SurfaceEnv(gymnasium.Env):
                              "1 and false (an episode flies one UAV on fixed hyperparameters)")
         planner = EnvPlanner(name=f"gym-{policy}", max_range=float(max_range), unreachable=unreachable)
         with open_dict(cfg):
-            cfg.planner = OmegaConf.create({"_target_": f"{__name__}.EnvPlanner", "name": planner.name,
-                                            "max_range": planner.max_range, "unreachable": unreachable})
+            # the policy's name is the option (records, file name), not a setting: claims pair gym-a with gym-b
+            cfg.planner = OmegaConf.create({"_target_": f"{__name__}.EnvPlanner", "max_range": planner.max_range,
+                                            "unreachable": unreachable})
             cfg.hydra.runtime.choices.planner = planner.name
         cfg = effective(cfg)  # what the trial records is what it flies (a planners.all.max_range applied)
         self.cfg, self.policy = cfg, planner.name

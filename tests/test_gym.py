@@ -5,12 +5,14 @@ reachability rule and an unreachable action has its counted consequence; the tri
 claims and the report with a sweep's trial beside it."""
 
 import importlib.util
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import gymnasium
 import numpy as np
+import pandas as pd
 import pytest
 from gymnasium.utils.env_checker import check_env
 
@@ -185,7 +187,7 @@ def _claims(results: Path, rival: str, capsys) -> None:
 
     assert claims.main([str(results), "--times", "10", "20"]) == 0
     out = capsys.readouterr().out
-    assert f"{rival} < gym-greedy  Tr(P)  @10 s" in out and "gym-greedy falls" in out, out
+    assert re.search(rf"{rival} < gym-greedy +Tr\(P\) +@10 s", out) and "gym-greedy falls" in out, out
 
 
 def test_an_episodes_trial_file_has_a_trials_metadata_and_claims_pair_it(tmp_path, capsys):
@@ -198,9 +200,17 @@ def test_an_episodes_trial_file_has_a_trials_metadata_and_claims_pair_it(tmp_pat
     info = _greedy_episode(results)
     (other,) = [p for p in results.glob("*.parquet") if p != info["file"]]
     mine, theirs = records.read_metadata(info["file"]), records.read_metadata(other)
-    assert set(mine) == set(theirs) and mine["config"]["planner"]["name"] == "gym-greedy"
+    assert set(mine) == set(theirs) and mine["config"]["planner"]["_target_"] == "ipp.gym.EnvPlanner"
     assert mine["fallbacks"] == len(mine["planner_notes"]) and records.is_complete(info["file"])
+    assert set(pd.read_parquet(info["file"])["planner"]) == {"gym-greedy"}
+    rival = gymnasium.make("ipp/Surface-v0", budget=BUDGET, overrides=COARSE, policy="random", results_dir=results)
+    _policies().episode(rival, "random", 0, 0)
+    rival.close()
     _claims(results, "RandomPlanner", capsys)
+    from analysis import claims
+
+    claims.main([str(results), "--times", "10"])
+    assert re.search(r"gym-greedy < gym-random +Tr\(P\) +@10 s", capsys.readouterr().out)  # policies pair too
 
 
 @pytest.mark.slow
