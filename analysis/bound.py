@@ -35,9 +35,10 @@ def read(results_dir: str | Path, out: str | Path | None = None) -> dict | None:
 
 
 def table(data: dict | None, records: pd.DataFrame) -> pd.DataFrame:
-    """Tidy bounds: KEYS + candidates, t, n, bound, gap, converged; one row per (records' group without the
+    """Tidy bounds: KEYS + candidates, t, n, bound, gap, converged, greedy (Tr(P) of the greedy n images from S,
+    an achievable value: NaN in files without it); one row per (records' group without the
     planner, candidate set, t). The groups are the records' of the stems each bound.json entry covers."""
-    columns = [*KEYS, "candidates", "t", "n", "bound", "gap", "converged"]
+    columns = [*KEYS, "candidates", "t", "n", "bound", "gap", "converged", "greedy"]
     rows = []
     for entry in (data or {}).get("groups", []):
         keys = records.loc[records["stem"].isin(entry["stems"]), KEYS].drop_duplicates()
@@ -45,7 +46,8 @@ def table(data: dict | None, records: pd.DataFrame) -> pd.DataFrame:
             for candidate_set in entry.get("sets", []):
                 rows += [{**key.to_dict(), "candidates": candidate_set["candidates"], "t": float(r["t"]),
                           "n": int(r["n"]), "bound": float(r["bound"]), "gap": float(r["gap"]),
-                          "converged": bool(r["converged"])} for r in candidate_set["times"]]
+                          "converged": bool(r["converged"]), "greedy": float(r.get("greedy", np.nan))}
+                         for r in candidate_set["times"]]
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -61,14 +63,14 @@ def summary_rows(bounds: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
 
 def ratios(bounds: pd.DataFrame, records: pd.DataFrame, times: Iterable[float]) -> pd.DataFrame:
     """Each planner group's mean Tr(P) at t over its trials, divided by the bound at t: GROUP + candidates, t,
-    trace, bound, ratio (times where the folder has a bound only)."""
-    columns = [*GROUP, "candidates", "t", "trace", "bound", "ratio"]
+    trace, bound, ratio, greedy (times where the folder has a bound only)."""
+    columns = [*GROUP, "candidates", "t", "trace", "bound", "ratio", "greedy"]
     if bounds.empty:
         return pd.DataFrame(columns=columns)
     values = stats.trial_values(records, [t for t in times if t in set(bounds["t"])], ["trace"])
     values = values[values["stat"] == "value"]
     per_t = values.groupby([*GROUP, "t"], sort=True, dropna=False)["value"].mean().rename("trace").reset_index()
-    merged = per_t.merge(bounds[[*KEYS, "candidates", "t", "bound"]], on=[*KEYS, "t"])
+    merged = per_t.merge(bounds[[*KEYS, "candidates", "t", "bound", "greedy"]], on=[*KEYS, "t"])
     return merged.assign(ratio=merged["trace"] / merged["bound"]).reindex(columns=columns)
 
 
@@ -78,13 +80,16 @@ def markdown(ratio_table: pd.DataFrame) -> str:
         return ""
     lines = ["", "## Tr(P) / bound (a ratio shown, not a verdict)", "",
              f"Bound: certified lower bound on Tr(P) after the n images the clock allows by t, from S (ipp bound); "
-             f"{CAVEAT}.", "",
-             "| experiment | scene | field | prior | planner | S | t [s] | mean Tr(P) | bound | Tr(P) / bound |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"{CAVEAT}. Greedy: Tr(P) of the greedy n images from S ignoring travel (achievable, not a bound): "
+             "the relaxation's optimum lies between the bound and it, so a large Tr(P) / bound with Tr(P) near "
+             "greedy is the relaxation's looseness, not the planner's.", "",
+             "| experiment | scene | field | prior | planner | S | t [s] | mean Tr(P) | bound | Tr(P) / bound "
+             "| greedy from S |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in ratio_table.iterrows():
         lines.append(f"| {r['experiment']} | {r['scene']} | {r['field']} | {r['prior']} | {r['planner']}"
                      f"{' [' + r['config'] + ']' if r['config'] else ''} | {r['candidates']} | {r['t']:g} | "
-                     f"{r['trace']:.4g} | {r['bound']:.4g} | {r['ratio']:.3f} |")
+                     f"{r['trace']:.4g} | {r['bound']:.4g} | {r['ratio']:.3f} | {r['greedy']:.4g} |")
     return "\n".join(lines) + "\n"
 
 

@@ -246,7 +246,7 @@ def test_figures_show_the_bound_and_the_ratio(bounded):
     values = stats.trial_values(records, [10.0], ["trace"])
     ipp_trace = values[(values["planner"] == "ipp") & (values["stat"] == "value")]["value"].mean()
     ratio = ipp_trace / library["times"][1]["bound"]
-    assert f"| {ratio:.3f} |" in claims_md
+    assert f"| {ratio:.3f} | {library['times'][1]['greedy']:.4g} |" in claims_md
 
 
 @pytest.mark.slow  # the tiny sweep (cold, shared) and two figure runs: ~1-2 min on a loaded machine
