@@ -315,7 +315,8 @@ class SurfaceEnv(gymnasium.Env):
     def one_step_gains(self) -> np.ndarray:
         """(L,) the Tr(P) reduction (the fast Eq. 5 gain, :class:`ipp.planners.base.Objective`) of flying to each
         reachable viewpoint now, images on the mission's clock within the remaining budget; NaN where unreachable.
-        Under fixed hyperparameters it is the reward that action earns (up to round-off)."""
+        Over the mapped facets: with ``metrics.trace=mapped`` (the default) it is the reward that action earns, up to
+        round-off (the env flies on fixed hyperparameters)."""
         decision = self._decision
         if decision is None:
             raise RuntimeError("ipp.gym: one_step_gains() without a mission in flight, expected reset() first")

@@ -5,7 +5,7 @@
   meanings).
 - ``reference/records.md``: the columns of a trial's Parquet file (:data:`ipp.records.COLUMNS`, meanings from
   :func:`ipp.mission.run_mission`'s docstring) and its metadata keys, read from the code that writes them
-  (:func:`ipp.trial.run_trial`'s ``meta`` dict and the functions it spreads into it).
+  (:func:`ipp.trial.record_trial`'s ``meta`` dict and the functions it spreads into it).
 
 Both are written at ``builder-inited`` (only when their text changed, so an unchanged page is not rebuilt) and are
 git-ignored. ``config_page()``, ``records_page()`` and ``api_page()`` return the text, for tests/test_docs_site.py.
@@ -388,7 +388,7 @@ def _spread_sources() -> dict[str, object]:
 
 
 def metadata_keys() -> list[tuple[str, str, str]]:
-    """``(key, computed as, where)`` of every key of a trial's metadata, read from :func:`ipp.trial.run_trial`'s
+    """``(key, computed as, where)`` of every key of a trial's metadata, read from :func:`ipp.trial.record_trial`'s
     ``meta`` dict and, for each ``**`` spread, the dict literal its function returns. Raises LookupError for a
     spread this page does not know (a new one must be added to :func:`_spread_sources`)."""
     from ipp import trial
@@ -408,7 +408,7 @@ def metadata_keys() -> list[tuple[str, str, str]]:
             function = sources[expression]
             walk(_dict_of(function), f"{function.__module__}.{function.__qualname__}")
 
-    walk(_dict_of(trial.run_trial, "meta"), "ipp.trial.run_trial")
+    walk(_dict_of(trial.record_trial, "meta"), "ipp.trial.record_trial")
     return rows
 
 
@@ -419,7 +419,7 @@ def records_page() -> str:
     meanings = column_meanings()
     lines = ["# Records schema", "",
              "Generated at build time from the code that writes the records ({py:mod}`ipp.records`, "
-             "{py:func}`ipp.trial.run_trial`, {py:mod}`ipp.provenance`): do not edit.", "",
+             "{py:func}`ipp.trial.record_trial`, {py:mod}`ipp.provenance`): do not edit.", "",
              "A results folder holds one Parquet file per trial, "
              "`<experiment>-<scene>-<field>-<prior>-<planner>-seed<s>-trial<i>-<confighash>.parquet`; "
              "`pandas.read_parquet(results_dir)` loads a whole sweep as one table. The folder's layout:", "",
