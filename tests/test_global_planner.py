@@ -101,6 +101,18 @@ def test_the_anneal_improves_on_the_greedy_somewhere(tank_world, gmap):
     assert max(gains) > 1e-6, gains
 
 
+def test_a_repaired_tour_is_a_counted_note(tank_world, gmap):
+    """From the tank's start over 120 s the polynomial through the tour bulges into the tank: flown (optimize=False),
+    its repair is one line of notes, and a plan without a repair has none."""
+    planner = GlobalPlanner(optimize=False)
+    flown = planner.plan(tank_world, gmap, tank_world.scene.start, 0.0, 120.0, np.random.default_rng(0))
+    assert not tank_world.is_safe(tank_world.trajectory(planner.report.route))
+    assert len(planner.notes) == 1 and planner.notes[0].startswith("tour: trajectory repaired")
+    assert tank_world.is_safe(flown)
+    planner.plan(tank_world, gmap, tank_world.scene.start, 0.0, 10.0, np.random.default_rng(0))
+    assert tank_world.is_safe(tank_world.trajectory(planner.report.route)) and planner.notes == []
+
+
 class Counting(GlobalPlanner):
     """The global planner, counting its plan() calls and recording Tr(P) and the predicted gain at each."""
 
