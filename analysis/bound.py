@@ -103,8 +103,7 @@ def draw(fig, bounds: pd.DataFrame, key: dict) -> None:
     for k, (name, part) in enumerate(bounds[mask].groupby("candidates", sort=True)):
         part = part.sort_values("t")
         ax.plot(part["t"], part["bound"], linestyle="--", marker="o", markersize=2, linewidth=0.8,
-                color=("black", "dimgray", "gray")[k % 3], label=f"bound, S = {name}")
+                color=("black", "dimgray", "gray")[k % 3], label=f"bound, S = {name.split(' (')[0]}")
     if mask.any():
         ax.legend(handles=[h for h in ax.get_lines() if h.get_label().startswith("bound")], fontsize=4,
-                  loc="upper right", frameon=False, title="relative to S: Tr(P) / bound can be < 1",
-                  title_fontsize=4)
+                  loc="upper right", frameon=False, title="relative to S (can be > Tr(P))", title_fontsize=4)
