@@ -357,16 +357,20 @@ def dense_candidates(world, spacing: float = DENSE_SPACING, n_yaws: int = DENSE_
 
 
 def trial_configs(results_dir: Path) -> dict[str, tuple[dict, list[str]]]:
-    """The folder's trials grouped by the settings the bound depends on (:data:`BOUND_KEYS`): key → (the first
-    trial's recorded config, the stems of the group's trials)."""
+    """The folder's trials grouped by the settings the bound depends on (:data:`BOUND_KEYS`, and the trial index
+    when the prior draws random numbers): key → (the first trial's recorded config, the stems of its trials)."""
     from ipp.records import read_metadata
+    from ipp.trial import takes_rng
 
     groups: dict[str, tuple[dict, list[str]]] = {}
     for path in sorted(results_dir.glob("*.parquet")):
         config = read_metadata(path).get("config")
         if not config:
             continue
-        key = json.dumps({k: config.get(k) for k in BOUND_KEYS}, sort_keys=True, default=str)
+        settings = {k: config.get(k) for k in BOUND_KEYS}
+        if takes_rng(str(config["prior"]["_target_"])):  # a random prior (prior=spd): its own per trial
+            settings["trial"] = config.get("trial")
+        key = json.dumps(settings, sort_keys=True, default=str)
         groups.setdefault(key, (config, []))[1].append(path.stem)
     if not groups:
         raise ValueError(f"bound: no trial Parquet files with a recorded config in {results_dir}, expected a "

@@ -263,3 +263,22 @@ def test_figures_without_bound_json_are_unchanged(bounded, tmp_path):
     summary = pd.read_csv(plain / "_figures" / "summary.csv")
     assert "bound" not in set(summary["planner"])
     assert "Tr(P) / bound" not in (plain / "_figures" / "claims.md").read_text()
+
+
+def test_trials_grouped_by_the_bound_settings_and_a_random_prior_per_trial(tmp_path):
+    import pandas as pd
+
+    from ipp import records
+
+    def trial(name, prior, trial, planner):
+        config = {"prior": {"_target_": f"ipp.priors.{prior}"}, "scene": {"name": "tank"}, "seed": 0,
+                  "trial": trial, "planner": {"name": planner}}
+        records.write_table(tmp_path / f"{name}.parquet", pd.DataFrame({"t": [0.0]}), {"config": config})
+
+    for k, (prior, index, planner) in enumerate([("mgp", 0, "ipp"), ("mgp", 1, "random"), ("spd", 0, "ipp"),
+                                                 ("spd", 1, "ipp"), ("spd", 1, "random")]):
+        trial(f"t{k}", prior, index, planner)
+    groups = sorted(stems for _, stems in bound.trial_configs(tmp_path).values())
+    assert groups == [["t0", "t1"], ["t2"], ["t3", "t4"]]  # mGP: one prior for every trial; SPD: one per trial
+    with pytest.raises(ValueError, match="no trial Parquet files"):
+        bound.trial_configs(tmp_path / "empty")
