@@ -221,7 +221,10 @@ def test_an_episodes_trial_file_is_read_by_claims_and_the_report_beside_a_sweeps
                            f"budget={BUDGET}", "n_jobs=1", *COARSE], cwd=ROOT, capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    _greedy_episode(results)
+    info = _greedy_episode(results)
+    versions = {records.read_metadata(path)["code_version"] for path in results.glob("*.parquet")}
+    assert len(versions) == 1, f"ipp's source changed during the test (code versions {versions}): never paired"
+    assert info["file"].exists()
     _claims(results, "random", capsys)
     from analysis import report
 
