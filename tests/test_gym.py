@@ -165,6 +165,17 @@ def test_a_policy_drawing_from_numpys_global_rng_fails_the_guard(env):
         env.step(0)
 
 
+def test_an_abandoned_episode_writes_nothing_and_leaves_no_thread(tmp_path):
+    import threading
+
+    made = gymnasium.make("ipp/Surface-v0", budget=BUDGET, overrides=COARSE, results_dir=tmp_path)
+    _, info = made.reset(seed=0)
+    made.step(int(np.flatnonzero(info["action_mask"])[0]))
+    made.reset(seed=0)  # the first mission is abandoned mid-flight
+    made.close()
+    assert not list(tmp_path.rglob("*")) and not [t for t in threading.enumerate() if t.name.startswith("ipp.gym")]
+
+
 def test_bad_input_is_one_line():
     with pytest.raises(ValueError, match="unreachable='skip'"):
         ipp.gym.EnvPlanner(unreachable="skip")
