@@ -3,7 +3,7 @@
 ``ipp bound RESULTS_DIR`` (:mod:`ipp.bound`) writes ``RESULTS_DIR/_figures/bound.json``: per group of the folder's
 trials (the trials' stems) and per candidate set S, the bound at each time t for the n images the clock allows by
 t. When the file is there, ``ipp figures`` draws it as a dashed line in the Tr(P) panel of Fig. 4, summary.csv gets
-rows with planner ``bound`` (config = the candidate set, mean = the bound, n = 1), and claims.md a section of each
+rows with planner ``bound`` (config = the candidate set, mean = the bound, n = 0), and claims.md a section of each
 planner's mean Tr(P) / bound at the requested times: a ratio shown, not a verdict. Planners image off S (the
 start pose, images in transit, refined poses), so the ratio is relative to S and can fall below 1. Without the
 file every output is as before.
@@ -53,11 +53,12 @@ def table(data: dict | None, records: pd.DataFrame) -> pd.DataFrame:
 
 def summary_rows(bounds: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
     """Rows of summary.csv (``columns``) with planner ``bound``: config = the candidate set, metric trace, stat
-    value, mean = the bound, n = 1 (a computed number, no CI)."""
+    value, mean = the bound, n = 0 (computed, not trials: the folder's trial count, which ``ipp docs-results``
+    checks against its trial files, stays the sum of n)."""
     if bounds.empty:
         return pd.DataFrame(columns=columns)
     rows = bounds.assign(planner=PLANNER, config=bounds["candidates"], baseline="", baseline_config="",
-                         metric="trace", stat="value", mean=bounds["bound"], n=1, half=np.nan, std=np.nan)
+                         metric="trace", stat="value", mean=bounds["bound"], n=0, half=np.nan, std=np.nan)
     return rows.reindex(columns=columns)
 
 

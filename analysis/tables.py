@@ -18,6 +18,8 @@ METRIC_LABELS = {"trace": "Tr(P)", "rmse": "RMSE", "nll": "NLL"}
 def _cell(mean: float, half: float, n: int) -> str:
     if not np.isfinite(mean):
         return "–"
+    if n == 0:  # a computed value, no trials (planner "bound": analysis.bound)
+        return f"{mean:.4g} (computed)"
     return f"{mean:.4g} ± {half:.2g}" if np.isfinite(half) else f"{mean:.4g} (n={n})"
 
 
