@@ -194,4 +194,4 @@ def test_planner_global_composes_and_its_settings_are_typed():
         cfg = compose("config", ["planner=global", "planner.replan_every=30", "planner.anneal_steps=7"])
     planner = instantiate(cfg.planner)
     assert isinstance(planner, GlobalPlanner)
-    assert (planner.replan_every, planner.anneal_steps, planner.iterations) == (30.0, 7, 10)
+    assert (planner.replan_every, planner.anneal_steps, planner.iterations) == (30.0, 7, 20)

@@ -37,7 +37,7 @@ from itertools import pairwise
 import numpy as np
 
 from ipp import ties
-from ipp.map import SurfaceMap
+from ipp.map import SurfaceMap, information_gain
 from ipp.planners.base import Evaluation, Objective, World, short_route_note, stranded
 from ipp.planners.informative import InformativePlanner
 from ipp.trajectory import Trajectory
@@ -79,9 +79,9 @@ class Orienteering:
     (L,): the greedy's TIME (never below 1/f). A sequence is a list of library indices; its :meth:`score` is the
     fast gain of its viewpoints' library views (readings of a viewpoint seen twice count twice)."""
 
-    def __init__(self, world: World, gain, start: np.ndarray, remaining: float, max_range: float):
+    def __init__(self, world: World, gmap: SurfaceMap, start: np.ndarray, remaining: float, max_range: float):
         library, period = world.library, world.camera.period
-        self.gain, self.remaining = gain, remaining
+        self.gmap, self.gain, self.remaining = gmap, information_gain(gmap), remaining
         self.reach = np.array([world.reachable(pose, max_range) for pose in library.poses]).reshape(len(library), -1)
         self.start_reach = world.reachable(start, max_range)
         self.hop = np.array([np.maximum(world.travel_time(pose, library.poses), period) for pose in library.poses])
@@ -123,9 +123,20 @@ class Orienteering:
             self._scores[key] = self.gain(*self.readings(key)) if key else 0.0
         return self._scores[key]
 
-    def step(self, sequence: list[int], budget: float) -> int | None:
+    def posterior(self, sequence) -> SurfaceMap:
+        """A copy of the map with the library views of ``sequence`` fused (values 0: the covariance, all the gain
+        reads, does not depend on them, Eq. 4)."""
+        work = self.gmap.copy()
+        facets, noise = self.readings(sequence)
+        if len(facets):
+            work.fuse(facets, np.zeros(len(facets)), noise)
+        return work
+
+    def step(self, sequence: list[int], budget: float, posterior: SurfaceMap) -> int | None:
         """Alg. 1's next viewpoint after ``sequence``: the reachable one of highest marginal gain / TIME whose
-        arrival is within ``budget`` s (ties within :data:`ipp.ties.SCORE_RTOL` to the lowest index); None if none."""
+        arrival is within ``budget`` s (ties within :data:`ipp.ties.SCORE_RTOL` to the lowest index); None if none.
+        The marginal gain of c is the fast gain of c's view on ``posterior`` (:meth:`posterior` of ``sequence``):
+        the gain of the union minus that of ``sequence`` (the update is order-free), at one |V_c|-sized Cholesky."""
         last = sequence[-1] if sequence else None
         reach = self.start_reach if last is None else self.reach[last]
         hop = self.start_hop if last is None else self.hop[last]
@@ -133,19 +144,26 @@ class Orienteering:
         eligible = np.flatnonzero(reach & (arrival + hop <= budget + TIME_ATOL))
         if len(eligible) == 0:
             return None
-        facets, noise = self.readings(sequence)
-        base = self.score(sequence)
-        scores = [(self.gain(np.concatenate([facets, self.views[c][0]]), np.concatenate([noise, self.views[c][1]]))
-                   - base) / hop[c] for c in eligible]
+        gain = posterior.information_gain()
         self.evaluations += len(eligible)
-        return int(eligible[ties.argbest(scores)])
+        return int(eligible[ties.argbest([gain(*self.views[c]) / hop[c] for c in eligible])])
+
+    def chain(self, sequence: list[int], budget: float, lasting=None) -> list[int]:
+        """``sequence`` with Alg. 1's steps appended while one arrives within ``budget`` s, or (``lasting``: a test
+        of a sequence) until ``lasting(sequence)`` holds; each step fuses its view into one working copy."""
+        sequence, posterior = list(sequence), None
+        while not (lasting is not None and lasting(sequence)):
+            posterior = self.posterior(sequence) if posterior is None else posterior
+            nxt = self.step(sequence, budget, posterior)
+            if nxt is None:
+                break
+            sequence.append(nxt)
+            posterior.fuse(self.views[nxt][0], np.zeros(len(self.views[nxt][0])), self.views[nxt][1])
+        return sequence
 
     def greedy(self) -> list[int]:
         """The chained greedy: Alg. 1's step repeated from the start until no viewpoint arrives within the budget."""
-        sequence: list[int] = []
-        while (nxt := self.step(sequence, self.remaining)) is not None:
-            sequence.append(nxt)
-        return sequence
+        return self.chain([], self.remaining)
 
     def neighbour(self, sequence: list[int], rng: np.random.Generator) -> list[int] | None:
         """A random feasible move of ``sequence`` (:data:`MOVES`), cut to the budget; None after :data:`ATTEMPTS`
@@ -239,9 +257,9 @@ class GlobalPlanner:
     """
 
     max_range: float = 16.0
-    anneal_steps: int = 150
+    anneal_steps: int = 100
     temperature: float = 0.01
-    iterations: int = 10
+    iterations: int = 20
     sigma: float = 1.5
     population: int | None = None
     optimize: bool = True
@@ -277,7 +295,7 @@ class GlobalPlanner:
         start = np.asarray(start, dtype=float)
         self.report, self.notes = GlobalReport(), []
         objective = WholeObjective(world, gmap, elapsed, remaining)
-        problem = Orienteering(world, objective.gain, start, remaining, self.max_range)
+        problem = Orienteering(world, gmap, start, remaining, self.max_range)
         report = self.report
         report.greedy = problem.greedy()
         report.greedy_score = problem.score(report.greedy)
@@ -300,19 +318,21 @@ class GlobalPlanner:
         """Waypoints (N, 4): the start and ``tour``'s viewpoints, with Alg. 1's steps (no budget limit) appended
         until the trajectory through them lasts the remaining budget (flown through, a route is faster than its
         TIMEs). A route that cannot go on is flown shorter, with a counted note; none at all raises."""
-        sequence = list(tour)
-        while True:
-            route = np.vstack([start, world.library.poses[sequence]]) if sequence else start[None]
-            if len(route) >= 2 and world.trajectory(route).duration >= problem.remaining - TIME_ATOL:
-                return route
-            nxt = problem.step(sequence, math.inf)
-            if nxt is None:
-                if not sequence:
-                    raise stranded("global", start, self.max_range)
-                self.notes.append(short_route_note("global", route[-1], len(route), len(route) + 1, self.max_range)
-                                  + f"; its trajectory ends before the remaining budget {problem.remaining:g} s")
-                return route
-            sequence.append(nxt)
+        def route_of(sequence):
+            return np.vstack([start, world.library.poses[sequence]]) if sequence else start[None]
+
+        def lasting(sequence):
+            route = route_of(sequence)
+            return len(route) >= 2 and world.trajectory(route).duration >= problem.remaining - TIME_ATOL
+
+        sequence = problem.chain(tour, math.inf, lasting)
+        route = route_of(sequence)
+        if not lasting(sequence):
+            if not sequence:
+                raise stranded("global", start, self.max_range)
+            self.notes.append(short_route_note("global", route[-1], len(route), len(route) + 1, self.max_range)
+                              + f"; its trajectory ends before the remaining budget {problem.remaining:g} s")
+        return route
 
     def _refined(self, world: World, objective: WholeObjective, start: np.ndarray, tour: Trajectory,
                  rng: np.random.Generator) -> Trajectory | None:
