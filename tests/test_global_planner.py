@@ -195,3 +195,21 @@ def test_planner_global_composes_and_its_settings_are_typed():
     planner = instantiate(cfg.planner)
     assert isinstance(planner, GlobalPlanner)
     assert (planner.replan_every, planner.anneal_steps, planner.iterations) == (30.0, 7, 20)
+
+
+def test_offline_benchmark_rows(small_tank, capsys):
+    """``python -m ipp.bench --offline``'s measurement on the coarse tank: one row per seed, medians of the rows,
+    and the predicted gain of the plan flown never above the Tr(P) it reduces."""
+    from ipp.bench.offline import offline, report_offline
+
+    results = offline(facets=400, seeds=2, settings={"anneal_steps": 10, "iterations": 2})
+    rows = results["rows"]
+    assert [row["seed"] for row in rows] == [0, 1] and results["facets"] == small_tank.n_facets
+    assert results["median"]["plan_s"] == pytest.approx(np.median([row["plan_s"] for row in rows]))
+    for row in rows:
+        assert row["tour_score"] >= row["greedy_score"] * (1 - 1e-12)
+        assert 0 < row["predicted_gain"] < row["trace_before"]
+        assert row["chosen"] in ("tour", "cmaes") and row["duration_s"] >= results["budget_s"] - 1e-9
+        assert row["plan_s"] >= row["search_s"] + row["cmaes_s"] - 1e-6
+    report_offline(results)
+    assert "median plan" in capsys.readouterr().out
