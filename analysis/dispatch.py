@@ -131,7 +131,7 @@ def compare(a_dir: Path, b_dir: Path, times: list[float], level: float = 0.95) -
                 level_a = np.mean([abs(value(a[k][0], metric, t)) for k in keys])
                 inside = abs(d.mean()) <= max(half if half > 0 else 0.0, ROUND_OFF * level_a)
                 rows.append({"prior": group[0], "planner": group[1], "setting": group[2], "metric": metric, "t": t,
-                             "n": len(keys), "identical": int(sum(same)), "max_rel_diff": worst,
+                             "n": len(keys), "identical": int(sum(same)), "max_rel_diff": worst, "level": level_a,
                              "mean": float(d.mean()), "half": half, "zero_inside": bool(inside)})
     return pd.DataFrame(rows), {"A": (code_a, env_a), "B": (code_b, env_b)}
 

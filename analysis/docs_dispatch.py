@@ -61,6 +61,15 @@ def verdict_changes(a: Sequence[dict], b: Sequence[dict]) -> tuple[int, list[str
     return len(set(index_a) & set(index_b)), lines
 
 
+def _cell(row) -> str:
+    """A paired difference by the number rule, or ``round-off`` when it and its interval are within
+    :data:`analysis.dispatch.ROUND_OFF` of the value (fixed-point digits of 1e-13 say nothing)."""
+    floor = dispatch.ROUND_OFF * row["level"]
+    if abs(row["mean"]) <= floor and not row["half"] > floor:
+        return "round-off"
+    return format_mean_ci(row["mean"], row["half"]) + ("" if row["zero_inside"] else " **≠ 0**")
+
+
 def section(folder, twin) -> list[str]:
     """The page lines comparing ``folder`` (A) with its ``twin`` (B)."""
     times = _times(folder)
@@ -75,8 +84,10 @@ def section(folder, twin) -> list[str]:
         for metric in ("trace", "rmse"):
             for t in times:
                 row = group[(group.metric == metric) & (group.t == t)].iloc[0]
-                cells.append(format_mean_ci(row["mean"], row["half"]) + ("" if row["zero_inside"] else " **≠ 0**"))
+                cells.append(_cell(row))
         rows.append(cells)
+    if not any(row[2] for row in rows):  # one setting per planner: no column for it
+        head, rows = [h for i, h in enumerate(head) if i != 2], [[c for i, c in enumerate(r) if i != 2] for r in rows]
     shared, changed = verdict_changes(folder.claims, twin.claims)
     verdicts = (f"All {shared} claims made by both have the same verdict." if not changed else
                 f"**{len(changed)} of {shared + len(changed)} claims differ in verdict:**")
@@ -85,5 +96,6 @@ def section(folder, twin) -> list[str]:
             f"([{twin.name}]({twin.name}.md)); this page's is `{provenance['A'][1]}`. Paired by seed and trial "
             f"(`ipp dispatch {folder.name} {twin.name}`, A = this page): identical decisions = the same image times, "
             "poses within 1e-9 and planner notes; A − B is the paired mean difference with its 95 % Student-t CI, "
-            "**≠ 0** where the interval excludes 0.", "", *markdown_table(head, rows), "", verdicts,
+            "**≠ 0** where the interval excludes 0, round-off where both are within 1e-9 of the value.", "",
+            *markdown_table(head, rows), "", verdicts,
             *(f"- {line}" for line in changed)]

@@ -34,14 +34,27 @@ def wall_times(metas: Sequence[dict]) -> str:
     walls = [float(meta["wall_s"]) for meta in metas if isinstance(meta.get("wall_s"), int | float)]
     text = (f"{_duration(sum(walls))} in {len(walls)} trials (median {_duration(statistics.median(walls))})"
             if walls else "not recorded")
-    spans = [(datetime.fromisoformat(meta["started_utc"]), float(meta["wall_s"])) for meta in metas
-             if meta.get("started_utc") and isinstance(meta.get("wall_s"), int | float)]
+    spans = _spans(metas)
     if spans:
         first = min(start for start, _ in spans)
-        last = max(start + timedelta(seconds=wall) for start, wall in spans)
-        text += (f"; the sweep's span {_duration((last - first).total_seconds())}, from {first:%Y-%m-%d %H:%M} UTC"
+        text += (f"; the sweep's span {_duration(sweep_span(metas))}, from {first:%Y-%m-%d %H:%M} UTC"
                  f"{'' if len(spans) == len(metas) else f' ({len(spans)} of {len(metas)} trials record a start)'}")
     return text
+
+
+def _spans(metas: Sequence[dict]) -> list[tuple[datetime, float]]:
+    return [(datetime.fromisoformat(meta["started_utc"]), float(meta["wall_s"])) for meta in metas
+            if meta.get("started_utc") and isinstance(meta.get("wall_s"), int | float)]
+
+
+def sweep_span(metas: Sequence[dict]) -> float | None:
+    """Seconds from the first trial's start to the last trial's end (``started_utc`` + ``wall_s``); None when no
+    trial records a start. Several sweeps into one folder span the time between them too."""
+    spans = _spans(metas)
+    if not spans:
+        return None
+    first = min(start for start, _ in spans)
+    return (max(start + timedelta(seconds=wall) for start, wall in spans) - first).total_seconds()
 
 
 def _machine(machine: dict | None) -> str:

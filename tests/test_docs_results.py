@@ -22,12 +22,14 @@ from _tiny_sweep import FAILED, FAILURE, ROOT, tiny_sweep
 from PIL import Image
 from scipy import stats as sps
 
-from analysis import docs_provenance, docs_results
+from analysis import docs_index, docs_provenance, docs_results
 from analysis.numbers import format_mean_ci, format_number
 from ipp.records import read_metadata, write_table
 
 FIG4_START, FIG4_END = "<!-- results:fig4:start -->", "<!-- results:fig4:end -->"  # as README.md holds them
+RUNS_START, RUNS_END = "<!-- results:runs:start -->", "<!-- results:runs:end -->"
 LINK = "the run, its command and provenance: ["
+PAGES = "pages (commit, the sweep's wall-clock span)"  # the experiments table's column
 
 
 def _figures(folder: Path) -> None:
@@ -143,7 +145,9 @@ def test_provenance_is_the_trials_metadata(sweep):
     starts = [datetime.fromisoformat(m["started_utc"]) for m in metas]
     span = max(s + timedelta(seconds=m["wall_s"]) for s, m in zip(starts, metas, strict=True)) - min(starts)
     assert f"the sweep's span {format_number(span.total_seconds())} s" in made
-    assert f"{format_number(sum(m['wall_s'] for m in metas))} s in 2 trials" in made
+    total = sum(m["wall_s"] for m in metas)  # minutes beside the seconds from 60 s on (a loaded machine gets there)
+    minutes = f" ({format_number(total / 60)} min)" if total >= 60 else ""
+    assert f"{format_number(total)} s{minutes} in 2 trials" in made
     assert "cold in 2 of 2 trials" in made  # the tiny sweep's cache folder starts empty
     assert f"- **Failed**: `{FAILED}`: {FAILURE['error']}" in made and "1 failed" in made
     assert "```{warning}" not in page  # one numeric environment, one set of packages
@@ -159,8 +163,8 @@ def test_figures_and_index(sweep):
     index = (out / "index.md").read_text()
     assert index.startswith(docs_results.GENERATED) and "\ntank\n```" in index  # in the toctree
     rows = _table(_section(index, "## Experiments")).set_index("experiment")
-    assert rows.loc["Fig. 4, 5: planners on the tank", "page"] == "not yet generated on this code"  # a smoke run
-    assert rows.loc["Benchmarks", "page"].startswith("a benchmark table")
+    assert rows.loc["Fig. 4, 5: planners on the tank", PAGES] == "not yet generated on this code"  # a smoke run
+    assert rows.loc["Benchmarks", PAGES].startswith("a benchmark table")
 
 
 def _copy(sweep, tmp_path: Path) -> Path:
@@ -230,7 +234,7 @@ def test_readme_changes_only_between_markers_and_stale_pages_go(sweep, tmp_path)
     _copy(sweep, tmp_path)
     out, readme = tmp_path / "docs" / "results", tmp_path / "README.md"
     before, after = "# ipp\n\nText before.\n\n", "\nText after.\n"
-    readme.write_text(f"{before}{FIG4_START}\nan old table\n{FIG4_END}{after}")
+    readme.write_text(f"{before}{FIG4_START}\nan old table\n{FIG4_END}{after}{RUNS_START}\nold runs\n{RUNS_END}\n")
     out.mkdir(parents=True)
     (out / "gone.md").write_text(docs_results.GENERATED + "\n# a folder no longer there\n")
     (out / "gone").mkdir()
@@ -239,7 +243,10 @@ def test_readme_changes_only_between_markers_and_stale_pages_go(sweep, tmp_path)
     argv = [str(tmp_path / "root"), "--out", str(out), "--readme", str(readme)]
     assert docs_results.main(argv) == 0
     text = readme.read_text()
-    assert text.startswith(before + FIG4_START + "\n") and text.endswith(FIG4_END + after)
+    assert text.startswith(before + FIG4_START + "\n") and f"{FIG4_END}{after}{RUNS_START}\n" in text
+    index_runs = docs_results.between((out / "index.md").read_text(), "index", (RUNS_START, RUNS_END))
+    assert docs_results.between(text, "README", (RUNS_START, RUNS_END)) == [  # the index's, linked from the README
+        line.replace("](", "](docs/results/") for line in index_runs]
     page_block = docs_results.fig4_block((out / "tank.md").read_text(), "tank.md")
     assert docs_results.fig4_block(text, "README.md")[:len(page_block)] == page_block
     assert f"{LINK}docs/results/tank.md](docs/results/tank.md)." in text
@@ -267,7 +274,10 @@ def test_several_roots_and_the_headline(sweep, tmp_path, capsys):
     assert "(out/fig4.md)." in readme.read_text() and sorted(p.name for p in out.glob("*.md")) == [
         "fig4.md", "index.md", "tank.md"]
     rows = _table(_section((out / "index.md").read_text(), "## Experiments")).set_index("experiment")
-    assert rows.loc["Fig. 4, 5: planners on the tank", "page"] == "[fig4](fig4.md)"
+    metas = [read_metadata(path) for path in sorted((tmp_path / "other" / "fig4").glob("*.parquet"))]
+    span = docs_provenance.sweep_span(metas) / 60
+    assert rows.loc["Fig. 4, 5: planners on the tank", PAGES] == (
+        f"[fig4](fig4.md) (`{metas[0]['git_sha'][:12]}`, {format_number(span)} min)")
     assert docs_results.main([*argv, "--headline", "tank"]) == 0 and "(out/tank.md)." in readme.read_text()
 
 
@@ -373,10 +383,22 @@ def test_twin_folders_under_two_numeric_environments_are_compared_on_both_pages(
         assert want["mean"] == pytest.approx(-1e-3 * _hold(frame, "trace", t), rel=1e-9)
         cell = rows.loc["random", f"Tr(P) A − B @{t:g} s"]
         assert cell == format_mean_ci(want["mean"], want["half"]) + " **≠ 0**"  # one trial: no interval holds 0
-        assert rows.loc["ipp", f"Tr(P) A − B @{t:g} s"] == format_mean_ci(0.0, float("nan"))
+        assert rows.loc["ipp", f"Tr(P) A − B @{t:g} s"] == "round-off"  # 0 exactly, no interval (n = 1)
     assert rows.loc["random", "largest rel. diff (identical)"] == "1.0e-03"
     verdicts = [{(c["claim"], c["metric"], c["stat"], c["t"], c["prior"], c["planner"]): c["verdict"]
                  for c in json.loads((f / "_figures" / "claims.json").read_text())} for f in (folder, twin)]
     changed = sum(verdicts[0][key] != verdicts[1].get(key) for key in verdicts[0])
     assert (f"All {len(verdicts[0])} claims made by both have the same verdict." in lines) == (changed == 0)
     assert sum(line.startswith("- ") for line in lines) == changed
+
+
+def test_committed_readme_experiments_table_is_the_committed_index():
+    """The README's experiments table (commands, pages, their commits and spans), between its markers, is the
+    committed results index's, its links into docs/results/: both written by ``ipp docs-results``."""
+    readme = docs_results.between((ROOT / "README.md").read_text(), "README.md", (RUNS_START, RUNS_END))
+    index = docs_results.between((ROOT / "docs" / "results" / "index.md").read_text(), "index.md",
+                                 (RUNS_START, RUNS_END))
+    assert readme == [line.replace("](", "](docs/results/") for line in index], (
+        "README's experiments table differs from docs/results/index.md's: run `ipp docs-results ROOT... --readme "
+        "README.md`")
+    assert list(_table(readme).experiment) == [title for title, _, _ in docs_index.EXPERIMENTS]
