@@ -112,6 +112,9 @@ def unknown_registry_key(key: str) -> str | None:
     name, _, leaf = rest.partition(".")
     entries = {spec.name: spec.type for spec in dataclasses.fields(_REGISTERED[node])}
     group = next(g for g, n in REGISTRIES.items() if n == node)
+    if name not in entries and keyword.iskeyword(name):
+        return (f"{key}: {group} option {name!r} is named by a Python keyword and has no {node}.{name} entry, expected "
+                f"{group}.{leaf or 'KEY'} with {group}={name}")
     if name not in entries:
         return f"{key}: no {group} option {name!r}, expected {node}.NAME.KEY with NAME one of {', '.join(entries)}"
     keys = [spec.name for spec in dataclasses.fields(entries[name])]

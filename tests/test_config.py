@@ -90,7 +90,9 @@ def test_the_schemas_defaults_are_config_yamls_values():
      "greedy_time, revisit_current, flown, objective_period_floor, objective_collision, objective_max_images, "
      "objective_outside_box, objective_past_budget, objective_gain_facets, name, report"),
     (["planners.mine.k=1"], "error: planners.mine.k: no planner option 'mine', expected planners.NAME.KEY with NAME "
-     "one of all, coverage, ipp, random"),
+     "one of all, coverage, ipp, mcts, random"),
+    (["planners.global.anneal_steps=5"], "error: planners.global.anneal_steps: planner option 'global' is named by a "
+     "Python keyword and has no planners.global entry, expected planner.anneal_steps with planner=global"),
     (["priors.spd.methd=authors"], "error: priors.spd.methd: no such setting of prior option 'spd', expected one of "
      "trace, dof, method, variance, lengthscale, mean, cache, geodesic_method"),
 ])

@@ -48,7 +48,7 @@ def test_config_groups_are_the_documented_ones():
     assert options("library") == ["lattice", "shell"]
     assert options("protocol") == ["authors", "paper"]
     assert options("prior") == ["identity", "lbmatern", "matern_euclidean", "mgp", "spd"]
-    assert options("planner") == ["coverage", "ipp", "random"]
+    assert options("planner") == ["coverage", "global", "ipp", "mcts", "random"]
     assert options("experiment") == ["airliner", "planners", "priors", "smoke"]
     assert (ROOT / "conf").resolve() == CONF  # the top-level conf/ is the packaged one
 
