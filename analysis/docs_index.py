@@ -25,6 +25,7 @@ EXPERIMENTS = (  # (title, command, tokens: a folder holds it when a trial's ove
     ("A fleet sharing one map", "experiments/fleet.sh RESULTS/fleet", ("experiment_name=fleet",)),
     ("Hyperparameters learned in flight", "experiments/learn.sh RESULTS/learn", ("experiment_name=learn",)),
     ("100k facets, low-rank map", "experiments/large_mesh.sh RESULTS/large_mesh", ("experiment_name=large_mesh",)),
+    ("Rivals: global, MCTS and the bound", "experiments/rivals.sh RESULTS/rivals", ("experiment_name=rivals",)),
     ("Low-rank map targets", "ipp bench lowrank", ()),
     ("Scale curve", "ipp bench --full", ()),
     ("Benchmarks", "ipp bench", ()),

@@ -131,8 +131,15 @@ def test_cleanup_keeps_the_solid_of_the_exact_union():
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     differ = exact.contains(grid) != cleaned.contains(grid)
     assert differ.mean() < 1e-3
-    if differ.any():
-        _, distance, _ = trimesh.proximity.closest_point(exact, grid[differ])
+    # embree's answer for a point whose ray grazes an edge can change with its parallel BVH build (a CI run under
+    # load once put one point 1.02 m from the surface): the few points it calls different are decided again by
+    # trimesh's exact triangle intersector, deterministic
+    points = grid[differ]
+    exact_inside = trimesh.ray.ray_triangle.RayMeshIntersector(exact).contains_points(points)
+    cleaned_inside = trimesh.ray.ray_triangle.RayMeshIntersector(cleaned).contains_points(points)
+    points = points[exact_inside != cleaned_inside]
+    if len(points):
+        _, distance, _ = trimesh.proximity.closest_point(exact, points)
         assert distance.max() <= _airliner._CLEAN_TOLERANCE * edge + 1e-6
 
 

@@ -48,7 +48,7 @@ def run_recipe(recipe, code, tmp_path):
 
 def test_every_recipe_is_covered():
     assert {"fig4_planners.sh", "fig6_priors.sh", "fig8_airliner.sh", "paper.sh", "ablation.sh", "fleet.sh",
-            "learn.sh", "large_mesh.sh"} <= set(RECIPES)
+            "learn.sh", "large_mesh.sh", "rivals.sh"} <= set(RECIPES)
 
 
 @pytest.mark.parametrize("recipe", RECIPES)
