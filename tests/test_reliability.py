@@ -483,9 +483,10 @@ CATALOGUE = {
                                                              r"[0-9.]+ m \(wrong units\? scale=1\.0\)"),
     "csv: field.path not given": (lambda d: {**TANK, "field": "csv"}, r"field\.path is not set, expected a CSV file"),
     # configs
-    "config: unknown planner": (_tank(planner="foo"), r"planner=foo, expected one of coverage, ipp, random"),
+    "config: unknown planner": (_tank(planner="foo"), r"planner=foo, expected one of coverage, global, ipp, mcts, "
+                                                      "random"),
     "config: unknown planner in a sweep": (_tank(planner="random,foo"), r"planner=foo, expected one of coverage, "
-                                                                        "ipp, random"),
+                                                                        "global, ipp, mcts, random"),
     "config: unknown prior": (_tank(prior="bar"), r"prior=bar, expected one of identity, lbmatern, (\w+, )*mgp, spd"),
     "config: unknown scene": (lambda d: {"scene": "hangar"}, r"scene=hangar, expected one of airliner, cylinder, file"),
     "config: unknown key": (_tank(colour="red"), r"colour: no such setting, expected a key of ipp/conf"),
