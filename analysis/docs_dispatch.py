@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from . import dispatch, load
+from . import cli, dispatch, load
 from .numbers import format_mean_ci, markdown_table
 
 CLAIM_KEY = ("figure", "claim", "metric", "stat", "t", "experiment", "scene", "field", "prior", "planner", "config",
@@ -73,7 +73,10 @@ def _cell(row) -> str:
 def section(folder, twin) -> list[str]:
     """The page lines comparing ``folder`` (A) with its ``twin`` (B)."""
     times = _times(folder)
-    table, provenance = dispatch.compare(folder.path, twin.path, times)
+    try:
+        table, provenance = dispatch.compare(folder.path, twin.path, times)
+    except ValueError as error:  # a folder holding one trial key twice: one line, exit 2, nothing written
+        raise cli.InputError(f"twin pages {folder.name} and {twin.name}: {error}") from None
     head = ["prior", "planner", "setting", "identical decisions", "largest rel. diff (identical)"]
     head += [f"{label} A − B @{t:g} s" for label in ("Tr(P)", "RMSE") for t in times]
     rows = []
