@@ -20,8 +20,10 @@ import pandas as pd
 
 from . import stats
 from .load import GROUP
+from .settings import setting_labels, settings
 
 FILE = "bound.json"
+RATIOS_FILE = "bound_ratios.csv"  # ipp figures: :func:`ratios` at its times, read by ipp docs-results
 PLANNER = "bound"
 KEYS = ["experiment", "scene", "field", "prior"]
 CAVEAT = ("relative to the candidate set S: planners image off S (start pose, transit, refined poses), so "
@@ -34,45 +36,99 @@ def read(results_dir: str | Path, out: str | Path | None = None) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def table(data: dict | None, records: pd.DataFrame) -> pd.DataFrame:
-    """Tidy bounds: KEYS + candidates, t, n, bound, gap, converged, greedy (Tr(P) of the greedy n images from S,
-    an achievable value: NaN in files without it); one row per (records' group without the
-    planner, candidate set, t). The groups are the records' of the stems each bound.json entry covers."""
-    columns = [*KEYS, "candidates", "t", "n", "bound", "gap", "converged", "greedy"]
+def _labels(entries: list[dict], keys_of: list[set]) -> list[dict]:
+    """Per bound.json entry, per KEYS tuple its trials have, the label of the bound settings that tell it from
+    the other entries of that tuple ("key=value, ...", "" when it is the only one):
+    :func:`analysis.settings.setting_labels` over the entries' recorded settings, without ``trial`` (a random
+    prior's per-trial bounds are one setting's)."""
+    flats = [{k: v for k, v in settings({"config": e.get("settings") or {}, "not_settings": []}).items()
+              if k != "trial"} for e in entries]
+    labels: list[dict] = [{} for _ in entries]
+    for key in set().union(*keys_of):
+        members = [i for i, keys in enumerate(keys_of) if key in keys]
+        distinct = sorted({json.dumps(flats[i], sort_keys=True) for i in members})
+        named = dict(zip(distinct, setting_labels([json.loads(d) for d in distinct]), strict=True))
+        for i in members:
+            labels[i][key] = named[json.dumps(flats[i], sort_keys=True)]
+    return labels
+
+
+def per_trial(data: dict | None, records: pd.DataFrame) -> pd.DataFrame:
+    """The bound of each trial: stem, entry (its bound.json entry), KEYS, setting (:func:`_labels`), candidates,
+    t, n, bound, gap, converged, greedy (Tr(P) of the greedy n images from S, an achievable value: NaN in files
+    without it); one row per (trial of the records, candidate set, t). A trial is joined to the entry that lists
+    its stem, never by its choices alone: two configurations under one prior, or a random prior's per-trial
+    bounds, each keep their own."""
+    columns = ["stem", "entry", *KEYS, "setting", "candidates", "t", "n", "bound", "gap", "converged", "greedy"]
+    entries = (data or {}).get("groups", [])
+    trials = records.drop_duplicates("stem").set_index("stem")[KEYS] if len(records) else pd.DataFrame()
+    stems = [[s for s in e["stems"] if s in trials.index] for e in entries]
+    keys_of = [{tuple(trials.loc[s]) for s in group} for group in stems]
+    labels = _labels(entries, keys_of)
     rows = []
-    for entry in (data or {}).get("groups", []):
-        keys = records.loc[records["stem"].isin(entry["stems"]), KEYS].drop_duplicates()
-        for _, key in keys.iterrows():
-            for candidate_set in entry.get("sets", []):
-                rows += [{**key.to_dict(), "candidates": candidate_set["candidates"], "t": float(r["t"]),
-                          "n": int(r["n"]), "bound": float(r["bound"]), "gap": float(r["gap"]),
-                          "converged": bool(r["converged"]), "greedy": float(r.get("greedy", np.nan))}
-                         for r in candidate_set["times"]]
+    for i, (entry, group) in enumerate(zip(entries, stems, strict=True)):
+        for stem in group:
+            key = tuple(trials.loc[stem])
+            head = {"stem": stem, "entry": i, **dict(zip(KEYS, key, strict=True)), "setting": labels[i][key]}
+            rows += [{**head, "candidates": s["candidates"], "t": float(r["t"]), "n": int(r["n"]),
+                      "bound": float(r["bound"]), "gap": float(r["gap"]), "converged": bool(r["converged"]),
+                      "greedy": float(r.get("greedy", np.nan))}
+                     for s in entry.get("sets", []) for r in s["times"]]
     return pd.DataFrame(rows, columns=columns)
 
 
+def table(trials: pd.DataFrame) -> pd.DataFrame:
+    """The bound per (KEYS, setting, candidate set, t) of :func:`per_trial`'s rows: bound and greedy the mean over
+    its entries (one entry, or one per trial for a random prior), gap the largest, converged all; ``entries``
+    counts them."""
+    columns = [*KEYS, "setting", "candidates", "t", "n", "bound", "gap", "converged", "greedy", "entries"]
+    if trials.empty:
+        return pd.DataFrame(columns=columns)
+    one = trials.drop_duplicates(["entry", *KEYS, "candidates", "t"])
+    out = one.groupby([*KEYS, "setting", "candidates", "t"], sort=True, dropna=False).agg(
+        n=("n", "first"), bound=("bound", "mean"), gap=("gap", "max"), converged=("converged", "all"),
+        greedy=("greedy", "mean"), entries=("entry", "nunique")).reset_index()
+    return out.reindex(columns=columns)
+
+
+def _name(row) -> str:
+    """A bound's name in summary.csv's config and the legend: the candidate set, its setting, and how many
+    per-trial bounds its value is the mean of."""
+    mean = f"mean of {row['entries']} trials' bounds" if row["entries"] > 1 else ""
+    detail = "; ".join(x for x in (row["setting"], mean) if x)
+    return f"{row['candidates']} [{detail}]" if detail else row["candidates"]
+
+
 def summary_rows(bounds: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
-    """Rows of summary.csv (``columns``) with planner ``bound``: config = the candidate set, metric trace, stat
-    value, mean = the bound, n = 0 (computed, not trials: the folder's trial count, which ``ipp docs-results``
-    checks against its trial files, stays the sum of n)."""
+    """Rows of summary.csv (``columns``) from :func:`table`: planner ``bound``, config = :func:`_name`, metric
+    trace, stat value, mean = the bound, n = 0 (computed, not trials: the folder's trial count, which ``ipp
+    docs-results`` checks against its trial files, stays the sum of n)."""
     if bounds.empty:
         return pd.DataFrame(columns=columns)
-    rows = bounds.assign(planner=PLANNER, config=bounds["candidates"], baseline="", baseline_config="",
+    rows = bounds.assign(planner=PLANNER, config=bounds.apply(_name, axis=1), baseline="", baseline_config="",
                          metric="trace", stat="value", mean=bounds["bound"], n=0, half=np.nan, std=np.nan)
     return rows.reindex(columns=columns)
 
 
-def ratios(bounds: pd.DataFrame, records: pd.DataFrame, times: Iterable[float]) -> pd.DataFrame:
-    """Each planner group's mean Tr(P) at t over its trials, divided by the bound at t: GROUP + candidates, t,
-    trace, bound, ratio, greedy (times where the folder has a bound only)."""
+def ratios(trials: pd.DataFrame, records: pd.DataFrame, times: Iterable[float]) -> pd.DataFrame:
+    """Each planner group's Tr(P) at t against its own trials' bounds (:func:`per_trial`): GROUP + candidates, t,
+    trace (the group's mean), bound (the mean of its trials' bounds), ratio (the mean over its trials of Tr(P) /
+    that trial's bound), greedy; times where the folder has a bound only. A group whose trials hold bounds of
+    several settings is refused (its trials share every setting but the seed and trial, so it would be a bug)."""
     columns = [*GROUP, "candidates", "t", "trace", "bound", "ratio", "greedy"]
-    if bounds.empty:
+    if trials.empty:
         return pd.DataFrame(columns=columns)
-    values = stats.trial_values(records, [t for t in times if t in set(bounds["t"])], ["trace"])
-    values = values[values["stat"] == "value"]
-    per_t = values.groupby([*GROUP, "t"], sort=True, dropna=False)["value"].mean().rename("trace").reset_index()
-    merged = per_t.merge(bounds[[*KEYS, "candidates", "t", "bound", "greedy"]], on=[*KEYS, "t"])
-    return merged.assign(ratio=merged["trace"] / merged["bound"]).reindex(columns=columns)
+    values = stats.trial_values(records, [t for t in times if t in set(trials["t"])], ["trace"])
+    values = values[values["stat"] == "value"][[*GROUP, "stem", "t", "value"]]
+    merged = values.merge(trials[["stem", "setting", "candidates", "t", "bound", "greedy"]], on=["stem", "t"])
+    spans = merged.groupby(GROUP, sort=True, dropna=False)["setting"].nunique()
+    if (spans > 1).any():
+        raise ValueError(f"bound: the trials of group {spans[spans > 1].index[0]} hold bounds of "
+                         f"{int(spans.max())} settings, expected one")
+    merged = merged.assign(ratio=merged["value"] / merged["bound"])
+    out = merged.groupby([*GROUP, "candidates", "t"], sort=True, dropna=False).agg(
+        trace=("value", "mean"), bound=("bound", "mean"), ratio=("ratio", "mean"), greedy=("greedy", "mean"))
+    return out.reset_index().reindex(columns=columns)
 
 
 def markdown(ratio_table: pd.DataFrame) -> str:
@@ -83,7 +139,9 @@ def markdown(ratio_table: pd.DataFrame) -> str:
              f"Bound: certified lower bound on Tr(P) after the n images the clock allows by t, from S (ipp bound); "
              f"{CAVEAT}. Greedy: Tr(P) of the greedy n images from S ignoring travel (achievable, not a bound): "
              "the relaxation's optimum lies between the bound and it, so a large Tr(P) / bound with Tr(P) near "
-             "greedy is the relaxation's looseness, not the planner's.", "",
+             "greedy is the relaxation's looseness, not the planner's. Each trial is divided by its own bound "
+             "(a random prior's differs per trial): the ratio is the mean over the group's trials, the bound "
+             "their bounds' mean.", "",
              "| experiment | scene | field | prior | planner | S | t [s] | mean Tr(P) | bound | Tr(P) / bound "
              "| greedy from S |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -95,16 +153,18 @@ def markdown(ratio_table: pd.DataFrame) -> str:
 
 
 def draw(fig, bounds: pd.DataFrame, key: dict) -> None:
-    """Dashed line of the bound (points at its times) in the Tr(P) panel (the first axis) of a Fig. 4 figure
-    whose group ``key`` (experiment, scene, field, prior) has one."""
+    """Dashed line of each bound (:func:`table`; points at its times) in the Tr(P) panel (the first axis) of a
+    Fig. 4 figure whose group ``key`` (experiment, scene, field, prior) has one: one line per candidate set and
+    setting."""
     if bounds.empty:
         return
     mask = np.logical_and.reduce([bounds[c] == key[c] for c in KEYS if c in key])
     ax = fig.axes[0]
-    for k, (name, part) in enumerate(bounds[mask].groupby("candidates", sort=True)):
+    for k, ((name, setting), part) in enumerate(bounds[mask].groupby(["candidates", "setting"], sort=True)):
         part = part.sort_values("t")
+        label = f"bound, S = {name.split(' (')[0]}" + (f" [{setting}]" if setting else "")
         ax.plot(part["t"], part["bound"], linestyle="--", marker="o", markersize=2, linewidth=0.8,
-                color=("black", "dimgray", "gray")[k % 3], label=f"bound, S = {name.split(' (')[0]}")
+                color=("black", "dimgray", "gray")[k % 3], label=label)
     if mask.any():
         ax.legend(handles=[h for h in ax.get_lines() if h.get_label().startswith("bound")], fontsize=4,
                   loc="upper right", frameon=False, title="relative to S (can be > Tr(P))", title_fontsize=4)

@@ -403,7 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(line)
     print(footer(table, undefined))
     # Tr(P) / bound where `ipp bound` wrote RESULTS_DIR/_figures/bound.json: a ratio shown, not a verdict
-    ratio = bound.markdown(bound.ratios(bound.table(bound.read(args.results_dir), records), records, args.times))
+    ratio = bound.markdown(bound.ratios(bound.per_trial(bound.read(args.results_dir), records), records, args.times))
     if ratio:
         print(ratio, end="")
     if args.json is not None:

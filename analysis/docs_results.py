@@ -42,12 +42,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import arms, claims, cli, load, stats
+from . import arms, bound, claims, cli, load, stats
 from .docs_dispatch import section as twin_section
 from .docs_dispatch import twins
 from .docs_index import FIG4_EXPERIMENT, GENERATED, RUNS_END, RUNS_START, index_page, runs_table, tokens
 from .docs_provenance import mixing_warnings, provenance_lines, run_line
-from .numbers import format_mean_ci, markdown_table
+from .numbers import format_mean_ci, format_number, markdown_table
 from .tables import _column, _fallback_cell  # one home for the summary's column labels and fallback cells
 
 FIGURES = "_figures"
@@ -73,6 +73,7 @@ class Folder:
     figures: list[Path]
     failed: list[dict] = field(default_factory=list)
     unreadable: list[str] = field(default_factory=list)
+    ratios: pd.DataFrame | None = None  # _figures/bound_ratios.csv (ipp bound, then ipp figures), if any
 
 
 def result_folders(root: Path) -> list[Path]:
@@ -138,8 +139,13 @@ def read_folder(path: Path, name: str) -> Folder:
                         f"{len(metas)} readable trial files: run `ipp figures {path}` again")
     with open(figures / "claims.json") as handle:
         claimed = json.load(handle)
+    ratios = None
+    if (figures / bound.RATIOS_FILE).exists():
+        _fresh(figures / bound.RATIOS_FILE, trials, f"ipp figures {path}")
+        ratios = pd.read_csv(figures / bound.RATIOS_FILE, keep_default_na=False, na_values=[""],
+                             dtype={"config": str}).fillna({"config": ""})
     return Folder(path, name, metas, summary, claimed, sorted(figures.glob("*.png")), load.failed_trials(path),
-                  unreadable)
+                  unreadable, ratios)
 
 
 # -- tables -------------------------------------------------------------------------------------------------------
@@ -214,6 +220,23 @@ def claims_lines(claimed: list[dict]) -> list[str]:
     return [*text, "", claims.footer(table)]
 
 
+def bound_lines(folder: Folder) -> list[str]:
+    """The bound's section (``ipp bound``): each planner group's Tr(P) / bound from bound_ratios.csv, with the
+    caveat that the bound is relative to its candidate set; [] without one."""
+    if folder.ratios is None or folder.ratios.empty:
+        return []
+    rows = [[r["prior"], r["planner"] + (f" [{r['config']}]" if r["config"] else ""), r["candidates"],
+             format_number(r["t"]), format_number(r["trace"]), format_number(r["bound"]), f"{r['ratio']:.3g}",
+             format_number(r["greedy"])] for _, r in folder.ratios.iterrows()]
+    return ["", "## Tr(P) / bound", "", f"The certified lower bound on Tr(P) after the n images the clock allows by "
+            f"t, from the candidate set S (`ipp bound`; the summary's rows with planner `bound`), {bound.CAVEAT}. "
+            "Tr(P) / bound is the mean over a group's trials of each trial's Tr(P) over its own bound; greedy from "
+            f"S is achievable (not a bound). From `{folder.name}/{FIGURES}/{bound.RATIOS_FILE}`: a ratio shown, not "
+            "a verdict.", "",
+            *markdown_table(["prior", "planner", "S", "t [s]", "mean Tr(P)", "bound", "Tr(P) / bound",
+                             "greedy from S"], rows)]
+
+
 # -- figures, pages, index ----------------------------------------------------------------------------------------
 
 
@@ -270,6 +293,7 @@ def page(folder: Folder, others: Sequence[Folder] = ()) -> tuple[str, dict[str, 
         if diff.any():
             text += ["", *summary_block(part[diff], ["field", "prior", "planner", "config", "baseline",
                                                      "baseline_config"], diff=True)]
+    text += bound_lines(folder)
     for twin in others:
         text += twin_section(folder, twin)
     figures = {}

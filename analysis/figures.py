@@ -356,15 +356,23 @@ def write_summary(summary: pd.DataFrame, out_dir: Path, notes: Sequence[str] = (
 def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], level: float,
                  bounds: pd.DataFrame | None = None) -> list[Path]:
     """claims.md beside summary.md: `analysis.claims.markdown` of the claims the records can test, after the
-    records' :func:`analysis.load.notes` (and, with ``bounds``, each planner's Tr(P) / bound:
-    :func:`analysis.bound.markdown`); and claims.json, the same table as ``ipp claims --json`` writes it
-    (what ``ipp docs-results`` reads, so that a recipe's figures folder is all it needs)."""
+    records' :func:`analysis.load.notes` (and, with ``bounds`` (:func:`analysis.bound.per_trial`), each
+    planner's Tr(P) / bound: :func:`analysis.bound.markdown`, and the same as bound_ratios.csv); and claims.json,
+    the same table as ``ipp claims --json`` writes it (what ``ipp docs-results`` reads, so that a recipe's figures
+    folder is all it needs)."""
     table, undefined = claims.evaluate(records, times, level)
     md, js = out_dir / "claims.md", out_dir / "claims.json"
-    ratio = bound.markdown(bound.ratios(bounds, records, times)) if bounds is not None else ""
-    md.write_text(claims.markdown(table, undefined, load.notes(records)) + ratio)
+    ratios = bound.ratios(bounds if bounds is not None else pd.DataFrame(), records, times)
+    md.write_text(claims.markdown(table, undefined, load.notes(records)) + bound.markdown(ratios))
     js.write_text(json.dumps(claims.to_json(table), indent=1) + "\n")
-    return [md, js]
+    written = [md, js]
+    ratio_csv = out_dir / bound.RATIOS_FILE  # what `ipp docs-results` shows of the bound; none without bound.json
+    if not ratios.empty:
+        ratios.to_csv(ratio_csv, index=False)
+        written.append(ratio_csv)
+    elif ratio_csv.exists():
+        ratio_csv.unlink()  # a bound.json removed since: the old ratios would outlive it
+    return written
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -402,7 +410,8 @@ def run(args: argparse.Namespace) -> list[Path]:
     if failed:
         print(f"note: {len(failed)} failed trial(s) in _failed/ are not in the figures")
     bands = stats.band(stats.resample(records, args.step), level=args.level)
-    bounds = bound.table(bound.read(args.results_dir, out), records)  # empty without bound.json (ipp bound)
+    trial_bounds = bound.per_trial(bound.read(args.results_dir, out), records)  # empty without bound.json
+    bounds = bound.table(trial_bounds)
     written: list[Path] = []
     for by in ("planner", "prior"):
         for name, fig, notes in curve_figures(bands, records, by, bounds):
@@ -415,7 +424,7 @@ def run(args: argparse.Namespace) -> list[Path]:
     paths, text = write_summary(summary, out, load.notes(records))
     written += paths
     print(text)
-    written += write_claims(records, out, args.times, args.level, bounds)
+    written += write_claims(records, out, args.times, args.level, trial_bounds)
     if not args.no_3d:
         written += _write_3d(args.results_dir, records, out)
     return written

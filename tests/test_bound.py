@@ -247,6 +247,13 @@ def test_figures_show_the_bound_and_the_ratio(bounded):
     ipp_trace = values[(values["planner"] == "ipp") & (values["stat"] == "value")]["value"].mean()
     ratio = ipp_trace / library["times"][1]["bound"]
     assert f"| {ratio:.3f} | {library['times'][1]['greedy']:.4g} |" in claims_md
+    ratios = pd.read_csv(bounded / "_figures" / "bound_ratios.csv", keep_default_na=False)
+    row = ratios[(ratios["planner"] == "ipp") & (ratios["t"] == 10.0) & (ratios["candidates"] == library["candidates"])]
+    assert float(row["ratio"].iloc[0]) == pytest.approx(ratio, rel=1e-12)
+    from analysis import docs_results
+
+    text, _ = docs_results.page(docs_results.read_folder(bounded, "bounded"))
+    assert "## Tr(P) / bound" in text and "can fall below 1" in text and f"| {ratio:.3g} |" in text
 
 
 @pytest.mark.slow  # the tiny sweep (cold, shared) and two figure runs: ~1-2 min on a loaded machine
@@ -263,6 +270,7 @@ def test_figures_without_bound_json_are_unchanged(bounded, tmp_path):
     summary = pd.read_csv(plain / "_figures" / "summary.csv")
     assert "bound" not in set(summary["planner"])
     assert "Tr(P) / bound" not in (plain / "_figures" / "claims.md").read_text()
+    assert not (plain / "_figures" / "bound_ratios.csv").exists()
 
 
 def test_trials_grouped_by_the_bound_settings_and_a_random_prior_per_trial(tmp_path):
@@ -282,3 +290,73 @@ def test_trials_grouped_by_the_bound_settings_and_a_random_prior_per_trial(tmp_p
     assert groups == [["t0", "t1"], ["t2"], ["t3", "t4"]]  # mGP: one prior for every trial; SPD: one per trial
     with pytest.raises(ValueError, match="no trial Parquet files"):
         bound.trial_configs(tmp_path / "empty")
+
+
+def _records_and_bounds():
+    """Hand-made records of one folder: ipp and random under prior=mgp with sensor.max_range 12 and 16 (two
+    bound-relevant configurations under one prior), and under prior=spd (one bound per trial); and its
+    bound.json with one entry per configuration (mgp) and per trial (spd), each listing its stems."""
+    import pandas as pd
+
+    rows, entries = [], []
+    for prior, ranges, trials in (("mgp", (12, 16), (0, 1)), ("spd", (12,), (0, 1, 2))):
+        for max_range in ranges:
+            per_trial = prior == "spd"
+            for trial in trials:
+                for planner in ("ipp", "random"):
+                    stem = f"{prior}_{planner}_r{max_range}_t{trial}"
+                    trace = 100.0 + 10 * trial + (5 if planner == "random" else 0) + max_range
+                    rows += [{"experiment": "e", "scene": "tank", "field": "sin", "prior": prior, "planner": planner,
+                              "config": f"sensor.max_range={max_range}" if prior == "mgp" else "", "seed": 0,
+                              "trial": trial, "stem": stem, "t": t, "trace": trace - t / 10, "budget": 10.0}
+                             for t in (0.0, 5.0, 10.0)]
+                    settings = {"prior": prior, "sensor": {"max_range": max_range},
+                                **({"trial": trial} if per_trial else {})}
+                    match = [e for e in entries if e["settings"] == settings]
+                    entry = match[0] if match else None
+                    if entry is None:
+                        value = 50.0 + max_range + (7 * trial if per_trial else 0)
+                        entry = {"settings": settings, "stems": [], "sets": [{"candidates": "library (9 poses)",
+                                 "times": [{"t": 10.0, "n": 3, "bound": value, "gap": 0.1, "converged": True,
+                                            "greedy": value + 20}]}]}
+                        entries.append(entry)
+                    entry["stems"].append(stem)
+    return pd.DataFrame(rows), {"groups": entries}
+
+
+def test_bound_joined_per_trial_never_pooled_across_configurations():
+    """Each trial is divided by the bound of the bound.json entry that lists its stem (issue 28's join): two
+    max_range configurations under one prior keep their own bounds, and prior=spd's per-trial bounds give the
+    mean of per-trial ratios; checked against a naive loop over the trials."""
+    from analysis import bound as analysis_bound
+
+    records, data = _records_and_bounds()
+    trials = analysis_bound.per_trial(data, records)
+    assert len(trials) == records["stem"].nunique()
+    lookup = {s: e["sets"][0]["times"][0]["bound"] for e in data["groups"] for s in e["stems"]}
+    at_10 = records[records["t"] == 10.0].set_index("stem")
+    ratios = analysis_bound.ratios(trials, records, [10.0])
+    assert len(ratios) == 6  # (mgp r12, mgp r16, spd) × (ipp, random)
+    for _, row in ratios.iterrows():
+        stems = at_10[(at_10["prior"] == row["prior"]) & (at_10["planner"] == row["planner"])
+                      & (at_10["config"] == row["config"])].index
+        naive = sum(at_10.loc[s, "trace"] / lookup[s] for s in stems) / len(stems)
+        assert row["ratio"] == pytest.approx(naive, rel=1e-12)
+        assert row["bound"] == pytest.approx(sum(lookup[s] for s in stems) / len(stems), rel=1e-12)
+    table = analysis_bound.table(trials)
+    mgp = table[table["prior"] == "mgp"].set_index("setting")["bound"].to_dict()
+    assert mgp == {"sensor.max_range=12": 62.0, "sensor.max_range=16": 66.0}  # one line each, not pooled
+    (spd,) = table[table["prior"] == "spd"].itertuples()
+    assert spd.entries == 3 and spd.bound == pytest.approx((62.0 + 69.0 + 76.0) / 3, rel=1e-12)
+    names = set(analysis_bound.summary_rows(table, ["planner", "config", "mean"])["config"])
+    assert names == {"library (9 poses) [sensor.max_range=12]", "library (9 poses) [sensor.max_range=16]",
+                     "library (9 poses) [mean of 3 trials' bounds]"}
+
+
+def test_a_group_spanning_two_bound_settings_is_refused():
+    from analysis import bound as analysis_bound
+
+    records, data = _records_and_bounds()
+    records.loc[records["prior"] == "mgp", "config"] = ""  # as if the two configurations were one group
+    with pytest.raises(ValueError, match="hold bounds of 2 settings, expected one"):
+        analysis_bound.ratios(analysis_bound.per_trial(data, records), records, [10.0])
