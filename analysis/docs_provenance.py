@@ -57,6 +57,21 @@ def sweep_span(metas: Sequence[dict]) -> float | None:
     return (max(start + timedelta(seconds=wall) for start, wall in spans) - first).total_seconds()
 
 
+def machine_load(metas: Sequence[dict]) -> str:
+    """``1-min load average at the trials' starts and ends: median 2.1, max 9.6 (2 CPUs)``: how shared the
+    machine was while the wall times were measured (``load``, :func:`ipp.provenance.machine_load`)."""
+    values = [float(ends[0]) for meta in metas for ends in ((meta.get("load") or {}).get(k) for k in ("start", "end"))
+              if isinstance(ends, list) and ends]
+    if not values:
+        return "not recorded"
+    cpus = sorted({(meta.get("machine") or {}).get("cpus") for meta in metas} - {None})
+    where = f" ({'/'.join(map(str, cpus))} CPUs)" if cpus else ""
+    recorded = sum(bool((meta.get("load") or {}).get("start")) for meta in metas)
+    some = "" if recorded == len(metas) else f"; {recorded} of {len(metas)} trials record it"
+    return (f"1-min load average at the trials' starts and ends: median {format_number(statistics.median(values))}, "
+            f"max {format_number(max(values))}{where}{some}")
+
+
 def _machine(machine: dict | None) -> str:
     if not machine:
         return "not recorded"
@@ -137,6 +152,7 @@ def provenance_lines(metas: Sequence[dict]) -> list[str]:
             "source)",
             f"- **Machine**: {_counted([_machine(meta.get('machine')) for meta in metas])}",
             f"- **Wall time**: {wall_times(metas)}",
+            f"- **Machine load**: {machine_load(metas)}",
             f"- **Numeric environment**: {_counted(numeric)}",
             f"- **Cache**: {cache_state(metas)}",
             "- **Packages**: " + ", ".join(f"{name} {_counted(found)}" for name, found in sorted(packages.items()))]

@@ -222,6 +222,7 @@ class SurfaceEnv(gymnasium.Env):
 
         from ipp.cache import cache_lookups, one_off_seconds
         from ipp.config import config_hash, trial_stem
+        from ipp.provenance import machine_load
         from ipp.trial import build_truth_and_prior, trial_streams
 
         super().reset(seed=seed)
@@ -253,7 +254,7 @@ class SurfaceEnv(gymnasium.Env):
         planner.channel = self._channel = _Channel()
         self._episode = {"cfg": cfg, "digest": digest, "target": target, "truth": truth, "prior": prior,
                          "planner": planner, "started": started, "started_utc": started_utc, "lookups": lookups,
-                         "one_off": one_off, "unreachable": 0}
+                         "one_off": one_off, "unreachable": 0, "load_start": machine_load()}
         self._thread = threading.Thread(target=_fly, daemon=True, name=f"ipp.gym trial {self._trial}",
                                         args=(self._channel, cfg, self.world, planner, prior, truth, streams,
                                               self.trace_kind))
@@ -367,7 +368,8 @@ class SurfaceEnv(gymnasium.Env):
         e = self._episode
         choices = {group: str(e["cfg"].hydra.runtime.choices[group]) for group in CHOICES}
         record_trial(e["cfg"], e["target"], e["digest"], code_version(), self.scene, e["truth"], e["prior"],
-                     e["planner"], result, e["started"], e["started_utc"], e["lookups"], e["one_off"], choices)
+                     e["planner"], result, e["started"], e["started_utc"], e["lookups"], e["one_off"], choices,
+                     load_start=e["load_start"])
 
 
 if ENV_ID not in gymnasium.registry:

@@ -168,6 +168,17 @@ def cache_use(lookups_before: dict[str, dict[str, int]], one_off_before: float) 
             "one_off_s": one_off_seconds() - one_off_before}
 
 
+def machine_load() -> list[float] | None:
+    """The machine's 1-, 5- and 15-minute load averages (``os.getloadavg``, to 0.01), or None where the OS keeps
+    none: a trial records them at its start and end, so a page can say its wall times were shared."""
+    if not hasattr(os, "getloadavg"):  # Windows
+        return None
+    try:
+        return [round(value, 2) for value in os.getloadavg()]
+    except OSError:  # "load average unobtainable"
+        return None
+
+
 def provenance(version: str) -> dict:
     """A trial's provenance metadata: ``code_version`` (``version``, :func:`code_version` as the trial read it
     before running), ``git_sha``, ``plugin_versions``, ``versions``, the numeric environment now, the

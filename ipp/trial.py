@@ -38,7 +38,7 @@ from ipp.config import (
 )
 from ipp.frames import frame_cap
 from ipp.map import build_prior
-from ipp.provenance import cache_use, code_version, provenance
+from ipp.provenance import cache_use, code_version, machine_load, provenance
 
 STREAMS = ("field", "prior", "noise", "planner")
 """Named random streams of a trial, spawned from SeedSequence([seed, trial]): every planner and prior sees
@@ -153,10 +153,12 @@ def build_truth_and_prior(cfg: DictConfig, scene, streams: dict[str, np.random.G
 
 
 def record_trial(cfg: DictConfig, target: Path, digest: str, version: str, scene, truth: np.ndarray, prior, planner,
-                 result, started: float, started_utc: str, lookups, one_off, choices: dict | None = None) -> int:
+                 result, started: float, started_utc: str, lookups, one_off, choices: dict | None = None,
+                 load_start: list[float] | None = None) -> int:
     """Write a flown trial's records (:mod:`ipp.records`) at ``target`` (its ``_aux/`` files first, the trial file
     last) with the metadata every trial carries; returns its fallbacks. ``choices`` (group → option) replaces the
-    labels :func:`ipp.config.labels` reads from Hydra's running job (:mod:`ipp.gym`'s episodes run outside one)."""
+    labels :func:`ipp.config.labels` reads from Hydra's running job (:mod:`ipp.gym`'s episodes run outside one);
+    ``load_start``: :func:`ipp.provenance.machine_load` when the trial began (recorded beside the one at its end)."""
     results_dir, stem = target.parent, target.name[:-len(".parquet")]
     health = result.final_map.health()  # the backend's own check (ipp.map)
     if not health["covariance_ok"]:
@@ -175,7 +177,8 @@ def record_trial(cfg: DictConfig, target: Path, digest: str, version: str, scene
             "status": "ok", "budget": float(cfg.budget),
             "unobservable_facets": getattr(planner, "unobservable", None), "planner_notes": result.planner_notes,
             "fallbacks": fallbacks, **health, **getattr(result, "meta", {}),  # ipp.fleet: starts, learned
-            "started_utc": started_utc, "wall_s": time.perf_counter() - started}
+            "started_utc": started_utc, "wall_s": time.perf_counter() - started,
+            "load": {"start": load_start, "end": machine_load()}}
     _write_aux(results_dir, stem, scene, truth, result,
                frame_cap(cfg.records.frames, cfg.records.frames_mb, scene.n_facets))
     records.write_table(target, table, meta)  # last: its presence means the trial is complete
@@ -216,7 +219,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
             return kept
         if not cfg.get("rerun_stale", False):
             return kept._replace(status="stale")
-    started, lookups, one_off = time.perf_counter(), cache_lookups(), one_off_seconds()
+    started, lookups, one_off, load_start = time.perf_counter(), cache_lookups(), one_off_seconds(), machine_load()
     started_utc = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")  # a sweep: first start to last end
     try:
         streams = trial_streams(cfg.seed, cfg.trial, fixed_field=cfg.field.fixed)
@@ -227,7 +230,7 @@ def run_trial(cfg: DictConfig) -> Outcome:
         result = fly(cfg, world, planner, prior, truth, streams, trace=mission_settings(cfg)[1])  # ipp.fleet
         kill_point("trial", stem)
         fallbacks = record_trial(cfg, target, digest, version, scene, truth, prior, planner, result, started,
-                                 started_utc, lookups, one_off)
+                                 started_utc, lookups, one_off, load_start=load_start)
         failure.unlink(missing_ok=True)
         return Outcome("ok" if existing is None else "rerun", fallbacks)
     except Exception as error:  # the sweep goes on; the trial is retried on the next run

@@ -48,7 +48,7 @@ SWEEP = ("experiment=smoke", "planner=coverage,nearest", "trials=3")
 PLUGINS = ROOT / "examples" / "custom_planner"
 TRIALS = 6
 WALL_COLUMNS = ("plan_s", "learn_s")  # seconds the planner / the learner took: wall times
-WALL_META = ("wall_s", "started_utc", "command", "job_overrides", "cache")
+WALL_META = ("wall_s", "started_utc", "command", "job_overrides", "cache", "load")
 """Metadata of the run, not of the result: the reference ran uninterrupted from one command into a cold cache, the
 resumed run from two commands into a warm one (ipp.trial records them, unhashed)."""
 DIGEST = b"ipp_sha256"

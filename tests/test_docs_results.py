@@ -11,6 +11,7 @@ import json
 import math
 import os
 import shutil
+import statistics
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
@@ -149,6 +150,8 @@ def test_provenance_is_the_trials_metadata(sweep):
     minutes = f" ({format_number(total / 60)} min)" if total >= 60 else ""
     assert f"{format_number(total)} s{minutes} in 2 trials" in made
     assert "cold in 2 of 2 trials" in made  # the tiny sweep's cache folder starts empty
+    loads = [float(m["load"][k][0]) for m in metas for k in ("start", "end")]  # ipp.trial: os.getloadavg()
+    assert f"median {format_number(statistics.median(loads))}, max {format_number(max(loads))}" in made
     assert f"- **Failed**: `{FAILED}`: {FAILURE['error']}" in made and "1 failed" in made
     assert "```{warning}" not in page  # one numeric environment, one set of packages
 
@@ -323,6 +326,11 @@ def test_provenance_by_hand():
     assert len(warned) == 2 and "2 numeric environments: `a` (2 trials); `b` (1 trial)" in warned[0]
     assert "2 versions of numpy: 2.0 (2 trials); 2.1 (1 trial)" in warned[1]
     assert docs_provenance.mixing_warnings(metas[:2]) == []
+    assert docs_provenance.machine_load(metas) == "not recorded"
+    loaded = [{**meta, "load": {"start": [s, 1.0, 1.0], "end": [e, 1.0, 1.0]}, "machine": {"cpus": 2}}
+              for meta, (s, e) in zip(metas[:2], [(0.5, 9.6), (2.0, 3.0)], strict=True)]
+    assert docs_provenance.machine_load([*loaded, metas[2]]) == (
+        "1-min load average at the trials' starts and ends: median 2.50, max 9.60 (2 CPUs); 2 of 3 trials record it")
     assert docs_provenance.run_line(metas[1:], "x") == (
         "Run: the 2 trials of `x` at commit `unknown` on a machine not recorded; wall time 120 s (2.00 min) in 2 "
         "trials (median 60.0 s (1.00 min)); the sweep's span 140 s (2.33 min), from 2026-01-01 12:00 UTC; cache warm "

@@ -212,6 +212,7 @@ def test_an_episodes_trial_file_has_a_trials_metadata_and_claims_pair_it(tmp_pat
     (other,) = [p for p in results.glob("*.parquet") if p != info["file"]]
     mine, theirs = records.read_metadata(info["file"]), records.read_metadata(other)
     assert set(mine) == set(theirs) and mine["config"]["planner"]["_target_"] == "ipp.gym.EnvPlanner"
+    assert all(len(meta["load"][k]) == 3 for meta in (mine, theirs) for k in ("start", "end"))  # os.getloadavg
     assert mine["fallbacks"] == len(mine["planner_notes"]) and records.is_complete(info["file"])
     assert set(pd.read_parquet(info["file"])["planner"]) == {"gym-greedy"}
     rival = gymnasium.make("ipp/Surface-v0", budget=BUDGET, overrides=COARSE, policy="random", results_dir=results)

@@ -131,8 +131,9 @@ def test_smoke_sweep_writes_one_tidy_parquet_file_per_trial(smoke):
     meta = read_metadata(files[0])
     for key in ("config", "config_hash", "code_version", "git_sha", "versions", "prior_min_eigenvalue",
                 "prior_correction", "status", "wall_s", "final_min_eigenvalue", "final_symmetry_error", "fallbacks",
-                "numeric_env", "numeric_env_id", "not_settings"):  # the last three: tests/test_provenance.py
+                "numeric_env", "numeric_env_id", "not_settings", "load"):  # numeric_env..: tests/test_provenance.py
         assert key in meta
+    assert all(len(meta["load"][k]) == 3 and min(meta["load"][k]) >= 0 for k in ("start", "end"))  # os.getloadavg
     assert len(meta["code_version"]) == 64 and isinstance(meta["fallbacks"], int)
     assert len({read_metadata(f)["code_version"] for f in files}) == 1  # one sweep, one code version
     assert meta["status"] == "ok" and meta["covariance_ok"] is True
