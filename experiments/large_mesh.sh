@@ -13,5 +13,6 @@ sweep scene=airliner scene.facets=100000 map=lowrank map.planning=proxy prior=lb
   trials=10 budget=120 experiment_name=large_mesh results_dir="$out" "${@:2}"
 swept=$(date +%s)
 ipp figures "$out" --out "$out/_figures" --times 30 60 120
+ipp claims "$out" --times 30 60 120 --json "$out/_figures/claims.json"  # what ipp docs-results reads
 echo "large_mesh: sweep $((swept - started)) s, figures $(( $(date +%s) - swept )) s, wall $(( $(date +%s) - started )) s"
 exit $status
