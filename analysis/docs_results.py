@@ -42,7 +42,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import arms, bound, claims, cli, load, stats
+from . import arms, bound, claims, cli, docs_bench, load, stats
 from .docs_dispatch import section as twin_section
 from .docs_dispatch import twins
 from .docs_index import FIG4_EXPERIMENT, GENERATED, RUNS_END, RUNS_START, index_page, runs_table, tokens
@@ -78,7 +78,8 @@ class Folder:
 
 def result_folders(root: Path) -> list[Path]:
     """Folders under ``root`` (``root`` included) that hold trial files directly, sorted; a result folder inside
-    another is refused (its trials would be counted twice)."""
+    another is refused (its trials would be counted twice). A root with neither trial files nor a benchmark file
+    (:func:`analysis.docs_bench.bench_folders`) is refused."""
     if not root.is_dir():
         raise DocsError(f"RESULTS_ROOT {root}: not a folder, expected a folder of result folders (ipp sweep's)")
     found = sorted({path.parent for path in load.trial_files(root)})
@@ -86,8 +87,9 @@ def result_folders(root: Path) -> list[Path]:
         outer = [other for other in found if other != inner and other in inner.parents]
         if outer:
             raise DocsError(f"{inner}: a result folder inside another ({outer[0]}), expected them side by side")
-    if not found:
-        raise DocsError(f"RESULTS_ROOT {root}: no trial files in it, expected the folder of an ipp sweep")
+    if not found and not docs_bench.bench_folders(root):
+        raise DocsError(f"RESULTS_ROOT {root}: no trial files in it, expected the folder of an ipp sweep (or of "
+                        "python -m ipp.bench)")
     return found
 
 
@@ -353,22 +355,33 @@ def headline_name(folders: Sequence[Folder], pages: dict[str, str], headline: st
     return headline
 
 
-def all_folders(roots: Sequence[Path]) -> list[Folder]:
-    """The result folders under every RESULTS_ROOT, read and checked (:func:`read_folder`); two of one page name are
-    refused."""
+def all_folders(roots: Sequence[Path]) -> tuple[list[Folder], list[docs_bench.Bench]]:
+    """The result folders and benchmark folders under every RESULTS_ROOT, read and checked (:func:`read_folder`,
+    :func:`analysis.docs_bench.read_bench`); two of one page name are refused."""
     named = [(path, page_name(path, root)) for root in roots for path in result_folders(root)]
-    names = Counter(name for _, name in named)
+    benched = [(path, page_name(path, root)) for root in roots for path in docs_bench.bench_folders(root)]
+    names = Counter(name for _, name in [*named, *benched])
     twice = sorted(name for name, count in names.items() if count > 1)
     if twice:
-        raise DocsError(f"page name {twice[0]} twice: {', '.join(str(p) for p, n in named if n == twice[0])}, "
-                        "expected one result folder per name (pass RESULTS_ROOTs whose folders differ by name)")
-    return [read_folder(path, name) for path, name in named]
+        paths = ", ".join(str(p) for p, n in [*named, *benched] if n == twice[0])
+        raise DocsError(f"page name {twice[0]} twice: {paths}, expected one result or benchmark folder per name "
+                        "(pass RESULTS_ROOTs whose folders differ by name)")
+    try:
+        benches = [docs_bench.read_bench(path, name) for path, name in benched]
+    except docs_bench.BenchError as error:
+        raise DocsError(str(error)) from None
+    return [read_folder(path, name) for path, name in named], benches
 
 
 def build(roots: Sequence[Path], out: Path, readme: Path | None, headline: str | None) -> dict[Path, bytes]:
     """Every file the command writes, ``{path: bytes}``, built and checked before any is written."""
-    folders = all_folders(roots)
-    files: dict[Path, bytes] = {out / "index.md": index_page(folders).encode()}
+    folders, benches = all_folders(roots)
+    files: dict[Path, bytes] = {out / "index.md": index_page(folders, benches).encode()}
+    for bench in benches:
+        try:
+            files[out / f"{bench.name}.md"] = docs_bench.bench_page(bench, GENERATED).encode()
+        except docs_bench.BenchError as error:
+            raise DocsError(str(error)) from None
     pages, twinned = {}, twins(folders)
     for folder in folders:
         text, figures = page(folder, twinned.get(folder.name, ()))
@@ -382,7 +395,7 @@ def build(roots: Sequence[Path], out: Path, readme: Path | None, headline: str |
         link = Path(os.path.relpath(out / f"{name}.md", readme.resolve().parent)).as_posix()
         pages_link = Path(os.path.relpath(out, readme.resolve().parent)).as_posix() + "/"
         files[readme] = readme_with(readme.read_text(), fig4_block(pages[name], name), link, str(readme),
-                                    runs_table(folders, pages_link)).encode()
+                                    runs_table(folders, pages_link, benches)).encode()
     return files
 
 

@@ -169,6 +169,16 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     assert stand_in["stages"]["geodesics"]["heat_per_source_s"] > 0
     assert scale["memory_fit"]["largest_stage"] in scale_stages.SCALE_STAGES
     assert "stand-in" in printed and "needs two sizes" in printed
+    from analysis import docs_bench  # its ipp docs-results page: how it was made, the tables re-printed from the file
+
+    page = docs_bench.bench_page(docs_bench.read_bench(out, "bench"), "% generated")
+    run = results["run"]
+    assert run["command"].startswith("python -m ipp.bench --full --out") and f"`{run['command']}`" in page
+    assert f"`{run['code_version']}`" in page and f"`{run['git_sha']}`" in page and run["wall_s"] > 0
+    assert len(run["load"]["start"]) == len(run["load"]["end"]) == 3 and "- **Machine load**: 1-min" in page
+    for section in ("## Benchmarks (ipp bench)", "## Scale curve (ipp bench --full)"):
+        block = page.split(section)[1].split("```text\n")[1].split("\n```")[0]
+        assert block and block in printed  # the very tables the run printed
 
     for size in (150,):  # the stand-in (and everything else) stayed in the removed temporary caches
         key = graph_stand_in._geodesic_key(cylinder_tank(facets=size))

@@ -410,3 +410,23 @@ def test_committed_readme_experiments_table_is_the_committed_index():
         "README's experiments table differs from docs/results/index.md's: run `ipp docs-results ROOT... --readme "
         "README.md`")
     assert list(_table(readme).experiment) == [title for title, _, _ in docs_index.EXPERIMENTS]
+
+
+def test_a_benchmark_folder_makes_a_page_and_fills_the_index_rows(tmp_path, capsys):
+    """A folder of ``python -m ipp.bench`` (its bench.json) is a page of ``ipp docs-results``; the experiments
+    table links it from the benchmark rows; a file without the run record is a one-line error, nothing written.
+    (The page's tables against a real run's printout: tests/test_bench.py::test_full_mode_writes_the_scale_curve.)"""
+    from analysis import docs_bench
+
+    bench = docs_bench.Bench(tmp_path, "bench", {"scale": {}, "run": {"git_sha": "abcdef1234567890", "wall_s": 120}})
+    rows = {r.split(" | ")[0].lstrip("| "): r for r in docs_index.runs_table([], "", [bench])[2:]}
+    assert "[bench](bench.md) (`abcdef123456`, 2.00 min)" in rows["Scale curve"]
+    assert rows["Benchmarks"].endswith("| not yet generated on this code |")
+    root = tmp_path / "root"
+    (root / "bench").mkdir(parents=True)
+    (root / "bench" / "bench.json").write_text(json.dumps({"scale": {}}))
+    out = tmp_path / "pages"
+    assert docs_results.main([str(root), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bench.json: no 'run' record" in err
+    assert not out.exists()

@@ -4,19 +4,36 @@
 from __future__ import annotations
 
 import argparse
+import datetime
 import platform
+import shlex
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
-from ipp.bench import one_blas_thread, write_json
+from ipp.bench import one_blas_thread
+from ipp.bench import write_json as write_file
 from ipp.bench.heat_errors import heat_errors, report_heat_errors
 from ipp.bench.offline import offline, report_offline
 from ipp.bench.quick import foundation, planning, report, sensing
 from ipp.bench.scale import scale
 from ipp.bench.scale_report import report_scale
 from ipp.bench.stages import SCALE_STAGES, SCENES, stage_main
+from ipp.provenance import code_version, machine_load, provenance
+
+RUN_KEY = "run"
+"""The key of how a benchmark file was made (:func:`run_record`), what ``ipp docs-results`` pages show."""
+
+
+def run_record(argv: list[str], started: float, started_utc: str, load_start: list[float] | None) -> dict:
+    """How the run was made: :func:`ipp.provenance.provenance` (commit, code version, packages, numeric
+    environment, machine), its command, start (UTC), wall time so far and the machine's load averages at its
+    start and now (the timings are only as quiet as the machine was)."""
+    return {**provenance(code_version()), "command": shlex.join(["python", "-m", "ipp.bench", *argv]),
+            "started_utc": started_utc, "wall_s": round(time.perf_counter() - started, 1),
+            "load": {"start": load_start, "end": machine_load()}}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -58,10 +75,16 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     if args.stage:
         return stage_main(args)
     path = args.out / "bench.json"
+    began = time.perf_counter(), datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), machine_load()
+
+    def write_json(where: Path, data: dict) -> None:  # every file this run writes says how it was made
+        write_file(where, {**data, RUN_KEY: run_record(argv, *began)})
+
     if args.geodesics:
         with one_blas_thread():
             errors = heat_errors()
