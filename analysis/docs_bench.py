@@ -1,7 +1,9 @@
-"""Benchmark pages of ``ipp docs-results``: a folder holding ``bench.json`` (``python -m ipp.bench --out DIR``,
-with ``--full`` its scale curve) becomes a page with how the run was made (the file's ``run`` record:
-:func:`ipp.bench.cli.run_record`) and the tables the benchmark printed, re-printed from the file by the same code
-(:func:`ipp.bench.quick.report`, :func:`ipp.bench.scale_report.report_scale`), so no timing is typed by hand.
+"""Benchmark pages of ``ipp docs-results``: a folder holding the files of ``python -m ipp.bench --out DIR``
+(``bench.json``, with ``--full`` its scale curve; ``offline.json``; ``geodesics.json``) becomes a page with how each
+run was made (the file's ``run`` record: :func:`ipp.bench.cli.run_record`) and the tables the benchmark printed,
+re-printed from the file by the same code (:func:`ipp.bench.quick.report`, :func:`ipp.bench.scale_report.report_scale`,
+:func:`ipp.bench.offline.report_offline`, :func:`ipp.bench.heat_errors.report_heat_errors`), so no timing is typed
+by hand.
 """
 
 from __future__ import annotations
@@ -14,8 +16,26 @@ from pathlib import Path
 
 from .docs_provenance import _code, _duration, _machine, machine_load
 
-FILE = "bench.json"
-RUN_KEY = "run"  # ipp.bench.cli.RUN_KEY (analysis reads the file, and imports ipp only to re-print it)
+RUN_KEY = "run"  # ipp.bench.cli.RUN_KEY (analysis reads the files, and imports ipp only to re-print them)
+
+
+def _sections():
+    """(file, keys it must hold, title, printer) of every table a benchmark page can show."""
+    from ipp.bench.heat_errors import report_heat_errors
+    from ipp.bench.offline import report_offline
+    from ipp.bench.quick import report
+    from ipp.bench.scale_report import report_scale
+
+    return (("bench.json", ("foundation", "sensing", "objective"), "Benchmarks (ipp bench)", report),
+            ("bench.json", ("scale",), "Scale curve (ipp bench --full)", lambda data: report_scale(data["scale"])),
+            ("offline.json", ("rows", "median"), "The global planner's whole-mission plan (ipp bench --offline)",
+             report_offline),
+            ("geodesics.json", ("meshes",), "Geodesic errors of the heat method (ipp bench --geodesics)",
+             report_heat_errors))
+
+
+FILES = ("bench.json", "offline.json", "geodesics.json")
+"""What ``python -m ipp.bench`` writes into its ``--out`` folder (plain, ``--offline``, ``--geodesics``)."""
 
 
 class BenchError(ValueError):
@@ -24,73 +44,80 @@ class BenchError(ValueError):
 
 @dataclass
 class Bench:
-    """One benchmark folder as its page sees it: the page ``name`` and the parsed ``bench.json``."""
+    """One benchmark folder as its page sees it: the page ``name`` and each benchmark file's parsed content."""
 
     path: Path
     name: str
-    data: dict
+    files: dict[str, dict]
 
     @property
-    def run(self) -> dict:
-        return self.data[RUN_KEY]
+    def tokens(self) -> set[str]:
+        """``bench.json:scale``, ...: what :data:`analysis.docs_index.EXPERIMENTS` recognises a benchmark by."""
+        return {f"{file}:{key}" for file, data in self.files.items() for key in data}
 
 
 def bench_folders(root: Path) -> list[Path]:
-    """Folders under ``root`` (``root`` included) that hold a ``bench.json``, sorted."""
-    return sorted({path.parent for path in root.rglob(FILE)}) if root.is_dir() else []
+    """Folders under ``root`` (``root`` included) that hold a benchmark file (:data:`FILES`), sorted."""
+    if not root.is_dir():
+        return []
+    return sorted({path.parent for file in FILES for path in root.rglob(file) if path.parent.name != "_figures"})
 
 
 def read_bench(path: Path, name: str) -> Bench:
-    """``path/bench.json``, checked: valid JSON with the run record every ``ipp bench`` run now writes."""
-    try:
-        data = json.loads((path / FILE).read_text())
-    except json.JSONDecodeError as error:
-        raise BenchError(f"{path / FILE}: not JSON ({error}), expected the file python -m ipp.bench wrote") from None
-    if not isinstance(data, dict) or not isinstance(data.get(RUN_KEY), dict):
-        raise BenchError(f"{path / FILE}: no '{RUN_KEY}' record (written before benchmarks recorded how they were "
-                         "made), expected a file of python -m ipp.bench at this code: run it again")
-    return Bench(path, name, data)
+    """The folder's benchmark files, checked: valid JSON with the run record every ``ipp bench`` run now writes."""
+    files = {}
+    for file in FILES:
+        if not (path / file).is_file():
+            continue
+        try:
+            data = json.loads((path / file).read_text())
+        except json.JSONDecodeError as error:
+            raise BenchError(f"{path / file}: not JSON ({error}), expected a file python -m ipp.bench wrote") from None
+        if not isinstance(data, dict) or not isinstance(data.get(RUN_KEY), dict):
+            raise BenchError(f"{path / file}: no '{RUN_KEY}' record (written before benchmarks recorded how they "
+                             "were made), expected a file of python -m ipp.bench at this code: run it again")
+        files[file] = data
+    return Bench(path, name, files)
 
 
-def printed(data: dict) -> dict[str, str]:
-    """The benchmark's tables as it printed them, by section: ``quick`` and/or ``scale``."""
-    from ipp.bench.quick import report
-    from ipp.bench.scale_report import report_scale
-
-    sections = {}
-    for section, keys, show in (("quick", ("foundation", "sensing", "objective"), report),
-                                ("scale", ("scale",), lambda d: report_scale(d["scale"]))):
-        if all(k in data for k in keys):
-            with contextlib.redirect_stdout(io.StringIO()) as out:
+def printed(bench: Bench) -> list[tuple[str, str, str]]:
+    """The benchmark's tables as it printed them: (file, title, text) per section its files hold."""
+    out = []
+    for file, keys, title, show in _sections():
+        data = bench.files.get(file)
+        if data is not None and all(k in data for k in keys):
+            with contextlib.redirect_stdout(io.StringIO()) as text:
                 show(data)
-            sections[section] = out.getvalue().rstrip("\n")
-    return sections
+            out.append((file, title, text.getvalue().rstrip("\n")))
+    return out
 
 
 def run_lines(run: dict) -> list[str]:
-    """The "How it was made" list of a benchmark page, from its run record."""
+    """The "How it was made" list of one benchmark file, from its run record."""
     packages = ", ".join(f"{name} {version}" for name, version in sorted((run.get("versions") or {}).items()))
+    wall = run.get("wall_s")
     return [f"- **Command**: {_code(run.get('command') or 'not recorded')}",
             f"- **Commit**: {_code(run.get('git_sha') or 'unknown')}",
             f"- **Code version**: {_code(run.get('code_version') or 'unrecorded')} (hash of the ipp package's source)",
             f"- **Machine**: {_machine(run.get('machine'))}",
-            f"- **Wall time**: {_duration(float(run['wall_s']))} from {run.get('started_utc', '?')} UTC"
-            if isinstance(run.get("wall_s"), int | float) else "- **Wall time**: not recorded",
+            f"- **Wall time**: {_duration(float(wall))} from {run.get('started_utc', '?')} UTC"
+            if isinstance(wall, int | float) else "- **Wall time**: not recorded",
             f"- **Machine load**: {machine_load([run])}",
             f"- **Numeric environment**: {_code(run.get('numeric_env_id') or 'unrecorded')}",
             f"- **Packages**: {packages or 'not recorded'}"]
 
 
 def bench_page(bench: Bench, generated: str) -> str:
-    """The page: how it was made, then each printed section in a text block."""
-    titles = {"quick": "Benchmarks (ipp bench)", "scale": "Scale curve (ipp bench --full)"}
-    sections = printed(bench.data)
+    """The page: per benchmark file how it was made, then each of its printed sections in a text block."""
+    sections = printed(bench)
     if not sections:
-        raise BenchError(f"{bench.path / FILE}: neither quick benchmarks nor a scale curve in it, expected the file "
-                         "of python -m ipp.bench [--full]")
+        raise BenchError(f"{bench.path}: no benchmark table in {', '.join(bench.files) or 'it'}, expected the files "
+                         "of python -m ipp.bench")
     text = [generated, "", f"# {bench.name}: benchmarks", "",
-            f"Generated from `{bench.name}/{FILE}` by `ipp docs-results`: the tables are re-printed from the file by "
-            "the code that printed them; regenerate, never edit.", "", "## How it was made", "", *run_lines(bench.run)]
-    for section, body in sections.items():
-        text += ["", f"## {titles[section]}", "", "```text", body, "```"]
+            f"Generated from the benchmark files of `{bench.name}` by `ipp docs-results`: the tables are re-printed "
+            "from the files by the code that printed them; regenerate, never edit."]
+    for file in bench.files:
+        text += ["", f"## {file}: how it was made", "", *run_lines(bench.files[file][RUN_KEY])]
+        for _, title, body in (s for s in sections if s[0] == file):
+            text += ["", f"### {title}", "", "```text", body, "```"]
     return "\n".join(text) + "\n"

@@ -30,9 +30,10 @@ EXPERIMENTS = (  # (title, command, tokens: a folder holds it when a trial's ove
     ("Low-rank map targets", "ipp bench lowrank", ()),
     ("Scale curve", "ipp bench --full --out RESULTS/bench", (f"{BENCH}:scale",)),
     ("Benchmarks", "ipp bench --out RESULTS/bench", (f"{BENCH}:foundation",)),
+    ("The global planner's plan time", "ipp bench --offline --out RESULTS/bench", ("offline.json:median",)),
 )
-"""Every experiment the README and docs name, with the command that makes its result folder (the last three write
-benchmark files: the benchmark pages of :mod:`analysis.docs_bench` hold the last two). ``experiments/paper.sh
+"""Every experiment the README and docs name, with the command that makes its result folder (the last four write
+benchmark files: the benchmark pages of :mod:`analysis.docs_bench` hold the last three). ``experiments/paper.sh
 RESULTS`` makes Fig. 4 and 6 in one folder (RESULTS/tank: a trial's overrides still name its experiment) and Fig. 8
 in RESULTS/fig8."""
 FIG4_EXPERIMENT = EXPERIMENTS[0]
@@ -51,11 +52,12 @@ def _held(folder, link: str) -> str:
     return f"[{folder.name}]({link}{folder.name}.md) ({', '.join(f'`{c}`' for c in commits)}, {when})"
 
 
-def _bench_held(bench, link: str) -> str:
-    """``[bench](bench.md) (`e1db501c1234`, 57.0 min)``: a benchmark page, its commit and wall time."""
-    wall = bench.run.get("wall_s")
+def _bench_held(bench, link: str, file: str) -> str:
+    """``[bench](bench.md) (`e1db501c1234`, 57.0 min)``: a benchmark page, the commit and wall time of its file."""
+    run = bench.files[file]["run"]
+    wall = run.get("wall_s")
     when = f"{format_number(wall / 60)} min" if isinstance(wall, int | float) else "wall time not recorded"
-    return f"[{bench.name}]({link}{bench.name}.md) (`{(bench.run.get('git_sha') or 'unknown')[:12]}`, {when})"
+    return f"[{bench.name}]({link}{bench.name}.md) (`{(run.get('git_sha') or 'unknown')[:12]}`, {when})"
 
 
 def runs_table(folders: Sequence, link: str = "", benches: Sequence = ()) -> list[str]:
@@ -64,10 +66,9 @@ def runs_table(folders: Sequence, link: str = "", benches: Sequence = ()) -> lis
     that none does."""
     rows = []
     for title, command, wanted in EXPERIMENTS:
-        keys = {w.split(":", 1)[1] for w in wanted if w.startswith(f"{BENCH}:")}
         held = [_held(f, link) for f in folders if any(set(wanted) & tokens(m) for m in f.metas)]
-        held += [_bench_held(b, link) for b in benches if keys & set(b.data)]
-        missing = ("not yet generated on this code" if keys or wanted else
+        held += [_bench_held(b, link, w.split(":")[0]) for b in benches for w in sorted(set(wanted) & b.tokens)]
+        missing = ("not yet generated on this code" if wanted else
                    "a benchmark table (printed), not a result folder")
         rows.append([title, f"`{command}`", "; ".join(held) or missing])
     return markdown_table(["experiment", "command", "pages (commit, the sweep's wall-clock span)"], rows)

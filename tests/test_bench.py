@@ -176,7 +176,7 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     assert run["command"].startswith("python -m ipp.bench --full --out") and f"`{run['command']}`" in page
     assert f"`{run['code_version']}`" in page and f"`{run['git_sha']}`" in page and run["wall_s"] > 0
     assert len(run["load"]["start"]) == len(run["load"]["end"]) == 3 and "- **Machine load**: 1-min" in page
-    for section in ("## Benchmarks (ipp bench)", "## Scale curve (ipp bench --full)"):
+    for section in ("### Benchmarks (ipp bench)", "### Scale curve (ipp bench --full)"):
         block = page.split(section)[1].split("```text\n")[1].split("\n```")[0]
         assert block and block in printed  # the very tables the run printed
 

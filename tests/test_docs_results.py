@@ -418,7 +418,8 @@ def test_a_benchmark_folder_makes_a_page_and_fills_the_index_rows(tmp_path, caps
     (The page's tables against a real run's printout: tests/test_bench.py::test_full_mode_writes_the_scale_curve.)"""
     from analysis import docs_bench
 
-    bench = docs_bench.Bench(tmp_path, "bench", {"scale": {}, "run": {"git_sha": "abcdef1234567890", "wall_s": 120}})
+    bench = docs_bench.Bench(tmp_path, "bench", {"bench.json": {"scale": {}, "run": {"git_sha": "abcdef1234567890",
+                                                                                      "wall_s": 120}}})
     rows = {r.split(" | ")[0].lstrip("| "): r for r in docs_index.runs_table([], "", [bench])[2:]}
     assert "[bench](bench.md) (`abcdef123456`, 2.00 min)" in rows["Scale curve"]
     assert rows["Benchmarks"].endswith("| not yet generated on this code |")

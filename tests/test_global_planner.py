@@ -197,7 +197,7 @@ def test_planner_global_composes_and_its_settings_are_typed():
     assert (planner.replan_every, planner.anneal_steps, planner.iterations) == (30.0, 7, 20)
 
 
-def test_offline_benchmark_rows(small_tank, capsys):
+def test_offline_benchmark_rows(small_tank, capsys, tmp_path):
     """``python -m ipp.bench --offline``'s measurement on the coarse tank: one row per seed, medians of the rows,
     and the predicted gain of the plan flown never above the Tr(P) it reduces."""
     from ipp.bench.offline import offline, report_offline
@@ -212,4 +212,15 @@ def test_offline_benchmark_rows(small_tank, capsys):
         assert row["chosen"] in ("tour", "cmaes") and row["duration_s"] >= results["budget_s"] - 1e-9
         assert row["plan_s"] >= row["search_s"] + row["cmaes_s"] - 1e-6
     report_offline(results)
-    assert "median plan" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "median plan" in printed
+    import time
+
+    from analysis import docs_bench  # its ipp docs-results page re-prints the very table from offline.json
+    from ipp.bench import write_json
+    from ipp.bench.cli import run_record
+
+    write_json(tmp_path / "offline.json", {**results, "run": run_record(["--offline"], time.perf_counter(),
+                                                                        "2026-01-01T00:00:00+00:00", None)})
+    page = docs_bench.bench_page(docs_bench.read_bench(tmp_path, "bench"), "% generated")
+    assert f"```text\n{printed.rstrip()}\n```" in page and "`python -m ipp.bench --offline`" in page
