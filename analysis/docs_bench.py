@@ -1,37 +1,22 @@
 """Benchmark pages of ``ipp docs-results``: a folder holding the files of ``python -m ipp.bench --out DIR``
 (``bench.json``, with ``--full`` its scale curve; ``offline.json``; ``geodesics.json``) becomes a page with how each
-run was made (the file's ``run`` record: :func:`ipp.bench.cli.run_record`) and the tables the benchmark printed,
-re-printed from the file by the same code (:func:`ipp.bench.quick.report`, :func:`ipp.bench.scale_report.report_scale`,
-:func:`ipp.bench.offline.report_offline`, :func:`ipp.bench.heat_errors.report_heat_errors`), so no timing is typed
-by hand.
+run was made (the file's ``run`` record: :func:`ipp.bench.cli.run_record`) and the tables the run printed (its
+``printed`` record: :func:`ipp.bench.cli.shown`), so no timing is typed by hand.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from .docs_provenance import _code, _duration, _machine, machine_load
 
-RUN_KEY = "run"  # ipp.bench.cli.RUN_KEY (analysis reads the files, and imports ipp only to re-print them)
-
-
-def _sections():
-    """(file, keys it must hold, title, printer) of every table a benchmark page can show."""
-    from ipp.bench.heat_errors import report_heat_errors
-    from ipp.bench.offline import report_offline
-    from ipp.bench.quick import report
-    from ipp.bench.scale_report import report_scale
-
-    return (("bench.json", ("foundation", "sensing", "objective"), "Benchmarks (ipp bench)", report),
-            ("bench.json", ("scale",), "Scale curve (ipp bench --full)", lambda data: report_scale(data["scale"])),
-            ("offline.json", ("rows", "median"), "The global planner's whole-mission plan (ipp bench --offline)",
-             report_offline),
-            ("geodesics.json", ("meshes",), "Geodesic errors of the heat method (ipp bench --geodesics)",
-             report_heat_errors))
+RUN_KEY, PRINTED_KEY = "run", "printed"  # ipp.bench.cli's keys (analysis reads the files; it never imports ipp)
+TITLES = {"quick": "Benchmarks (ipp bench)", "scale": "Scale curve (ipp bench --full)",
+          "offline": "The global planner's whole-mission plan (ipp bench --offline)",
+          "geodesics": "Geodesic errors of the heat method (ipp bench --geodesics)"}
+"""The sections a benchmark file's ``printed`` record holds, and their titles on the page."""
 
 
 FILES = ("bench.json", "offline.json", "geodesics.json")
@@ -73,23 +58,18 @@ def read_bench(path: Path, name: str) -> Bench:
             data = json.loads((path / file).read_text())
         except json.JSONDecodeError as error:
             raise BenchError(f"{path / file}: not JSON ({error}), expected a file python -m ipp.bench wrote") from None
-        if not isinstance(data, dict) or not isinstance(data.get(RUN_KEY), dict):
-            raise BenchError(f"{path / file}: no '{RUN_KEY}' record (written before benchmarks recorded how they "
-                             "were made), expected a file of python -m ipp.bench at this code: run it again")
+        if not isinstance(data, dict) or not all(isinstance(data.get(k), dict) for k in (RUN_KEY, PRINTED_KEY)):
+            raise BenchError(f"{path / file}: no '{RUN_KEY}' or '{PRINTED_KEY}' record (written before benchmarks "
+                             "recorded how they were made), expected a file of python -m ipp.bench at this code: "
+                             "run it again")
         files[file] = data
     return Bench(path, name, files)
 
 
 def printed(bench: Bench) -> list[tuple[str, str, str]]:
-    """The benchmark's tables as it printed them: (file, title, text) per section its files hold."""
-    out = []
-    for file, keys, title, show in _sections():
-        data = bench.files.get(file)
-        if data is not None and all(k in data for k in keys):
-            with contextlib.redirect_stdout(io.StringIO()) as text:
-                show(data)
-            out.append((file, title, text.getvalue().rstrip("\n")))
-    return out
+    """The tables the benchmark printed, as its files record them: (file, title, text) per section."""
+    return [(file, TITLES.get(section, section), text) for file, data in bench.files.items()
+            for section, text in data[PRINTED_KEY].items()]
 
 
 def run_lines(run: dict) -> list[str]:

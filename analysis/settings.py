@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterable
 
 NOT_SETTINGS_KEY = "not_settings"
 """Metadata key of the top-level config keys that are not settings (which trial, where, how to run it, and the
@@ -104,16 +105,24 @@ def _arm_settings(flat: dict[str, str]) -> str:
     loose = tuple(key for d in PAIR_DIMENSIONS if _is_group(d) for key in _loose(d))
     return json.dumps({k: v for k, v in flat.items() if _under(k, loose)}, sort_keys=True)
 
-def arms_agree(a: str, b: str, dimension: str) -> bool:
+def arms_agree(a: str, b: str, dimension: str, keys: set[str] | None = None) -> bool:
     """Whether two trials' :data:`ARM_COLUMN` values allow pairing them across ``dimension`` (their ``pair_``
-    hashes being equal): every leaf of the dimension's keys and of :data:`ARM_NODES` that both record is equal,
-    except the dimension's ``_target_`` (what differs: ipp vs random). A leaf only one records is that arm's own."""
+    hashes being equal): every leaf of the dimension's keys and of :data:`ARM_NODES` that both record (and that is
+    in ``keys``, when given) is equal, except the dimension's ``_target_`` (what differs: ipp vs random). A leaf
+    only one records is that arm's own."""
     if not _is_group(dimension):
         raise ValueError(f"dimension={dimension!r}: arms_agree compares config groups "
                          f"({', '.join(d for d in PAIR_DIMENSIONS if _is_group(d))})")
     left, right = json.loads(a), json.loads(b)
     return all(left[k] == right[k] for k in left.keys() & right.keys()
-               if _under(k, _loose(dimension)) and k != f"{dimension}._target_")
+               if _under(k, _loose(dimension)) and k != f"{dimension}._target_" and (keys is None or k in keys))
+
+
+def varied_leaves(arms: Iterable[str]) -> set[str]:
+    """The leaves whose values differ among the distinct :data:`ARM_COLUMN` values ``arms`` of one arm (a leaf
+    some record and others not counts as differing)."""
+    flats = [json.loads(a) for a in set(arms)]
+    return {k for flat in flats for k in flat if len({json.dumps(f.get(k)) for f in flats}) > 1}
 
 def _show(value: str | None) -> str:
     """A setting's value as a user would type it: 60 for 60.0, true, null, plain strings; "unset" if absent."""

@@ -30,6 +30,7 @@ from .robust import (  # noqa: F401  (re-exported: analysis.stats is where calle
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
+from .settings import varied_leaves
 from .tables import METRIC_LABELS, summary_markdown  # noqa: F401  (re-exported)
 
 METRICS = ("trace", "rmse")
@@ -217,10 +218,14 @@ def summarise(values: pd.DataFrame, level: float = 0.95, robust: bool = False) -
 
 
 def _agreeing(pairs: pd.DataFrame, by: str) -> pd.DataFrame:
-    """The merged pairs whose arms agree on every setting both record (:func:`analysis.load.arms_agree`)."""
+    """The merged pairs whose arms agree (:func:`analysis.load.arms_agree`) on every setting both record and both
+    vary: a setting both arms sweep (options.max_range=12,16) pairs like with like, while one each arm holds at a
+    single value is that arm's own (ipp's iterations=45 and the global planner's 20 are their defaults, not a
+    mismatch), so its one configuration pairs with each of the other's."""
     left, right = f"{ARM_COLUMN}_ref", f"{ARM_COLUMN}_base"
     combos = pairs[[left, right]].drop_duplicates()
-    agree = {(a, b) for a, b in zip(combos[left], combos[right], strict=True) if arms_agree(a, b, by)}
+    swept = varied_leaves(combos[left]) & varied_leaves(combos[right])
+    agree = {(a, b) for a, b in zip(combos[left], combos[right], strict=True) if arms_agree(a, b, by, swept)}
     keep = [(a, b) in agree for a, b in zip(pairs[left], pairs[right], strict=True)]
     return pairs[np.asarray(keep, dtype=bool)].drop(columns=[left, right])
 

@@ -179,6 +179,7 @@ def test_full_mode_writes_the_scale_curve(tmp_path, monkeypatch, capsys):
     for section in ("### Benchmarks (ipp bench)", "### Scale curve (ipp bench --full)"):
         block = page.split(section)[1].split("```text\n")[1].split("\n```")[0]
         assert block and block in printed  # the very tables the run printed
+    assert set(results["printed"]) == {"quick", "scale"}
 
     for size in (150,):  # the stand-in (and everything else) stayed in the removed temporary caches
         key = graph_stand_in._geodesic_key(cylinder_tank(facets=size))

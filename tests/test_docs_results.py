@@ -429,5 +429,5 @@ def test_a_benchmark_folder_makes_a_page_and_fills_the_index_rows(tmp_path, caps
     out = tmp_path / "pages"
     assert docs_results.main([str(root), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "bench.json: no 'run' record" in err
+    assert err.count("\n") == 1 and "bench.json: no 'run' or 'printed' record" in err
     assert not out.exists()

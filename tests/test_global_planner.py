@@ -211,16 +211,16 @@ def test_offline_benchmark_rows(small_tank, capsys, tmp_path):
         assert 0 < row["predicted_gain"] < row["trace_before"]
         assert row["chosen"] in ("tour", "cmaes") and row["duration_s"] >= results["budget_s"] - 1e-9
         assert row["plan_s"] >= row["search_s"] + row["cmaes_s"] - 1e-6
-    report_offline(results)
-    printed = capsys.readouterr().out
-    assert "median plan" in printed
     import time
 
-    from analysis import docs_bench  # its ipp docs-results page re-prints the very table from offline.json
+    from analysis import docs_bench  # its ipp docs-results page shows the very table the run printed
     from ipp.bench import write_json
-    from ipp.bench.cli import run_record
+    from ipp.bench.cli import run_record, shown
 
-    write_json(tmp_path / "offline.json", {**results, "run": run_record(["--offline"], time.perf_counter(),
-                                                                        "2026-01-01T00:00:00+00:00", None)})
+    printed = shown(report_offline, results)
+    assert "median plan" in printed and capsys.readouterr().out.rstrip("\n") == printed
+    write_json(tmp_path / "offline.json", {**results, "printed": {"offline": printed},
+                                           "run": run_record(["--offline"], time.perf_counter(),
+                                                             "2026-01-01T00:00:00+00:00", None)})
     page = docs_bench.bench_page(docs_bench.read_bench(tmp_path, "bench"), "% generated")
     assert f"```text\n{printed.rstrip()}\n```" in page and "`python -m ipp.bench --offline`" in page

@@ -353,3 +353,23 @@ def test_mixed_numeric_environments_and_packages_are_warned(tmp_path, capsys):
     assert all(f"warning: {x}" in capsys.readouterr().err for x in lines[:1])
     text = stats.summary_markdown(stats.summary_table(records, [30.0]), load.notes(records))
     assert all(f"**warning:** {x}" in text for x in lines)
+
+
+def test_a_setting_each_arm_holds_at_its_own_default_does_not_unpair_them(tmp_path):
+    """ipp and random each record planner.iterations at one value of their own (as ipp's 45 and the global
+    planner's 20 CMA-ES iterations): the arms pair (the rivals run lost every ipp-vs-global claim when any shared
+    leaf had to be equal); a leaf both arms sweep still pairs like with like (the test above)."""
+    arms = []
+    for planner, iterations in (("ipp", 45), ("random", 20)):
+        cfg = config(planner)
+        arms.append({**cfg, "planner": {**cfg["planner"], "iterations": iterations}})
+    records = build(tmp_path / "r", arms)
+    values = stats.trial_values(records, [30.0])
+    diffs = stats.paired_differences(values[values["metric"] == "trace"], "ipp", ["random"])
+    at30 = diffs[diffs["stat"] == "value"]
+    assert list(at30["n"]) == [TRIALS]
+    assert float(at30["mean"].iloc[0]) == pytest.approx(level(arms[0]) - level(arms[1]), abs=1e-12)
+    swept = json.dumps({"planner._target_": '"a"', "planner.iterations": "45"})
+    assert not load.arms_agree(swept, json.dumps({"planner._target_": '"b"', "planner.iterations": "20"}),
+                               "planner", {"planner.iterations"})
+    assert load.arms_agree(swept, json.dumps({"planner._target_": '"b"', "planner.iterations": "20"}), "planner", set())

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
+import io
 import platform
 import shlex
 import sys
@@ -25,6 +27,17 @@ from ipp.provenance import code_version, machine_load, provenance
 
 RUN_KEY = "run"
 """The key of how a benchmark file was made (:func:`run_record`), what ``ipp docs-results`` pages show."""
+PRINTED_KEY = "printed"
+"""The key of the tables the run printed, by section (quick, scale, offline, geodesics): what its page shows."""
+
+
+def shown(report, *args) -> str:
+    """Print a report's tables and return the text, so the file records exactly what the run printed."""
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        report(*args)
+    sys.stdout.write(out.getvalue())
+    sys.stdout.flush()
+    return out.getvalue().rstrip("\n")
 
 
 def run_record(argv: list[str], started: float, started_utc: str, load_start: list[float] | None) -> dict:
@@ -82,33 +95,31 @@ def main(argv: list[str] | None = None) -> int:
     path = args.out / "bench.json"
     began = time.perf_counter(), datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), machine_load()
 
-    def write_json(where: Path, data: dict) -> None:  # every file this run writes says how it was made
-        write_file(where, {**data, RUN_KEY: run_record(argv, *began)})
+    def write_json(where: Path, data: dict, printed: dict[str, str]) -> None:  # how it was made, what it printed
+        write_file(where, {**data, RUN_KEY: run_record(argv, *began), PRINTED_KEY: printed})
 
     if args.geodesics:
         with one_blas_thread():
             errors = heat_errors()
-        report_heat_errors(errors)
-        write_json(args.out / "geodesics.json", errors)
+        write_json(args.out / "geodesics.json", errors, {"geodesics": shown(report_heat_errors, errors)})
         print(f"wrote {args.out / 'geodesics.json'}")
         return 0
     if args.offline:
         with one_blas_thread():
             timed = offline(args.facets, seeds=args.seeds)
-        report_offline(timed)
-        write_json(args.out / "offline.json", timed)
+        write_json(args.out / "offline.json", timed, {"offline": shown(report_offline, timed)})
         print(f"wrote {args.out / 'offline.json'}")
         return 0
-    results = {}
+    results, printed = {}, {}
     if not (args.full and args.scale_only):
         with one_blas_thread():
             results = _run(args)
-        report(results)
-        write_json(path, results)
+        printed["quick"] = shown(report, results)
+        write_json(path, results, printed)
     if args.full:
-        results["scale"] = scale(args, on_row=lambda partial: write_json(path, {**results, "scale": partial}))
-        report_scale(results["scale"])
-        write_json(path, results)
+        results["scale"] = scale(args, on_row=lambda partial: write_json(path, {**results, "scale": partial}, printed))
+        printed["scale"] = shown(report_scale, results["scale"])
+        write_json(path, results, printed)
     print(f"wrote {path}")
     return 0
 
