@@ -228,7 +228,7 @@ def bound_lines(folder: Folder) -> list[str]:
     if folder.ratios is None or folder.ratios.empty:
         return []
     rows = [[r["prior"], r["planner"] + (f" [{r['config']}]" if r["config"] else ""), r["candidates"],
-             format_number(r["t"]), format_number(r["trace"]), format_number(r["bound"]), f"{r['ratio']:.3g}",
+             f"{r['t']:g}", format_number(r["trace"]), format_number(r["bound"]), f"{r['ratio']:.3g}",
              format_number(r["greedy"])] for _, r in folder.ratios.iterrows()]
     return ["", "## Tr(P) / bound", "", f"The certified lower bound on Tr(P) after the n images the clock allows by "
             f"t, from the candidate set S (`ipp bound`; the summary's rows with planner `bound`), {bound.CAVEAT}. "
