@@ -173,7 +173,8 @@ def summary_block(part: pd.DataFrame, index: Sequence[str], diff: bool) -> list[
         row = [*key, int(group["n"].max()), *(cells.get(col, "–") for col in order)]
         if not diff:
             first = group.iloc[0]
-            row.append(_fallback_cell(float(first["fallbacks"]), float(first["fallback_trials"])))
+            row.append(_fallback_cell(float(first["fallbacks"]), float(first["fallback_trials"]),
+                                      int(group["n"].max())))
         rows.append((tuple(_rank(c, v) for c, v in zip(index, key, strict=True)), row))
     head = [*index, "n", *order, *([] if diff else ["fallbacks"])]
     return markdown_table(head, [row for _, row in sorted(rows, key=lambda pair: pair[0])])

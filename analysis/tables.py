@@ -28,7 +28,10 @@ def _column(metric: str, stat: str, t: float, diff: bool) -> str:
     return f"{name} area" if stat == "area" else f"{name} @{t:g} s"
 
 
-def _fallback_cell(total: float, trials: float) -> str:
+def _fallback_cell(total: float, trials: float, n: int | None = None) -> str:
+    """``9 in 7 trials``, ``0``, ``not recorded``; ``–`` for a row of no trials (n = 0: a computed bound)."""
+    if n == 0:
+        return "–"
     if not np.isfinite(total):
         return "not recorded"
     return f"{total:.0f} in {trials:.0f} trials" if total else "0"
@@ -68,8 +71,8 @@ def _markdown(df: pd.DataFrame, index: list[str], diff: bool, robust: bool = Fal
     head = [*index, "n", *order]
     if not diff and not robust and "fallbacks" in df:
         first = df.groupby(index, sort=True)[["fallbacks", "fallback_trials"]].first()
-        wide["fallbacks"] = [_fallback_cell(a, b) for a, b in zip(first["fallbacks"], first["fallback_trials"],
-                                                                   strict=True)]
+        wide["fallbacks"] = [_fallback_cell(a, b, k) for a, b, k in zip(first["fallbacks"], first["fallback_trials"],
+                                                                         n.reindex(first.index), strict=True)]
         head.append("fallbacks")
     wide = wide.reset_index().fillna("")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

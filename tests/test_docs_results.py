@@ -167,7 +167,8 @@ def test_figures_and_index(sweep):
     assert index.startswith(docs_results.GENERATED) and "\ntank\n```" in index  # in the toctree
     rows = _table(_section(index, "## Experiments")).set_index("experiment")
     assert rows.loc["Fig. 4, 5: planners on the tank", PAGES] == "not yet generated on this code"  # a smoke run
-    assert rows.loc["Benchmarks", PAGES].startswith("a benchmark table")
+    assert rows.loc["Benchmarks", PAGES] == "not yet generated on this code"  # no ipp bench folder here
+    assert rows.loc["Low-rank map targets", PAGES].startswith("a benchmark table")  # lowrank.json has no page
 
 
 def _copy(sweep, tmp_path: Path) -> Path:
