@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 
 from .docs_provenance import _code, _duration, _machine, machine_load
@@ -72,6 +73,17 @@ def printed(bench: Bench) -> list[tuple[str, str, str]]:
             for section, text in data[PRINTED_KEY].items()]
 
 
+RUNS = "the run's start and end"  # when its load was recorded
+
+
+def _start(started: str | None) -> str:
+    """``2026-12-25 05:34 UTC`` of the recorded ISO start, or that it was not recorded."""
+    try:
+        return f"{datetime.fromisoformat(started):%Y-%m-%d %H:%M} UTC"
+    except (TypeError, ValueError):  # None, or not ISO
+        return "an unrecorded start"
+
+
 def run_lines(run: dict) -> list[str]:
     """The "How it was made" list of one benchmark file, from its run record."""
     packages = ", ".join(f"{name} {version}" for name, version in sorted((run.get("versions") or {}).items()))
@@ -80,9 +92,9 @@ def run_lines(run: dict) -> list[str]:
             f"- **Commit**: {_code(run.get('git_sha') or 'unknown')}",
             f"- **Code version**: {_code(run.get('code_version') or 'unrecorded')} (hash of the ipp package's source)",
             f"- **Machine**: {_machine(run.get('machine'))}",
-            f"- **Wall time**: {_duration(float(wall))} from {run.get('started_utc', '?')} UTC"
+            f"- **Wall time**: {_duration(float(wall))} from {_start(run.get('started_utc'))}"
             if isinstance(wall, int | float) else "- **Wall time**: not recorded",
-            f"- **Machine load**: {machine_load([run])}",
+            f"- **Machine load**: {machine_load([run], RUNS)}",
             f"- **Numeric environment**: {_code(run.get('numeric_env_id') or 'unrecorded')}",
             f"- **Packages**: {packages or 'not recorded'}"]
 

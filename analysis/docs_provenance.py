@@ -57,9 +57,10 @@ def sweep_span(metas: Sequence[dict]) -> float | None:
     return (max(start + timedelta(seconds=wall) for start, wall in spans) - first).total_seconds()
 
 
-def machine_load(metas: Sequence[dict]) -> str:
+def machine_load(metas: Sequence[dict], when: str = "the trials' starts and ends") -> str:
     """``1-min load average at the trials' starts and ends: median 2.1, max 9.6 (2 CPUs)``: how shared the
-    machine was while the wall times were measured (``load``, :func:`ipp.provenance.machine_load`)."""
+    machine was while the wall times were measured (``load``, :func:`ipp.provenance.machine_load`; ``when``
+    says at which moments)."""
     values = [float(ends[0]) for meta in metas for ends in ((meta.get("load") or {}).get(k) for k in ("start", "end"))
               if isinstance(ends, list) and ends]
     if not values:
@@ -68,7 +69,7 @@ def machine_load(metas: Sequence[dict]) -> str:
     where = f" ({'/'.join(map(str, cpus))} CPUs)" if cpus else ""
     recorded = sum(bool((meta.get("load") or {}).get("start")) for meta in metas)
     some = "" if recorded == len(metas) else f"; {recorded} of {len(metas)} trials record it"
-    return (f"1-min load average at the trials' starts and ends: median {format_number(statistics.median(values))}, "
+    return (f"1-min load average at {when}: median {format_number(statistics.median(values))}, "
             f"max {format_number(max(values))}{where}{some}")
 
 

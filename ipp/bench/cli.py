@@ -44,7 +44,9 @@ def run_record(argv: list[str], started: float, started_utc: str, load_start: li
     """How the run was made: :func:`ipp.provenance.provenance` (commit, code version, packages, numeric
     environment, machine), its command, start (UTC), wall time so far and the machine's load averages at its
     start and now (the timings are only as quiet as the machine was)."""
-    return {**provenance(code_version()), "command": shlex.join(["python", "-m", "ipp.bench", *argv]),
+    with one_blas_thread():  # the numeric environment the benchmarks run in (its stage children: one thread too)
+        made = provenance(code_version())
+    return {**made, "command": shlex.join(["python", "-m", "ipp.bench", *argv]),
             "started_utc": started_utc, "wall_s": round(time.perf_counter() - started, 1),
             "load": {"start": load_start, "end": machine_load()}}
 
