@@ -131,6 +131,17 @@ def ratios(trials: pd.DataFrame, records: pd.DataFrame, times: Iterable[float]) 
     return out.reset_index().reindex(columns=columns)
 
 
+def write_ratios(ratio_table: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """``out_dir/bound_ratios.csv`` (what ``ipp docs-results`` shows of the bound) of :func:`ratios`; without a
+    bound none, and an old one is removed (it would outlive a bound.json removed since)."""
+    path = Path(out_dir) / RATIOS_FILE
+    if ratio_table.empty:
+        path.unlink(missing_ok=True)
+        return []
+    ratio_table.to_csv(path, index=False)
+    return [path]
+
+
 def markdown(ratio_table: pd.DataFrame) -> str:
     """The claims' section: one line per (group, candidate set, t), or "" when there is no bound."""
     if ratio_table.empty:

@@ -365,14 +365,7 @@ def write_claims(records: pd.DataFrame, out_dir: Path, times: Sequence[float], l
     ratios = bound.ratios(bounds if bounds is not None else pd.DataFrame(), records, times)
     md.write_text(claims.markdown(table, undefined, load.notes(records)) + bound.markdown(ratios))
     js.write_text(json.dumps(claims.to_json(table), indent=1) + "\n")
-    written = [md, js]
-    ratio_csv = out_dir / bound.RATIOS_FILE  # what `ipp docs-results` shows of the bound; none without bound.json
-    if not ratios.empty:
-        ratios.to_csv(ratio_csv, index=False)
-        written.append(ratio_csv)
-    elif ratio_csv.exists():
-        ratio_csv.unlink()  # a bound.json removed since: the old ratios would outlive it
-    return written
+    return [md, js, *bound.write_ratios(ratios, out_dir)]
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
