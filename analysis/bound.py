@@ -114,7 +114,9 @@ def ratios(trials: pd.DataFrame, records: pd.DataFrame, times: Iterable[float]) 
     """Each planner group's Tr(P) at t against its own trials' bounds (:func:`per_trial`): GROUP + candidates, t,
     trace (the group's mean), bound (the mean of its trials' bounds), ratio (the mean over its trials of Tr(P) /
     that trial's bound), greedy; times where the folder has a bound only. A group whose trials hold bounds of
-    several settings is refused (its trials share every setting but the seed and trial, so it would be a bug)."""
+    several settings is refused (its trials share every setting but the seed and trial, so it would be a bug), and
+    so is one only some of whose trials have a bound (bound.json older than the trials); a group with none is left
+    out."""
     columns = [*GROUP, "candidates", "t", "trace", "bound", "ratio", "greedy"]
     if trials.empty:
         return pd.DataFrame(columns=columns)
@@ -125,6 +127,12 @@ def ratios(trials: pd.DataFrame, records: pd.DataFrame, times: Iterable[float]) 
     if (spans > 1).any():
         raise ValueError(f"bound: the trials of group {spans[spans > 1].index[0]} hold bounds of "
                          f"{int(spans.max())} settings, expected one")
+    bounded = merged.groupby(GROUP, sort=True, dropna=False)["stem"].nunique()
+    total = values.groupby(GROUP, sort=True, dropna=False)["stem"].nunique().reindex(bounded.index)
+    if (bounded < total).any():  # a mean over the bounded subset would pass for the group's
+        key = bounded[bounded < total].index[0]
+        raise ValueError(f"bound: bound.json covers {int(bounded[key])} of the {int(total[key])} trials of group "
+                         f"{key}, expected all: run ipp bound again after adding trials")
     merged = merged.assign(ratio=merged["value"] / merged["bound"])
     out = merged.groupby([*GROUP, "candidates", "t"], sort=True, dropna=False).agg(
         trace=("value", "mean"), bound=("bound", "mean"), ratio=("ratio", "mean"), greedy=("greedy", "mean"))

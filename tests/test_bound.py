@@ -360,3 +360,18 @@ def test_a_group_spanning_two_bound_settings_is_refused():
     records.loc[records["prior"] == "mgp", "config"] = ""  # as if the two configurations were one group
     with pytest.raises(ValueError, match="hold bounds of 2 settings, expected one"):
         analysis_bound.ratios(analysis_bound.per_trial(data, records), records, [10.0])
+
+
+def test_a_group_only_partly_bounded_is_refused_and_an_unbounded_one_left_out():
+    """bound.json made before trials were added must not give a ratio over the old trials only."""
+    from analysis import bound as analysis_bound
+
+    records, data = _records_and_bounds()
+    entry = next(e for e in data["groups"] if e["settings"].get("sensor", {}).get("max_range") == 16
+                 and e["settings"]["prior"] == "mgp")
+    stale = {"groups": [e if e is not entry else {**e, "stems": e["stems"][:1]} for e in data["groups"]]}
+    with pytest.raises(ValueError, match=r"covers 1 of the 2 trials of group"):
+        analysis_bound.ratios(analysis_bound.per_trial(stale, records), records, [10.0])
+    without = {"groups": [e for e in data["groups"] if e is not entry]}  # that configuration: no bound at all
+    ratios = analysis_bound.ratios(analysis_bound.per_trial(without, records), records, [10.0])
+    assert len(ratios) == 4 and not ratios["config"].str.contains("max_range=16").any()
