@@ -304,13 +304,64 @@ def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Swit
     return out[cols], notes
 
 
+def effects(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Switch],
+            times: Sequence[float] = stats.DEFAULT_TIMES, level: float = 0.95) -> pd.DataFrame:
+    """The switch's own effect on each planner: its value under a switched configuration minus under the
+    configuration's base, paired per (seed, trial) (the same field, start and noise streams under both), mean ± CI.
+    A planner whose trials are the base's (the switch is not its setting) has no row: its effect is 0 by
+    construction. Rows: label, base, key, value, planner, metric, t, n, mean, half, direction."""
+    claims.check_level(level)
+    runs, on = plan(switches), ["scene", "field", "prior", "planner", "seed", "trial", "metric", "t"]
+    stems = members(records, metadata, switches, runs)
+    values = claims.at_requested(stats.trial_values(records, times, METRICS), times)
+    values = values[values["stat"] == "value"]
+    frames = []
+    for run in runs[len(PROTOCOLS):]:
+        mine, base = (values[values["stem"].isin(stems[label])] for label in (run.label, run.base))
+        pairs = mine.merge(base, on=on, suffixes=("", "_base"))
+        if pairs.duplicated(on).any():
+            raise InputError(f"{run.label}: a trial pairs with several of its base; run each ablation into its own "
+                             "RESULTS_DIR")
+        pairs = pairs[pairs["stem"] != pairs["stem_base"]]  # one trial in both: not the switch's setting
+        if len(pairs):
+            diff = pairs.assign(value=pairs["value"] - pairs["value_base"], experiment="ablation", config=run.label)
+            frames.append(stats.summarise(diff[[*on, "experiment", "config", "stat", "value"]], level)
+                          .assign(label=run.label, base=run.base, key=run.key,
+                                  value=override_value(run.value)))
+    if not frames:
+        return pd.DataFrame(columns=["label", "base", "key", "value", "planner", "metric", "t", "n", "mean", "half",
+                                     "direction"])
+    out = pd.concat(frames, ignore_index=True)
+    out["direction"] = [claims.direction(m, h) for m, h in zip(out["mean"], out["half"], strict=True)]
+    return out[["label", "base", "key", "value", "planner", "metric", "t", "n", "mean", "half", "direction"]]
+
+
+def effects_markdown(rows: pd.DataFrame, level: float) -> str:
+    """:func:`effects` as Markdown: one row per switched configuration and planner, a column per metric and time."""
+    cols = [(m, t) for m in METRICS for t in sorted(rows.loc[rows["metric"] == m, "t"].unique())]
+    head = ["configuration", "planner", "n", *(column(m, t) for m, t in cols)]
+    lines = [f"switched − base per trial (paired by seed and trial), mean ± {level:.0%} CI half-width; < the switch "
+             "lowers the planner's value, > raises it, ≈ the CI includes 0.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label in dict.fromkeys(rows["label"]):
+        part = rows[rows["label"] == label]
+        for planner in arms.order(part["planner"].unique(), "planner"):
+            cells = part[part["planner"] == planner].set_index(["metric", "t"])
+            row = [label, planner, "/".join(map(str, sorted(set(cells["n"])))),
+                   *(_cell(*cells.loc[(m, t), ["mean", "half", "direction"]]) if (m, t) in cells.index else "–"
+                     for m, t in cols)]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _cell(mean: float, half: float, direction: int) -> str:
     if not np.isfinite(mean):
         return "–"
     return f"{claims.delta(mean, half).removeprefix('Δ = ')} {MARKS[direction]}"
 
 
-def _column(metric: str, t: float) -> str:
+def column(metric: str, t: float) -> str:
+    """A table column's label: ``ΔTr(P) @30 s``."""
     return f"Δ{stats.METRIC_LABELS.get(metric, metric)} @{t:g} s"
 
 
@@ -325,7 +376,7 @@ def markdown(rows: pd.DataFrame, level: float, notes: Sequence[str] = ()) -> str
     time, n, and the cells whose direction differs from the base's."""
     order = list(dict.fromkeys(rows["label"]))
     cols = [(m, t) for m in METRICS for t in sorted(rows.loc[rows["metric"] == m, "t"].unique())]
-    head = ["configuration", "pair", "n", *(_column(m, t) for m, t in cols), "direction differs from the base"]
+    head = ["configuration", "pair", "n", *(column(m, t) for m, t in cols), "direction differs from the base"]
     lines = [f"a − b per trial (paired by seed and trial), mean ± {level:.0%} CI half-width (Student t, n − 1 dof); "
              "< CI below 0 (a lower: better), > above, ≈ includes 0.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -338,7 +389,7 @@ def markdown(rows: pd.DataFrame, level: float, notes: Sequence[str] = ()) -> str
             for (m, t), r in cells.iterrows():
                 if r["changed"]:
                     before = MARKS[int(r["base_direction"])]
-                    changed.append(f"{_column(m, t).removeprefix('Δ')}: {before} → {MARKS[int(r['direction'])]}")
+                    changed.append(f"{column(m, t).removeprefix('Δ')}: {before} → {MARKS[int(r['direction'])]}")
             if part["key"].iloc[0] == "":
                 note = "(base)"
             elif cells["base_direction"].isna().all():

@@ -14,6 +14,8 @@ and nothing typed by hand:
   every mean ± CI cell by :func:`analysis.numbers.format_mean_ci`;
 - the figures: each ``_figures/*.png`` copied to ``OUT/<name>/`` (one over :data:`MAX_FIGURE_BYTES` is downscaled).
 
+An ablation's folder (``experiments/ablation.sh``) gets the page of :mod:`analysis.docs_ablation` instead.
+
 ``OUT/index.md`` lists the pages and every experiment of :data:`analysis.docs_index.EXPERIMENTS` with its pages
 (commit, the sweep's span) or the command that makes it and "not yet generated on this code". With ``--readme`` the
 README's headline Fig. 4 table, between :data:`FIG4_START` and :data:`FIG4_END`, is replaced by the headline page's
@@ -42,7 +44,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import arms, bound, claims, cli, docs_bench, load, stats
+from . import ablation, arms, bound, claims, cli, docs_ablation, docs_bench, load, stats
 from .docs_dispatch import section as twin_section
 from .docs_dispatch import twins
 from .docs_index import FIG4_EXPERIMENT, GENERATED, RUNS_END, RUNS_START, index_page, runs_table, tokens
@@ -74,6 +76,7 @@ class Folder:
     failed: list[dict] = field(default_factory=list)
     unreadable: list[str] = field(default_factory=list)
     ratios: pd.DataFrame | None = None  # _figures/bound_ratios.csv (ipp bound, then ipp figures), if any
+    ablated: bool = False  # an ablation's folder: its page is analysis.docs_ablation's, from the trials alone
 
 
 def result_folders(root: Path) -> list[Path]:
@@ -114,7 +117,8 @@ def _fresh(output: Path, trials: Sequence[Path], command: str) -> None:
 
 def read_folder(path: Path, name: str) -> Folder:
     """The folder's metadata, tables and figures, checked: one code version, summary.csv and claims.json newer than
-    every trial file, summary.csv's group sizes adding up to the trial files."""
+    every trial file, summary.csv's group sizes adding up to the trial files. An ablation's folder (its manifest)
+    needs no tables: its page is computed from the trials."""
     trials = [trial for trial in load.trial_files(path) if trial.parent == path]
     metas, unreadable = [], []
     for trial in trials:
@@ -128,6 +132,8 @@ def read_folder(path: Path, name: str) -> Folder:
                            for version, count in sorted(versions.items()))
         raise DocsError(f"{path}: trials of {len(versions)} code versions ({listed}), expected one per page: rerun "
                         "the sweep with rerun_stale=true or split the folder")
+    if (path / ablation.MANIFEST).is_file():
+        return Folder(path, name, metas, pd.DataFrame(), [], [], load.failed_trials(path), unreadable, ablated=True)
     figures = path / FIGURES
     _fresh(figures / "summary.csv", trials, f"ipp figures {path}")
     _fresh(figures / "claims.json", trials, f"ipp claims {path} --json {figures / 'claims.json'}")
@@ -273,6 +279,8 @@ def run_lines(folder: Folder) -> list[str]:
 def page(folder: Folder, others: Sequence[Folder] = ()) -> tuple[str, dict[str, bytes]]:
     """A folder's page and its figures ``{file name: PNG bytes}``; ``others``: its twins under other numeric
     environments (:mod:`analysis.docs_dispatch`), each compared with it in a section."""
+    if folder.ablated:
+        return docs_ablation.page(folder, run_lines(folder)), {}
     experiments = ", ".join(sorted(folder.summary["experiment"].astype(str).unique()))
     scenes = ", ".join(sorted(folder.summary["scene"].astype(str).unique()))
     text = [GENERATED, "", f"# {folder.name}: {experiments} on {scenes}", "",

@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 from scipy import stats as sps
 
-from analysis import ablation, claims, figures, load, report, stats
+from analysis import ablation, claims, docs_results, figures, load, report, stats
 
 REPO = Path(__file__).resolve().parents[1]
 BUDGET, TRIALS, SEED = 120.0, 5, 7
@@ -447,6 +447,48 @@ def test_ablation_table(tmp_path):
     assert set(pairs["label"]) == labels and np.allclose(pairs["mean"], 20.0) and (pairs["direction"] == 1).all()
     authors = [x.split(" | ")[1] for x in text.splitlines() if x.startswith("| authors | ")]
     assert authors == ["ipp − coverage", "ipp − random", "coverage − random"]
+
+
+def test_ablation_effects_pair_each_planner_with_its_own_base(tmp_path):
+    """A switch's effect on a planner: its value under the configuration minus under the base, trial k with trial
+    k, against a naive loop over the trial files; a planner whose trials are the base's has no row."""
+    root = ablation_results(tmp_path / "r")
+    recs = load.load_results(root)
+    rows = ablation.effects(recs, load.load_metadata(root), ablation.read_manifest(root))
+    assert not rows["label"].str.contains("greedy_time").any()  # no configuration of that switch was run
+
+    def at(name, t=30.0):  # the naive reference: the trial file's Tr(P) at t by zero-order hold
+        df = pd.read_parquet(root / f"{name}.parquet")
+        return float(df.loc[df["t"] <= t, "trace"].iloc[-1])
+
+    for label, config, base, planner in [("authors + sensor.noise_sim=paper", "A1", "A", "ipp"),
+                                         ("paper + trajectory.derivative=2", "P2", "P", "ipp"),
+                                         ("authors + sensor.noise_sim=paper", "A1", "A", "coverage"),
+                                         ("paper + trajectory.derivative=2", "A1", "P", "random")]:
+        diffs = [at(f"{config}-{planner}-t{k}") - at(f"{base}-{planner}-t{k}") for k in range(TRIALS)]
+        r = rows[(rows["label"] == label) & (rows["planner"] == planner) & (rows["metric"] == "trace")
+                 & (rows["t"] == 30.0)]
+        assert len(r) == 1 and r["n"].iloc[0] == TRIALS
+        assert r["mean"].iloc[0] == pytest.approx(np.mean(diffs), abs=1e-12)
+        assert r["half"].iloc[0] == pytest.approx(t_half(diffs), abs=1e-12)
+    flipped = rows[(rows["label"] == "authors + sensor.noise_sim=paper") & (rows["planner"] == "ipp")
+                   & (rows["metric"] == "trace")]
+    assert np.allclose(flipped["mean"], 20.0) and (flipped["direction"] == 1).all()  # ipp's 90 + NOISE → 110 + NOISE
+    text = ablation.effects_markdown(rows, 0.95)
+    line = next(x for x in text.splitlines() if x.startswith("| authors + sensor.noise_sim=paper | ipp | 5 |"))
+    assert "| 20.00 ± 0.00 > |" in line, line
+
+
+def test_an_ablation_folder_makes_its_own_page(tmp_path):
+    """``ipp docs-results`` on an ablation's folder: no summary.csv or claims.json needed; the page holds the table,
+    the verdicts the switches change and each switch's effect, all computed from the trials."""
+    ablation_results(tmp_path / "results" / "abl")
+    files = docs_results.build([tmp_path / "results"], tmp_path / "out", None, None)
+    text = files[tmp_path / "out" / "abl.md"].decode()
+    assert text.startswith(docs_results.GENERATED)
+    assert "- `authors + sensor.noise_sim=paper`, ipp − coverage: Tr(P) @30 s < → >" in text
+    assert "| authors | ipp − coverage | 5 |" in text and "| paper + trajectory.derivative=2 | ipp | 5 |" in text
+    assert "abl" in files[tmp_path / "out" / "index.md"].decode().split("```{toctree}")[1]
 
 
 def test_ablation_compares_a_fourth_planner_with_every_other(tmp_path):
