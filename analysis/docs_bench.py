@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-from .docs_provenance import _code, _duration, _machine, machine_load
+from .docs_provenance import duration_text, inline_code, machine_load, machine_text
 
 RUN_KEY, PRINTED_KEY = "run", "printed"  # ipp.bench.cli's keys (analysis reads the files; it never imports ipp)
 TITLES = {"quick": "Benchmarks (ipp bench)", "scale": "Scale curve (ipp bench --full)",
@@ -88,14 +88,15 @@ def run_lines(run: dict) -> list[str]:
     """The "How it was made" list of one benchmark file, from its run record."""
     packages = ", ".join(f"{name} {version}" for name, version in sorted((run.get("versions") or {}).items()))
     wall = run.get("wall_s")
-    return [f"- **Command**: {_code(run.get('command') or 'not recorded')}",
-            f"- **Commit**: {_code(run.get('git_sha') or 'unknown')}",
-            f"- **Code version**: {_code(run.get('code_version') or 'unrecorded')} (hash of the ipp package's source)",
-            f"- **Machine**: {_machine(run.get('machine'))}",
-            f"- **Wall time**: {_duration(float(wall))} from {_start(run.get('started_utc'))}"
+    return [f"- **Command**: {inline_code(run.get('command') or 'not recorded')}",
+            f"- **Commit**: {inline_code(run.get('git_sha') or 'unknown')}",
+            f"- **Code version**: {inline_code(run.get('code_version') or 'unrecorded')} (hash of the ipp package's "
+            "source)",
+            f"- **Machine**: {machine_text(run.get('machine'))}",
+            f"- **Wall time**: {duration_text(float(wall))} from {_start(run.get('started_utc'))}"
             if isinstance(wall, int | float) else "- **Wall time**: not recorded",
             f"- **Machine load**: {machine_load([run], RUNS)}",
-            f"- **Numeric environment**: {_code(run.get('numeric_env_id') or 'unrecorded')}",
+            f"- **Numeric environment**: {inline_code(run.get('numeric_env_id') or 'unrecorded')}",
             f"- **Packages**: {packages or 'not recorded'}"]
 
 

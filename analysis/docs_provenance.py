@@ -19,11 +19,12 @@ def _counted(values: Sequence, unit: str = "trials") -> str:
     return "; ".join(f"{value} ({count} {unit if count != 1 else unit.rstrip('s')})" for value, count in counts)
 
 
-def _code(text: str) -> str:
+def inline_code(text: str) -> str:
+    """``text`` as inline code on a page."""
     return f"`{text}`"
 
 
-def _duration(seconds: float) -> str:
+def duration_text(seconds: float) -> str:
     """``950 s (15.8 min)``: seconds to 3 significant digits (:func:`format_number`), minutes beside them."""
     text = f"{format_number(seconds)} s"
     return text + (f" ({format_number(seconds / 60)} min)" if seconds >= 60 else "")
@@ -32,12 +33,12 @@ def _duration(seconds: float) -> str:
 def wall_times(metas: Sequence[dict]) -> str:
     """Trials' own wall time (sum and median) and the sweep's span, first start to last end (``started_utc``)."""
     walls = [float(meta["wall_s"]) for meta in metas if isinstance(meta.get("wall_s"), int | float)]
-    text = (f"{_duration(sum(walls))} in {len(walls)} trials (median {_duration(statistics.median(walls))})"
+    text = (f"{duration_text(sum(walls))} in {len(walls)} trials (median {duration_text(statistics.median(walls))})"
             if walls else "not recorded")
     spans = _spans(metas)
     if spans:
         first = min(start for start, _ in spans)
-        text += (f"; the sweep's span {_duration(sweep_span(metas))}, from {first:%Y-%m-%d %H:%M} UTC"
+        text += (f"; the sweep's span {duration_text(sweep_span(metas))}, from {first:%Y-%m-%d %H:%M} UTC"
                  f"{'' if len(spans) == len(metas) else f' ({len(spans)} of {len(metas)} trials record a start)'}")
     return text
 
@@ -73,7 +74,8 @@ def machine_load(metas: Sequence[dict], when: str = "the trials' starts and ends
             f"max {format_number(max(values))}{where}{some}")
 
 
-def _machine(machine: dict | None) -> str:
+def machine_text(machine: dict | None) -> str:
+    """A recorded machine (``ipp.provenance.machine()``) as one line: CPU, CPUs, memory, system, Python."""
     if not machine:
         return "not recorded"
     memory = f", {machine['memory_gb']} GB" if machine.get("memory_gb") is not None else ""
@@ -99,7 +101,7 @@ def cache_state(metas: Sequence[dict]) -> str:
             label = {"none": "no cache look-up", "not recorded": "cache state not recorded"}.get(state, state)
             parts.append(f"{label} in {states[state]} of {len(metas)} trials{detail}")
     one_off = sum(float((meta.get("cache") or {}).get("one_off_s") or 0.0) for meta in metas)
-    return ", ".join(parts) + (f"; one-off precomputations {_duration(one_off)}" if one_off else "")
+    return ", ".join(parts) + (f"; one-off precomputations {duration_text(one_off)}" if one_off else "")
 
 
 def mixing_warnings(metas: Sequence[dict]) -> list[str]:
@@ -108,7 +110,7 @@ def mixing_warnings(metas: Sequence[dict]) -> list[str]:
     tables pool such trials (a summary group holds one code version and one configuration, not one numeric
     environment), so the page says so first, loudly."""
     found = []
-    environments = [_code(meta.get("numeric_env_id") or "unrecorded") for meta in metas]
+    environments = [inline_code(meta.get("numeric_env_id") or "unrecorded") for meta in metas]
     if len(set(environments)) > 1:
         found.append(f"{len(set(environments))} numeric environments: {_counted(environments)}")
     packages: dict[str, list[str]] = {}
@@ -134,7 +136,7 @@ def run_line(metas: Sequence[dict], name: str) -> str:
     commits = sorted({(meta.get("git_sha") or "unknown")[:12] for meta in metas})
     states = Counter((meta.get("cache") or {}).get("state", "not recorded") for meta in metas)
     cache = ", ".join(f"{state} in {n}" for state, n in sorted(states.items()))
-    return (f"Run: the {len(metas)} trials of `{name}` at commit {', '.join(map(_code, commits))} on "
+    return (f"Run: the {len(metas)} trials of `{name}` at commit {', '.join(map(inline_code, commits))} on "
             f"{_counted([_short_machine(meta.get('machine')) for meta in metas])}; wall time {wall_times(metas)}; "
             f"cache {cache}.")
 
@@ -142,16 +144,16 @@ def run_line(metas: Sequence[dict], name: str) -> str:
 def provenance_lines(metas: Sequence[dict]) -> list[str]:
     """The "How it was made" list of a page: every field from the trials' metadata, with counts where they differ."""
     commands = [meta.get("command") or "not recorded" for meta in metas]
-    numeric = [_code(meta.get("numeric_env_id") or "unrecorded") for meta in metas]
+    numeric = [inline_code(meta.get("numeric_env_id") or "unrecorded") for meta in metas]
     packages: dict[str, list[str]] = {}
     for meta in metas:
         for package, version in (meta.get("versions") or {}).items():
             packages.setdefault(package, []).append(version)
-    return [f"- **Command**: {_counted([_code(c) if c != 'not recorded' else c for c in commands])}",
-            f"- **Commit**: {_counted([_code(meta.get('git_sha') or 'unknown') for meta in metas])}",
-            f"- **Code version**: {_code(metas[0].get('code_version') or 'unrecorded')} (hash of the ipp package's "
-            "source)",
-            f"- **Machine**: {_counted([_machine(meta.get('machine')) for meta in metas])}",
+    return [f"- **Command**: {_counted([inline_code(c) if c != 'not recorded' else c for c in commands])}",
+            f"- **Commit**: {_counted([inline_code(meta.get('git_sha') or 'unknown') for meta in metas])}",
+            f"- **Code version**: {inline_code(metas[0].get('code_version') or 'unrecorded')} (hash of the ipp "
+            "package's source)",
+            f"- **Machine**: {_counted([machine_text(meta.get('machine')) for meta in metas])}",
             f"- **Wall time**: {wall_times(metas)}",
             f"- **Machine load**: {machine_load(metas)}",
             f"- **Numeric environment**: {_counted(numeric)}",
