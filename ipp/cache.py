@@ -68,7 +68,7 @@ ONE_OFFS = {
                              "65 ms per facet at 2224 facets, growing as F^2.6 (tank: 69 s measured on 2 cores)"),
     "geodesic:heat": OneOff("heat-method geodesic distances between {size} facet centres (Eq. 1)",
                             lambda n, w, k: 0.003 * n * (n / 2000) ** 1.06 / w,
-                            "3 ms per facet at 2k facets, 0.16 s at 100k (docs/design/measured-scale.md)"),
+                            "3 ms per facet at 2k facets, growing as F^1.06 (the scale curve's heat/src)"),
     "prior": OneOff("prior covariance of {size} facets with its PSD repair (one F×F eigendecomposition)",
                     lambda n, w, k: 6.0 * (n / 2224) ** 3, "6 s CPU at 2224 facets on one thread, F^3"),
     "prior-min-eig": OneOff("smallest eigenvalue of the {size}-facet Euclidean Matérn prior",

@@ -226,7 +226,7 @@ def test_low_rank_coverage_flight_keeps_the_dense_maps_trace_and_nll(facets, tmp
     eigenpairs (it computes them anyway), so the low-rank map is the configured prior exactly and meets the target
     with round-off to spare: asserted at 1e-6, far tighter than the target. The nugget at an explicit rank below E
     (the rule's former K = 260, 240 eigenpairs in the nugget) is the approximation that missed it at 8k; its
-    numbers are printed (docs/design/measured-scale.md quotes them) and at 2k it must keep within the target's
+    numbers are printed (run with -s to see them) and at 2k it must keep within the target's
     10 % in Tr(P)."""
     dense_trace, dense_nll, _ = coverage_flight(facets, "dense", tmp_path)
     low_trace, low_nll, info = coverage_flight(facets, "lowrank", tmp_path)

@@ -44,7 +44,7 @@ def prior(settings, scene, dense, target: str, params: dict, cache=None):
     K = ``settings.rank``, or :func:`rank_rule` of the scene's area and the prior's length scale (and ν) —
     for ``prior=lbmatern`` at least its E = ``eigenpairs``, which it computes anyway, so the map is the configured
     prior exactly (issue 24 item 12: an independent nugget cannot stand in for the E − K dropped eigenpairs, whose
-    correlation spans metres: +15 % final Tr(P) at 8k facets, ``docs/design/measured-scale.md``); K >= F (>= V − 2
+    correlation spans metres: the slow ``tests/test_nugget.py`` flight prints what it costs); K >= F (>= V − 2
     for lbmatern's eigenpairs) is exact. ``prior=lbmatern``: its Laplace–Beltrami basis
     (:func:`ipp.priors.lbmatern_lowrank`, the ``eigenpairs`` setting replaced by K); ``prior=mgp``: Nyström on K
     landmarks (:func:`ipp.priors.mgp_nystrom`), or, when K >= F, the dense mGP prior's eigenvectors; any other

@@ -13,7 +13,7 @@ exact when Φ is constant over each patch, i.e. when a patch is small against th
 basis holds (K eigenfunctions on an area A: about √(4π A / K)). The mapped trace the gain reduces
 (Tr(C G), G = Φ_mᵀ Φ_m) stays exact; only the information of the readings is approximated. The map itself
 (fusion, metrics) always works at full resolution: the proxy changes which trajectory is flown, never what
-is recorded. Its loss against full-resolution planning is measured (docs/design/measured-scale.md, "The low-rank map").
+is recorded. Its loss against full-resolution planning: ``python -m ipp.bench.lowrank proxy`` prints it.
 
 The gain on the proxy is :class:`ipp.map.lowrank.LowRankGain` given the patch rows and labels (a reading of
 facet i is one of its patch; its merge adds the precisions per patch, and the nugget's share of a reading stays

@@ -169,8 +169,8 @@ class CoveragePlanner:
     where two consecutive viewpoints are not in line of sight; if the budget outlasts the sweep it starts
     again from where it ended. ``order="auto"``: the spiral for ``ring`` (the authors'), else the tour.
 
-    Default ``budgeted``: the lowest mean Tr(P) and RMSE over the budget of the three on the tank (120 s) and
-    the airliner (240 s; it has no ring), 30 trials each (docs/design/measured-paper.md, "Fair baselines").
+    Default ``budgeted``: chosen as the lowest mean Tr(P) and RMSE over the budget of the three on the tank (120 s)
+    and the airliner (240 s; it has no ring), 30 trials each (the sweeps: docs/design/baselines.md).
 
     ``budgeted`` needs the mission budget B: it is ``elapsed + remaining`` of :meth:`plan` (the same at
     every call; at the first, elapsed = 0 and B = remaining), so the set has ⌊B·f⌋ viewpoints (f the

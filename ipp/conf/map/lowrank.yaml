@@ -1,5 +1,5 @@
-# P = Φ C Φᵀ in a K-dimensional basis (ipp.map.lowrank): nothing F×F, for meshes of 100k+ facets (docs/design/measured-scale.md,
-# "Large meshes"). Basis: Laplace–Beltrami eigenpairs (prior=lbmatern, exact in it), Nyström on geodesic
+# P = Φ C Φᵀ in a K-dimensional basis (ipp.map.lowrank): nothing F×F, for meshes of 100k+ facets
+# (docs/tutorials/large-meshes.md). Basis: Laplace–Beltrami eigenpairs (prior=lbmatern, exact in it), Nyström on geodesic
 # landmarks (prior=mgp), or the top eigenvectors of a dense prior that fits (every other prior).
 _target_: ipp.map.MapSettings
 kind: lowrank
