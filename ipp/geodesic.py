@@ -26,11 +26,11 @@ Methods (``geodesic.method`` in the config, the ``method`` argument here):
 - ``exact``: MMP as above.
 - ``heat``: the heat method (Crane, Weischedel & Wardetzky 2013) of ``potpourri3d``, on the same
   centroid-refined mesh (so sources and targets are the same points as for ``exact``), with its intrinsic
-  Delaunay ("robust") Laplacian, which the refinement's obtuse 30-30-120 triangles need (without it the mean
-  error on the tank doubles). One sparse factorisation per mesh, then two solves per source: ~3 ms per
-  source at 2k facets vs ~65–180 ms for MMP, 27 ms at 16k, 0.16 s at 100k. Approximate: rows are not
-  symmetric, :func:`facet_distances` averages D and Dᵀ. Error against MMP, measured (README, "Geodesics
-  at scale"): mean ~1 % relative, largest at neighbouring facets.
+  Delaunay ("robust") Laplacian, which the refinement's obtuse 30-30-120 triangles need. One sparse
+  factorisation per mesh, then two solves per source: far cheaper per source than MMP (the scale curve's
+  geodesics columns, ``python -m ipp.bench --full``). Approximate: rows are not symmetric,
+  :func:`facet_distances` averages D and Dᵀ; its error against MMP, largest at neighbouring facets, is printed
+  by ``python -m ipp.bench --geodesics``.
 - ``auto`` (default): ``exact`` up to :data:`AUTO_EXACT_MAX_FACETS` facets, ``heat`` above: the paper's
   tank and airliner keep their exact distances (and cache entries), and larger meshes stop paying MMP's
   ~F^2.6 (58 min at 8k facets, 7 h at 16k) for distances a Matérn kernel of 3.7 m length scale barely
