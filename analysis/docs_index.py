@@ -27,15 +27,21 @@ EXPERIMENTS = (  # (title, command, tokens: a folder holds it when a trial's ove
     ("Hyperparameters learned in flight", "experiments/learn.sh RESULTS/learn", ("experiment_name=learn",)),
     ("100k facets, low-rank map", "experiments/large_mesh.sh RESULTS/large_mesh", ("experiment_name=large_mesh",)),
     ("Rivals: global, MCTS and the bound", "experiments/rivals.sh RESULTS/rivals", ("experiment_name=rivals",)),
+    ("Fig. 4 on the thermal field", "ipp sweep experiment=planners field=thermal results_dir=RESULTS/thermal",
+     ("field=thermal",)),
+    ("Coverage's viewpoint sets", "ipp sweep planner=coverage planner.viewpoints=cover,budgeted,ring "
+     "results_dir=RESULTS/baselines", ("planner.viewpoints=cover",)),
     ("Low-rank map targets", "ipp bench lowrank", ()),
     ("Scale curve", "ipp bench --full --out RESULTS/bench", (f"{BENCH}:scale",)),
     ("Benchmarks", "ipp bench --out RESULTS/bench", (f"{BENCH}:foundation",)),
     ("The global planner's plan time", "ipp bench --offline --out RESULTS/bench", ("offline.json:median",)),
+    ("Geodesics at scale: the heat method's error", "ipp bench --geodesics --out RESULTS/bench",
+     ("geodesics.json:run",)),
 )
-"""Every experiment the README and docs name, with the command that makes its result folder (the last four write
-benchmark files: the benchmark pages of :mod:`analysis.docs_bench` hold the last three). ``experiments/paper.sh
-RESULTS`` makes Fig. 4 and 6 in one folder (RESULTS/tank: a trial's overrides still name its experiment) and Fig. 8
-in RESULTS/fig8."""
+"""Every experiment the README and docs name, with the command that makes its result folder. The last five are
+benchmarks: the first prints its table only, the benchmark pages of :mod:`analysis.docs_bench` hold the other four.
+``experiments/paper.sh RESULTS`` makes Fig. 4 and 6 in one folder (RESULTS/tank: a trial's overrides still name its
+experiment) and Fig. 8 in RESULTS/fig8."""
 FIG4_EXPERIMENT = EXPERIMENTS[0]
 
 
