@@ -27,7 +27,7 @@ EXPERIMENTS = (  # (title, command, tokens: a folder holds it when a trial's ove
     ("Hyperparameters learned in flight", "experiments/learn.sh RESULTS/learn", ("experiment_name=learn",)),
     ("100k facets, low-rank map", "experiments/large_mesh.sh RESULTS/large_mesh", ("experiment_name=large_mesh",)),
     ("Rivals: global, MCTS and the bound", "experiments/rivals.sh RESULTS/rivals", ("experiment_name=rivals",)),
-    ("Fig. 4 on the thermal field", "ipp sweep experiment=planners field=thermal results_dir=RESULTS/thermal",
+    ("Fig. 4 on the thermal field", "ipp sweep planner=ipp,coverage,random field=thermal results_dir=RESULTS/thermal",
      ("field=thermal",)),
     ("Coverage's viewpoint sets", "ipp sweep planner=coverage planner.viewpoints=cover,budgeted,ring "
      "results_dir=RESULTS/baselines", ("planner.viewpoints=cover",)),
