@@ -8,6 +8,7 @@ ipp's lead over coverage comes from flying the better of the greedy and the CMA-
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 
 import pandas as pd
@@ -37,11 +38,13 @@ def page(folder, run_lines: Sequence[str]) -> str:
     rows, notes = ablation.table(records, metadata, switches, level=LEVEL)
     effects = ablation.effects(records, metadata, switches, level=LEVEL)
     n = "/".join(map(str, sorted(set(rows["n"]))))
+    extra = json.loads((folder.path / ablation.MANIFEST).read_text()).get("extra", [])  # read_manifest checked it
     text = [GENERATED, "", f"# {folder.name}: the ablation of every paper/authors difference", "",
             f"Generated from the result folder `{folder.name}` by `ipp docs-results`; regenerate, never edit.", "",
             f"The two bases (`protocol=authors`, `protocol=paper`) and, from each, every one of the {len(switches)} "
             "switches of `ipp.protocol.switches()` set to the other protocol's value, one at a time "
-            f"(`experiments/ablation.sh`); n = {n} trials per planner and configuration.", "",
+            f"(`experiments/ablation.sh RESULTS_DIR {' '.join(extra)}`); n = {n} trials per planner and "
+            "configuration.", "",
             "## How it was made", "", *run_lines, "",
             "## Verdicts a switch changes", "", *changed_lines(rows), "",
             "## Every pair of planners under every configuration", "", ablation.markdown(rows, LEVEL, notes).rstrip(),
