@@ -257,6 +257,15 @@ def _switched(diffs: pd.DataFrame, run: Run, stems: dict[str, set[str]], planner
     return diffs[np.asarray(keep, dtype=bool)]
 
 
+def _configured(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Switch],
+                times: Sequence[float]) -> tuple[list[Run], dict[str, set[str]], pd.DataFrame]:
+    """The configurations (:func:`plan`), the stems of each (:func:`members`) and every trial's values at
+    ``times`` (:func:`analysis.stats.trial_values`, stat "value"): what :func:`table` and :func:`effects` read."""
+    runs = plan(switches)
+    values = claims.at_requested(stats.trial_values(records, times, METRICS), times)
+    return runs, members(records, metadata, switches, runs), values[values["stat"] == "value"]
+
+
 def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Switch],
           times: Sequence[float] = stats.DEFAULT_TIMES, level: float = 0.95) -> tuple[pd.DataFrame, list[str]]:
     """Per configuration and pair of planners (every pair, :func:`analysis.arms.pairs`), the paired planner −
@@ -269,10 +278,7 @@ def table(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Swit
     folder).
     """
     claims.check_level(level)
-    runs = plan(switches)
-    stems = members(records, metadata, switches, runs)
-    values = claims.at_requested(stats.trial_values(records, times, METRICS), times)
-    values = values[values["stat"] == "value"]
+    runs, stems, values = _configured(records, metadata, switches, times)
     frames, notes = [], list(load.notes(records))  # skipped files and mixed provenance first
     planner_of = records.drop_duplicates("stem").set_index("stem")["planner"]
     for run in runs:
@@ -311,11 +317,8 @@ def effects(records: pd.DataFrame, metadata: pd.DataFrame, switches: Sequence[Sw
     A planner whose trials are the base's (the switch is not its setting) has no row: its effect is 0 by
     construction. Rows: label, base, key, value, planner, metric, t, n, mean, half, direction."""
     claims.check_level(level)
-    runs, on = plan(switches), ["scene", "field", "prior", "planner", "seed", "trial", "metric", "t"]
-    stems = members(records, metadata, switches, runs)
-    values = claims.at_requested(stats.trial_values(records, times, METRICS), times)
-    values = values[values["stat"] == "value"]
-    frames = []
+    runs, stems, values = _configured(records, metadata, switches, times)
+    on, frames = ["scene", "field", "prior", "planner", "seed", "trial", "metric", "t"], []
     for run in runs[len(PROTOCOLS):]:
         mine, base = (values[values["stem"].isin(stems[label])] for label in (run.label, run.base))
         pairs = mine.merge(base, on=on, suffixes=("", "_base"))
